@@ -1,0 +1,18 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>liom_agent_node</name>
+  <version>0.1.0</version>
+  <description>Execution-time opponent model (encoder) and policy of LIOM on ROS 2, and the agent node that runs them on local topics only.</description>
+  <maintainer email="maintainers@liom.invalid">LIOM on ROS 2 maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>liom_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

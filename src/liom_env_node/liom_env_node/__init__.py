@@ -1,0 +1,1 @@
+"""Environments and opponent policies of LIOM on ROS 2, and the node that hosts them."""

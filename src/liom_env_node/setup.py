@@ -1,0 +1,26 @@
+"""Build script of the liom_env_node ament_python package (colcon build, or pip install)."""
+
+from setuptools import find_packages, setup
+
+package_name = 'liom_env_node'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='LIOM on ROS 2 maintainers',
+    maintainer_email='maintainers@liom.invalid',
+    description='Environments and opponent policies of LIOM on ROS 2, and the node that hosts them.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'smoke_env_node = liom_env_node.smoke_env_node:main',
+        ],
+    },
+)

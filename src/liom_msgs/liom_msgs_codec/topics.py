@@ -1,0 +1,67 @@
+"""Topic names and the QoS chosen for each, shared by every publisher and subscriber.
+
+Names are relative, so each env node's namespace (its arena) prefixes them; the model topic is
+absolute because one trainer serves every arena. The local topics live under ``agent/`` and the
+privileged ones under ``opponent/``, which is what makes the agent node's isolation checkable from
+the ROS graph.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+
+__all__ = [
+    'AGENT_ACTION',
+    'AGENT_EMBEDDING',
+    'AGENT_OBSERVATION',
+    'LOCAL_TOPICS',
+    'MODEL',
+    'OPPONENT_ACTION',
+    'OPPONENT_EPISODE',
+    'OPPONENT_OBSERVATION',
+    'PRIVILEGED_TOPICS',
+    'model_qos',
+    'stream_qos',
+]
+
+AGENT_OBSERVATION = 'agent/observation'
+AGENT_ACTION = 'agent/action'
+AGENT_EMBEDDING = 'agent/embedding'
+OPPONENT_OBSERVATION = 'opponent/observation'
+OPPONENT_ACTION = 'opponent/action'
+OPPONENT_EPISODE = 'opponent/episode'
+MODEL = '/liom/model'
+
+LOCAL_TOPICS = (AGENT_OBSERVATION, AGENT_ACTION, AGENT_EMBEDDING)
+PRIVILEGED_TOPICS = (OPPONENT_OBSERVATION, OPPONENT_ACTION, OPPONENT_EPISODE)
+
+
+def stream_qos() -> QoSProfile:
+    """QoS of every per-tick topic, local and privileged.
+
+    Reliable and volatile, with a deep history on both sides: the trainer and the recorder need
+    every tick, and a writer with a short history drops samples a busy reader has not acknowledged
+    yet. Lockstep keeps a single tick in flight per arena, so the depth adds no latency; volatile
+    durability keeps a late joiner from acting on old ticks.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1000,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def model_qos() -> QoSProfile:
+    """QoS of /liom/model: transient-local depth 1, so a late-joining agent gets the latest model."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )

@@ -1,0 +1,14 @@
+# Execution-time model (encoder + policy) published by a trainer on the transient-local model topic,
+# so that an agent node that joins late receives the latest one.
+#
+# checksum is the SHA-256 (lowercase hex) of, for each tensor in order: the UTF-8 name, a NUL byte,
+# the shape as little-endian uint32 values, then the data as little-endian float32 values.
+# liom_msgs_codec.model_checksum computes it.
+
+std_msgs/Header header
+uint64 version              # increases with every update of one training run, starts at 1
+string environment          # environment the model was trained on, e.g. "speaker_listener"
+string method               # "liom", "nom", ...
+string config_json          # the execution configuration (sizes) as a JSON object
+liom_msgs/Tensor[] tensors
+string checksum

@@ -1,0 +1,167 @@
+"""Start, supervise and tear down groups of node processes (ROS-free).
+
+The launch profiles, the smoke job and the test harness all start nodes through
+:class:`ProcessGroup`, so every one of them tears its processes down the same way: SIGINT, then
+SIGTERM, then SIGKILL to each process group, each after a grace period.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+
+__all__ = ['NodeProcess', 'ProcessGroup', 'node_command']
+
+
+def node_command(package: str, executable: str, ros_args: Sequence[str] = ()) -> list[str]:
+    """Return the argv that runs ``executable`` of ``package`` like ``ros2 run`` would.
+
+    The command goes through ``liom-run`` in the current interpreter, so it works from the pip
+    install, where there is no ``ros2`` command line.
+
+    Args:
+        package: ROS package name, e.g. ``liom_env_node``.
+        executable: Console-script name declared by that package.
+        ros_args: Arguments after ``--ros-args``, e.g. ``['-p', 'copies:=2']``.
+
+    """
+    argv = [sys.executable, '-m', 'liom_trainer.run', package, executable]
+    if ros_args:
+        argv += ['--ros-args', *ros_args]
+    return argv
+
+
+@dataclass
+class NodeProcess:
+    """One supervised process: its name, command, log file and ``Popen`` handle."""
+
+    name: str
+    argv: list[str]
+    log_path: Path
+    popen: subprocess.Popen[bytes]
+
+    def returncode(self) -> int | None:
+        """Return the exit code, or ``None`` while the process runs."""
+        return self.popen.poll()
+
+    def output(self) -> str:
+        """Return everything the process wrote to stdout and stderr so far."""
+        return self.log_path.read_text(errors='replace') if self.log_path.exists() else ''
+
+
+@dataclass
+class ProcessGroup:
+    """Processes started together and stopped together, also when the caller fails.
+
+    Use as a context manager; leaving the block stops whatever still runs. Each process gets its
+    own session, so a signal reaches its children too and never the supervisor's terminal.
+    """
+
+    log_dir: Path
+    env: Mapping[str, str] | None = None
+    grace_s: float = 5.0
+    processes: dict[str, NodeProcess] = field(default_factory=dict)
+
+    def __enter__(self) -> ProcessGroup:
+        """Return the group."""
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        """Stop every process that still runs."""
+        self.stop()
+
+    def start(self, name: str, argv: Sequence[str], env: Mapping[str, str] | None = None) -> NodeProcess:
+        """Start ``argv`` as process ``name``, logging its output to ``<log_dir>/<name>.log``.
+
+        Args:
+            name: Unique name within the group.
+            argv: Command to run.
+            env: Extra environment variables on top of the group's environment.
+
+        Raises:
+            ValueError: ``name`` is already used in this group.
+
+        """
+        if name in self.processes:
+            msg = f'process name {name!r} is already used in this group'
+            raise ValueError(msg)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log_path = self.log_dir / f'{name}.log'
+        full_env = dict(os.environ if self.env is None else self.env)
+        full_env.update(env or {})
+        full_env.setdefault('PYTHONUNBUFFERED', '1')
+        with log_path.open('wb') as log:
+            popen = subprocess.Popen(  # noqa: S603 - argv is built by the caller, not a shell
+                list(argv),
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                env=full_env,
+                start_new_session=True,
+            )
+        process = NodeProcess(name=name, argv=list(argv), log_path=log_path, popen=popen)
+        self.processes[name] = process
+        return process
+
+    def running(self) -> list[str]:
+        """Return the names of the processes that have not exited."""
+        return [name for name, p in self.processes.items() if p.returncode() is None]
+
+    def wait(self, names: Sequence[str] | None = None, timeout_s: float = 60.0) -> dict[str, int | None]:
+        """Wait until the named processes (default: all) exit or ``timeout_s`` passes.
+
+        Returns:
+            Exit code per name; ``None`` for a process still running at the deadline.
+
+        """
+        chosen = list(self.processes) if names is None else list(names)
+        deadline = time.monotonic() + timeout_s
+        for name in chosen:
+            remaining = max(0.0, deadline - time.monotonic())
+            try:
+                self.processes[name].popen.wait(timeout=remaining)
+            except subprocess.TimeoutExpired:
+                pass
+        return {name: self.processes[name].returncode() for name in chosen}
+
+    def signal(self, name: str, signum: signal.Signals) -> None:
+        """Send ``signum`` to the process group of ``name`` if it still runs."""
+        process = self.processes[name]
+        if process.returncode() is None:
+            try:
+                os.killpg(process.popen.pid, signum)
+            except ProcessLookupError:
+                pass
+
+    def stop(self, names: Sequence[str] | None = None) -> dict[str, int | None]:
+        """Stop the named processes (default: all): SIGINT, then SIGTERM, then SIGKILL.
+
+        Each escalation waits ``grace_s`` for the processes to exit. Returns the exit codes.
+        """
+        chosen = list(self.processes) if names is None else list(names)
+        for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            alive = [n for n in chosen if self.processes[n].returncode() is None]
+            if not alive:
+                break
+            for name in alive:
+                self.signal(name, signum)
+            self.wait(alive, timeout_s=self.grace_s)
+        for name in chosen:
+            # A node may have left children in its session; none may outlive the group.
+            try:
+                os.killpg(self.processes[name].popen.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        return {name: self.processes[name].returncode() for name in chosen}

@@ -1,0 +1,205 @@
+"""Trainer side of the end-to-end smoke: publishes a model, aligns every stream, checks the agent.
+
+It publishes one ModelUpdate (version 1, seeded random weights) on the transient-local model topic,
+subscribes to the arena's local and privileged topics, joins the messages on (copy, episode, step)
+and, for each joined entry, recomputes the agent's action and embedding with the model version the
+agent reported. It prints one ``SMOKE_TRAINER`` JSON line and exits once ``expected_entries``
+entries are joined (or ``timeout_s`` passes).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from liom_agent_node.smoke_agent_node import linear_stand_in
+from liom_msgs.msg import (
+    AgentAction,
+    AgentEmbedding,
+    AgentObservation,
+    ModelUpdate,
+    OpponentAction,
+    OpponentEpisode,
+    OpponentObservation,
+)
+from liom_msgs_codec import (
+    MessageError,
+    ModelWeights,
+    decode_agent_action,
+    decode_agent_embedding,
+    decode_agent_observation,
+    decode_opponent_action,
+    decode_opponent_episode,
+    decode_opponent_observation,
+    encode_model_update,
+)
+from liom_msgs_codec import topics
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.task import Future
+
+__all__ = ['SmokeTrainerNode', 'main']
+
+Key = tuple[int, int, int]
+_PARTS = ('observation', 'action', 'embedding', 'opponent_observation', 'opponent_action')
+
+
+class SmokeTrainerNode(Node):
+    """Joins the six stream topics of one arena and verifies the agent's answers."""
+
+    def __init__(self) -> None:
+        """Declare parameters, publish the model and subscribe to every stream topic."""
+        super().__init__('smoke_trainer_node')
+        self._expected = int(self.declare_parameter('expected_entries', 200).value)
+        self._timeout_s = float(self.declare_parameter('timeout_s', 60.0).value)
+        n_actions = int(self.declare_parameter('n_actions', 5).value)
+        latent_dim = int(self.declare_parameter('latent_dim', 3).value)
+        obs_dim = int(self.declare_parameter('observation_dim', 13).value)
+        seed = int(self.declare_parameter('seed', 1).value)
+        if self._expected < 1 or not self._timeout_s > 0:
+            raise ValueError('parameters expected_entries must be >= 1 and timeout_s > 0')
+        rng = np.random.default_rng(seed)
+        self._models = {
+            0: ModelWeights(0, 'smoke', 'linear', {}, {
+                'policy': np.zeros((n_actions, obs_dim), np.float32),
+                'encoder': np.zeros((latent_dim, obs_dim), np.float32)}),
+            1: ModelWeights(1, 'smoke', 'linear', {'obs_dim': obs_dim}, {
+                'policy': rng.normal(size=(n_actions, obs_dim)).astype(np.float32),
+                'encoder': rng.normal(size=(latent_dim, obs_dim)).astype(np.float32)}),
+        }
+        self._model_pub = self.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
+        self._model_pub.publish(encode_model_update(self._models[1], self.get_clock().now().nanoseconds))
+
+        self._entries: dict[Key, dict[str, Any]] = {}
+        self._received = {name: 0 for name in (*topics.LOCAL_TOPICS, *topics.PRIVILEGED_TOPICS)}
+        self._episodes: dict[tuple[int, int], int] = {}
+        self._joined = 0
+        self._mismatches: list[str] = []
+        self._by_version: dict[int, int] = {}
+        self._dropped = 0
+        qos = topics.stream_qos()
+        self.create_subscription(AgentObservation, topics.AGENT_OBSERVATION, self._on_observation, qos)
+        self.create_subscription(AgentAction, topics.AGENT_ACTION, self._on_action, qos)
+        self.create_subscription(AgentEmbedding, topics.AGENT_EMBEDDING, self._on_embedding, qos)
+        self.create_subscription(OpponentObservation, topics.OPPONENT_OBSERVATION, self._on_opp_obs, qos)
+        self.create_subscription(OpponentAction, topics.OPPONENT_ACTION, self._on_opp_act, qos)
+        self.create_subscription(OpponentEpisode, topics.OPPONENT_EPISODE, self._on_episode, qos)
+        self.done: Future = Future()
+        self._deadline = time.monotonic() + self._timeout_s
+        self.create_timer(0.1, self._check_deadline)
+
+    def _store(self, topic: str, decode: Any, msg: Any, part: str, rows: Any) -> None:
+        try:
+            batch = decode(msg)
+        except MessageError as exc:
+            self._dropped += 1
+            self.get_logger().warning(f'dropped {topic}: {exc}')
+            return
+        self._received[topic] += 1
+        for i, key in enumerate(zip(batch.keys.copy.tolist(), batch.keys.episode.tolist(), batch.keys.step.tolist())):
+            entry = self._entries.setdefault(key, {})
+            entry[part] = rows(batch, i)
+            if all(p in entry for p in _PARTS):
+                self._verify(key, self._entries.pop(key))
+
+    def _on_observation(self, msg: AgentObservation) -> None:
+        batch_probe = msg.terminated or msg.truncated
+        if any(batch_probe):
+            # Final observations of an episode expect no answer; keep them out of the join.
+            self._received[topics.AGENT_OBSERVATION] += 1
+            return
+        self._store(topics.AGENT_OBSERVATION, decode_agent_observation, msg, 'observation',
+                    lambda b, i: b.observation[i])
+
+    def _on_action(self, msg: AgentAction) -> None:
+        self._store(topics.AGENT_ACTION, decode_agent_action, msg, 'action',
+                    lambda b, i: (b.action[i], b.model_version))
+
+    def _on_embedding(self, msg: AgentEmbedding) -> None:
+        self._store(topics.AGENT_EMBEDDING, decode_agent_embedding, msg, 'embedding',
+                    lambda b, i: (b.mean[i], b.log_var[i], b.model_version))
+
+    def _on_opp_obs(self, msg: OpponentObservation) -> None:
+        self._store(topics.OPPONENT_OBSERVATION, decode_opponent_observation, msg, 'opponent_observation',
+                    lambda b, i: b.observation[i])
+
+    def _on_opp_act(self, msg: OpponentAction) -> None:
+        self._store(topics.OPPONENT_ACTION, decode_opponent_action, msg, 'opponent_action',
+                    lambda b, i: b.action[i])
+
+    def _on_episode(self, msg: OpponentEpisode) -> None:
+        try:
+            batch = decode_opponent_episode(msg)
+        except MessageError as exc:
+            self._dropped += 1
+            self.get_logger().warning(f'dropped {topics.OPPONENT_EPISODE}: {exc}')
+            return
+        self._received[topics.OPPONENT_EPISODE] += 1
+        for copy, episode, opponent in zip(batch.copy.tolist(), batch.episode.tolist(), batch.opponent_id.tolist()):
+            self._episodes[(copy, episode)] = opponent
+
+    def _verify(self, key: Key, entry: dict[str, Any]) -> None:
+        action, version = entry['action']
+        mean, log_var, embedding_version = entry['embedding']
+        model = self._models.get(version)
+        expected_action, expected_mean = (None, None) if model is None else linear_stand_in(
+            model, entry['observation'][None, :])
+        if model is None or version != embedding_version:
+            self._mismatches.append(f'{key}: unknown model version {version}/{embedding_version}')
+        elif not np.array_equal(action, expected_action[0]):
+            self._mismatches.append(f'{key}: action {action.tolist()} != {expected_action[0].tolist()}')
+        elif not np.allclose(mean, expected_mean[0], rtol=1e-5, atol=1e-5) or np.any(log_var != 0):
+            self._mismatches.append(f'{key}: embedding differs from the model\'s')
+        elif (key[0], key[1]) not in self._episodes:
+            self._mismatches.append(f'{key}: no OpponentEpisode for this episode')
+        self._by_version[version] = self._by_version.get(version, 0) + 1
+        self._joined += 1
+        if self._joined >= self._expected:
+            self._finish()
+
+    def _check_deadline(self) -> None:
+        if time.monotonic() > self._deadline:
+            self.get_logger().error(f'only {self._joined} of {self._expected} entries joined in {self._timeout_s} s')
+            self._finish()
+
+    def _finish(self) -> None:
+        if self.done.done():
+            return
+        summary = {
+            'entries_joined': self._joined,
+            'entries_by_model_version': {str(k): v for k, v in sorted(self._by_version.items())},
+            'mismatches': len(self._mismatches),
+            'first_mismatches': self._mismatches[:3],
+            'received': self._received,
+            'dropped': self._dropped,
+        }
+        print('SMOKE_TRAINER ' + json.dumps(summary, sort_keys=True), flush=True)
+        self.done.set_result(self._joined >= self._expected and not self._mismatches)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run until the expected entries are joined; exit 0 only if all verified."""
+    rclpy.init(args=args)
+    node: SmokeTrainerNode | None = None
+    ok = False
+    try:
+        node = SmokeTrainerNode()
+        rclpy.spin_until_future_complete(node, node.done)
+        ok = bool(node.done.result())
+    except ValueError as exc:
+        print(f'smoke_trainer_node: bad configuration: {exc}', flush=True)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if ok else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

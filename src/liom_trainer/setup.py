@@ -1,0 +1,28 @@
+"""Build script of the liom_trainer ament_python package (colcon build, or pip install)."""
+
+from setuptools import find_packages, setup
+
+package_name = 'liom_trainer'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='LIOM on ROS 2 maintainers',
+    maintainer_email='maintainers@liom.invalid',
+    description='Training side of LIOM on ROS 2: decoder, losses, learners, trainer node, recorder and the command line.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'smoke_trainer_node = liom_trainer.smoke_trainer_node:main',
+            'liom-run = liom_trainer.run:main',
+            'liom-smoke = liom_trainer.smoke:main',
+        ],
+    },
+)
