@@ -102,7 +102,7 @@ build_messages() {
         -DCMAKE_INSTALL_PREFIX="$venv" -DPython3_EXECUTABLE="$vpy" -DBUILD_TESTING=OFF
     cmake --build "$root/build/liom_msgs" -j "$(nproc)"
     cmake --install "$root/build/liom_msgs"
-    "$vpy" -c 'import liom_msgs.msg, liom_msgs_codec; print("liom_msgs imports")'
+    "$vpy" -c 'import liom_msgs.msg, liom_msgs_py; print("liom_msgs imports")'
 }
 mapfile -t msg_inputs < <(cd "$root" && find src/liom_msgs -type f -not -name '*.pyc' | sort)
 run_step liom_msgs "$(hash_files requirements.lock scripts/install.sh "${msg_inputs[@]}")" build_messages

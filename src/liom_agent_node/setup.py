@@ -16,7 +16,7 @@ setup(
     zip_safe=True,
     maintainer='LIOM on ROS 2 maintainers',
     maintainer_email='maintainers@liom.invalid',
-    description='Execution-time opponent model (encoder) and policy of LIOM on ROS 2, and the agent node that runs them on local topics only.',
+    description='Execution-time opponent model (encoder) and policy of LIOM on ROS 2, and the agent node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -18,9 +18,10 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   DEPENDENCIES std_msgs
 )
 
-# NumPy conversion and validation of these messages, shared by every node. It cannot live in the
-# generated liom_msgs Python package (rosidl owns that directory), hence its own name.
-ament_python_install_package(liom_msgs_codec)
+# The Python side of these interfaces (NumPy batches, validated conversion, topics and QoS, the
+# nodes' run loop), shared by every node. It cannot live in the generated liom_msgs Python package
+# (rosidl owns that directory), hence its own name.
+ament_python_install_package(liom_msgs_py)
 
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

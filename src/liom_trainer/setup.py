@@ -16,7 +16,7 @@ setup(
     zip_safe=True,
     maintainer='LIOM on ROS 2 maintainers',
     maintainer_email='maintainers@liom.invalid',
-    description='Training side of LIOM on ROS 2: decoder, losses, learners, trainer node, recorder and the command line.',
+    description='Training side of LIOM on ROS 2: decoder, losses, learners, trainer node, recorder, CLI.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

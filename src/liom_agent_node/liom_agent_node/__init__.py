@@ -1,1 +1,1 @@
-"""Execution-time opponent model (encoder) and policy of LIOM on ROS 2, and the agent node that runs them on local topics only."""
+"""Execution-time opponent model (encoder) and policy of LIOM on ROS 2, and the agent node."""

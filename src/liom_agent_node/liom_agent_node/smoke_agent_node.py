@@ -13,8 +13,15 @@ import json
 
 import numpy as np
 import rclpy
+from numpy.typing import NDArray
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.signals import SignalHandlerOptions
+
 from liom_msgs.msg import AgentAction, AgentEmbedding, AgentObservation, ModelUpdate
-from liom_msgs_codec import (
+from liom_msgs_py import (
     AgentActionBatch,
     AgentEmbeddingBatch,
     MessageError,
@@ -24,11 +31,9 @@ from liom_msgs_codec import (
     decode_model_update,
     encode_agent_action,
     encode_agent_embedding,
+    spin_until_stopped,
+    topics,
 )
-from liom_msgs_codec import topics
-from numpy.typing import NDArray
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
 
 __all__ = ['SmokeAgentNode', 'linear_stand_in', 'main']
 
@@ -51,7 +56,11 @@ class SmokeAgentNode(Node):
         n_actions = int(self.declare_parameter('n_actions', 5).value)
         latent_dim = int(self.declare_parameter('latent_dim', 3).value)
         obs_dim = int(self.declare_parameter('observation_dim', 13).value)
-        for name, value in (('n_actions', n_actions), ('latent_dim', latent_dim), ('observation_dim', obs_dim)):
+        for name, value in (
+            ('n_actions', n_actions),
+            ('latent_dim', latent_dim),
+            ('observation_dim', obs_dim),
+        ):
             if value < 1:
                 raise ValueError(f'parameter {name!r} must be >= 1, got {value}')
         # Version 0 is the untrained model every agent starts with: all-zero weights.
@@ -68,10 +77,25 @@ class SmokeAgentNode(Node):
         self._answered = 0
         self._dropped: dict[str, int] = {}
         self._rejected_models: list[str] = []
-        self._action_pub = self.create_publisher(AgentAction, topics.AGENT_ACTION, topics.stream_qos())
-        self._embedding_pub = self.create_publisher(AgentEmbedding, topics.AGENT_EMBEDDING, topics.stream_qos())
-        self.create_subscription(AgentObservation, topics.AGENT_OBSERVATION, self._on_observation, topics.stream_qos())
+        # The action and embedding publishers appear only once this node hears the env (its
+        # reader has matched a publisher). The env waits for an action publisher before its first
+        # tick, so that wait then also guarantees the tick reaches this node.
+        self._action_pub: Publisher | None = None
+        self._embedding_pub: Publisher | None = None
+        self._obs_sub = self.create_subscription(
+            AgentObservation, topics.AGENT_OBSERVATION, self._on_observation, topics.stream_qos()
+        )
         self.create_subscription(ModelUpdate, topics.MODEL, self._on_model, topics.model_qos())
+        self._announce_timer = self.create_timer(0.005, self._announce_when_matched)
+
+    def _announce_when_matched(self) -> None:
+        if self._obs_sub.get_publisher_count() < 1:
+            return
+        self._announce_timer.cancel()
+        self._action_pub = self.create_publisher(AgentAction, topics.AGENT_ACTION, topics.answer_qos())
+        self._embedding_pub = self.create_publisher(
+            AgentEmbedding, topics.AGENT_EMBEDDING, topics.answer_qos()
+        )
 
     def _on_model(self, msg: ModelUpdate) -> None:
         try:
@@ -80,7 +104,9 @@ class SmokeAgentNode(Node):
             self._reject_model(str(exc))
             return
         if weights.shapes() != self._model.shapes():
-            self._reject_model(f'tensor shapes {weights.shapes()} differ from the model\'s {self._model.shapes()}')
+            self._reject_model(
+                f"tensor shapes {weights.shapes()} differ from the model's {self._model.shapes()}"
+            )
             return
         if weights.version <= self._model.version:
             self._reject_model(f'version {weights.version} is not newer than {self._model.version}')
@@ -102,17 +128,31 @@ class SmokeAgentNode(Node):
             self._drop('wrong observation size', f'{batch.observation.shape[1]} values per row')
             return
         live = ~(batch.terminated | batch.truncated)
-        if not live.any():
+        if not live.any() or self._action_pub is None or self._embedding_pub is None:
             return
-        keys = StepKeys(copy=batch.keys.copy[live], episode=batch.keys.episode[live], step=batch.keys.step[live])
+        keys = StepKeys(
+            copy=batch.keys.copy[live], episode=batch.keys.episode[live], step=batch.keys.step[live]
+        )
         action, mean = linear_stand_in(self._model, batch.observation[live])
         stamp = self.get_clock().now().nanoseconds
         version = self._model.version
-        self._action_pub.publish(encode_agent_action(
-            AgentActionBatch(arena=batch.arena, keys=keys, action=action, model_version=version), stamp))
-        self._embedding_pub.publish(encode_agent_embedding(
-            AgentEmbeddingBatch(arena=batch.arena, keys=keys, mean=mean, log_var=np.zeros_like(mean),
-                                model_version=version), stamp))
+        self._action_pub.publish(
+            encode_agent_action(
+                AgentActionBatch(arena=batch.arena, keys=keys, action=action, model_version=version), stamp
+            )
+        )
+        self._embedding_pub.publish(
+            encode_agent_embedding(
+                AgentEmbeddingBatch(
+                    arena=batch.arena,
+                    keys=keys,
+                    mean=mean,
+                    log_var=np.zeros_like(mean),
+                    model_version=version,
+                ),
+                stamp,
+            )
+        )
         self._answered += 1
 
     def _drop(self, kind: str, reason: str) -> None:
@@ -131,12 +171,12 @@ class SmokeAgentNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Spin until SIGINT or SIGTERM, then print one ``SMOKE_AGENT`` JSON line."""
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: SmokeAgentNode | None = None
     try:
         node = SmokeAgentNode()
-        rclpy.spin(node)
-    except ValueError as exc:
+        spin_until_stopped(node)
+    except (ValueError, ParameterException) as exc:
         print(f'smoke_agent_node: bad configuration: {exc}', flush=True)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):

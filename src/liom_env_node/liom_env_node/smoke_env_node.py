@@ -13,8 +13,14 @@ import time
 
 import numpy as np
 import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
 from liom_msgs.msg import AgentAction, AgentObservation, OpponentAction, OpponentEpisode, OpponentObservation
-from liom_msgs_codec import (
+from liom_msgs_py import (
     AgentObservationBatch,
     MessageError,
     OpponentActionBatch,
@@ -26,11 +32,9 @@ from liom_msgs_codec import (
     encode_opponent_action,
     encode_opponent_episode,
     encode_opponent_observation,
+    spin_until_stopped,
+    topics,
 )
-from liom_msgs_codec import topics
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-from rclpy.task import Future
 
 __all__ = ['SmokeEnvNode', 'main']
 
@@ -63,7 +67,9 @@ class SmokeEnvNode(Node):
             OpponentObservation, topics.OPPONENT_OBSERVATION, topics.stream_qos()
         )
         self._opp_act_pub = self.create_publisher(OpponentAction, topics.OPPONENT_ACTION, topics.stream_qos())
-        self._opp_ep_pub = self.create_publisher(OpponentEpisode, topics.OPPONENT_EPISODE, topics.stream_qos())
+        self._opp_ep_pub = self.create_publisher(
+            OpponentEpisode, topics.OPPONENT_EPISODE, topics.stream_qos()
+        )
         self._action_sub = self.create_subscription(
             AgentAction, topics.AGENT_ACTION, self._on_action, topics.stream_qos()
         )
@@ -79,7 +85,7 @@ class SmokeEnvNode(Node):
         self._answered = 0
         self._timeouts = 0
         self._dropped: dict[str, int] = {}
-        self._published = {name: 0 for name in (*topics.PRIVILEGED_TOPICS, topics.AGENT_OBSERVATION)}
+        self._published = dict.fromkeys((*topics.PRIVILEGED_TOPICS, topics.AGENT_OBSERVATION), 0)
         self._timer = self.create_timer(0.01, self._poll)
 
     def _int_parameter(self, name: str, default: int, description: str, minimum: int) -> int:
@@ -93,11 +99,14 @@ class SmokeEnvNode(Node):
             return False
         if not self._wait_for_trainer:
             return True
+        # A trainer creates its model publisher only once all its subscriptions have matched.
         return (
-            self._obs_pub.get_subscription_count() >= 2
-            and all(p.get_subscription_count() >= 1 for p in (self._opp_obs_pub, self._opp_act_pub, self._opp_ep_pub))
-            and self.count_subscribers(topics.AGENT_ACTION) >= 2
-            and self.count_subscribers(topics.AGENT_EMBEDDING) >= 1
+            self.count_publishers(topics.MODEL) >= 1
+            and self._obs_pub.get_subscription_count() >= 2
+            and all(
+                p.get_subscription_count() >= 1
+                for p in (self._opp_obs_pub, self._opp_act_pub, self._opp_ep_pub)
+            )
         )
 
     def _poll(self) -> None:
@@ -111,7 +120,10 @@ class SmokeEnvNode(Node):
                 self.get_logger().error(f'no agent matched within {self._start_timeout_s} s')
                 self._finish()
             return
-        if self._pending is not None and (time.clock_gettime_ns(time.CLOCK_MONOTONIC) - self._sent_ns) > self._timeout_s * 1e9:
+        if (
+            self._pending is not None
+            and (time.clock_gettime_ns(time.CLOCK_MONOTONIC) - self._sent_ns) > self._timeout_s * 1e9
+        ):
             self._timeouts += 1
             self.get_logger().warning(
                 f'no action for step {self._step} within {self._timeout_s} s; truncating the episode'
@@ -161,8 +173,8 @@ class SmokeEnvNode(Node):
         batch = AgentObservationBatch(
             arena=self._arena,
             keys=keys,
-            observation=self._rng.normal(size=(n, self._obs_dim)),
-            reward=np.zeros(n) if keys.step[0] == 0 else -self._rng.random(n),
+            observation=self._rng.normal(size=(n, self._obs_dim)).astype(np.float32),
+            reward=np.zeros(n, np.float32) if keys.step[0] == 0 else -self._rng.random(n, np.float32),
             terminated=np.full(n, terminated),
             truncated=np.full(n, truncated),
         )
@@ -178,15 +190,17 @@ class SmokeEnvNode(Node):
                 copy=keys.copy,
                 episode=keys.episode,
                 opponent_set='smoke',
-                opponent_id=self._rng.integers(0, 10, self._copies),
+                opponent_id=self._rng.integers(0, 10, self._copies, dtype=np.uint32),
             )
             self._opp_ep_pub.publish(encode_opponent_episode(episodes, stamp))
             self._published[topics.OPPONENT_EPISODE] += 1
         opp_obs = OpponentObservationBatch(
-            arena=self._arena, keys=keys, observation=self._rng.normal(size=(self._copies, self._opp_obs_dim))
+            arena=self._arena,
+            keys=keys,
+            observation=self._rng.normal(size=(self._copies, self._opp_obs_dim)).astype(np.float32),
         )
         opp_act = OpponentActionBatch(
-            arena=self._arena, keys=keys, action=self._rng.integers(0, 5, (self._copies, 1))
+            arena=self._arena, keys=keys, action=self._rng.integers(0, 5, (self._copies, 1), dtype=np.int32)
         )
         self._opp_obs_pub.publish(encode_opponent_observation(opp_obs, stamp))
         self._opp_act_pub.publish(encode_opponent_action(opp_act, stamp))
@@ -216,20 +230,22 @@ class SmokeEnvNode(Node):
 
 def _same_keys(a: StepKeys, b: StepKeys) -> bool:
     return bool(
-        np.array_equal(a.copy, b.copy) and np.array_equal(a.episode, b.episode) and np.array_equal(a.step, b.step)
+        np.array_equal(a.copy, b.copy)
+        and np.array_equal(a.episode, b.episode)
+        and np.array_equal(a.step, b.step)
     )
 
 
 def main(args: list[str] | None = None) -> int:
     """Run the node until it has answered ``ticks`` ticks; exit 0 only if none timed out."""
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: SmokeEnvNode | None = None
     ok = False
     try:
         node = SmokeEnvNode()
-        rclpy.spin_until_future_complete(node, node.done)
-        ok = bool(node.done.result())
-    except ValueError as exc:
+        stopped = spin_until_stopped(node, node.done)
+        ok = stopped or bool(node.done.result())
+    except (ValueError, ParameterException) as exc:
         print(f'smoke_env_node: bad configuration: {exc}', flush=True)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -3,7 +3,7 @@
 #
 # checksum is the SHA-256 (lowercase hex) of, for each tensor in order: the UTF-8 name, a NUL byte,
 # the shape as little-endian uint32 values, then the data as little-endian float32 values.
-# liom_msgs_codec.model_checksum computes it.
+# liom_msgs_py.model_checksum computes it.
 
 std_msgs/Header header
 uint64 version              # increases with every update of one training run, starts at 1

@@ -1,1 +1,1 @@
-"""Training side of LIOM on ROS 2: decoder, losses, learners, trainer node, recorder and the command line."""
+"""Training side of LIOM on ROS 2: decoder, losses, learners, trainer node, recorder, CLI."""

@@ -7,6 +7,7 @@ SIGTERM, then SIGKILL to each process group, each after a grace period.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -103,7 +104,7 @@ class ProcessGroup:
         full_env.update(env or {})
         full_env.setdefault('PYTHONUNBUFFERED', '1')
         with log_path.open('wb') as log:
-            popen = subprocess.Popen(  # noqa: S603 - argv is built by the caller, not a shell
+            popen = subprocess.Popen(
                 list(argv),
                 stdin=subprocess.DEVNULL,
                 stdout=log,
@@ -130,20 +131,16 @@ class ProcessGroup:
         deadline = time.monotonic() + timeout_s
         for name in chosen:
             remaining = max(0.0, deadline - time.monotonic())
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 self.processes[name].popen.wait(timeout=remaining)
-            except subprocess.TimeoutExpired:
-                pass
         return {name: self.processes[name].returncode() for name in chosen}
 
     def signal(self, name: str, signum: signal.Signals) -> None:
         """Send ``signum`` to the process group of ``name`` if it still runs."""
         process = self.processes[name]
         if process.returncode() is None:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(process.popen.pid, signum)
-            except ProcessLookupError:
-                pass
 
     def stop(self, names: Sequence[str] | None = None) -> dict[str, int | None]:
         """Stop the named processes (default: all): SIGINT, then SIGTERM, then SIGKILL.
@@ -160,8 +157,6 @@ class ProcessGroup:
             self.wait(alive, timeout_s=self.grace_s)
         for name in chosen:
             # A node may have left children in its session; none may outlive the group.
-            try:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(self.processes[name].popen.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
         return {name: self.processes[name].returncode() for name in chosen}

@@ -36,12 +36,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     package, executable, rest = args[0], args[1], args[2:]
     found = executables(package)
     if not found:
-        print(f"liom-run: package '{package}' is not installed or declares no executables",
-              file=sys.stderr)
+        print(f"liom-run: package '{package}' is not installed or declares no executables", file=sys.stderr)
         return 2
     if executable not in found:
-        print(f"liom-run: no executable '{executable}' in package '{package}'; "
-              f"it has: {', '.join(sorted(found))}", file=sys.stderr)
+        print(
+            f"liom-run: no executable '{executable}' in package '{package}'; "
+            f'it has: {", ".join(sorted(found))}',
+            file=sys.stderr,
+        )
         return 2
     sys.argv = [executable, *rest]
     result = found[executable].load()()

@@ -27,7 +27,7 @@ def summary_line(output: str, tag: str) -> dict[str, Any] | None:
     """Return the JSON object of the last ``<tag> {...}`` line in a node's output, if any."""
     for line in reversed(output.splitlines()):
         if line.startswith(tag + ' '):
-            parsed = json.loads(line[len(tag) + 1:])
+            parsed = json.loads(line[len(tag) + 1 :])
             return parsed if isinstance(parsed, dict) else None
     return None
 
@@ -52,11 +52,37 @@ def main(argv: Sequence[str] | None = None) -> int:
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     ns = ['-r', f'__ns:={_ARENA}']
     with ProcessGroup(log_dir=log_dir, env=env) as group:
-        group.start('trainer', node_command('liom_trainer', 'smoke_trainer_node', [
-            *ns, '-p', f'expected_entries:={args.ticks * args.copies}', '-p', f'timeout_s:={args.timeout}']))
+        group.start(
+            'trainer',
+            node_command(
+                'liom_trainer',
+                'smoke_trainer_node',
+                [
+                    *ns,
+                    '-p',
+                    f'expected_entries:={args.ticks * args.copies}',
+                    '-p',
+                    f'timeout_s:={args.timeout}',
+                ],
+            ),
+        )
         group.start('agent', node_command('liom_agent_node', 'smoke_agent_node', ns))
-        group.start('env', node_command('liom_env_node', 'smoke_env_node', [
-            *ns, '-p', f'copies:={args.copies}', '-p', f'ticks:={args.ticks}', '-p', 'wait_for_trainer:=true']))
+        group.start(
+            'env',
+            node_command(
+                'liom_env_node',
+                'smoke_env_node',
+                [
+                    *ns,
+                    '-p',
+                    f'copies:={args.copies}',
+                    '-p',
+                    f'ticks:={args.ticks}',
+                    '-p',
+                    'wait_for_trainer:=true',
+                ],
+            ),
+        )
         codes = group.wait(['env', 'trainer'], timeout_s=args.timeout + 10)
         codes.update(group.stop())
         outputs = {name: p.output() for name, p in group.processes.items()}
@@ -64,24 +90,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     env_summary = summary_line(outputs['env'], 'SMOKE_ENV')
     agent_summary = summary_line(outputs['agent'], 'SMOKE_AGENT')
     trainer_summary = summary_line(outputs['trainer'], 'SMOKE_TRAINER')
-    print(f'LIOM smoke: env, agent and trainer nodes over DDS (ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}, '
-          f'discovery {env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}), arena {_ARENA}, {args.copies} copies')
+    print(
+        f'LIOM smoke: env, agent and trainer nodes over DDS (ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}, '
+        f'discovery {env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}), arena {_ARENA}, {args.copies} copies'
+    )
     if env_summary and trainer_summary:
         published = env_summary['published']
         received = trainer_summary['received']
         print(f'  {"topic":<24}{"env published":>15}{"trainer received":>18}')
         for topic in received:
             print(f'  {topic:<24}{published.get(topic, "-")!s:>15}{received[topic]:>18}')
-        print(f'  lockstep ticks answered {env_summary["ticks_answered"]}, timeouts {env_summary["timeouts"]}, '
-              f'round trip p50 {env_summary["round_trip_ms_p50"]} ms, p99 {env_summary["round_trip_ms_p99"]} ms')
-        print(f'  entries joined and verified {trainer_summary["entries_joined"]} '
-              f'(by model version {trainer_summary["entries_by_model_version"]}), '
-              f'mismatches {trainer_summary["mismatches"]}')
+        print(
+            f'  lockstep ticks answered {env_summary["ticks_answered"]}, timeouts {env_summary["timeouts"]}, '
+            f'round trip p50 {env_summary["round_trip_ms_p50"]} ms, p99 {env_summary["round_trip_ms_p99"]} ms'
+        )
+        print(
+            f'  entries joined and verified {trainer_summary["entries_joined"]} '
+            f'(by model version {trainer_summary["entries_by_model_version"]}), '
+            f'mismatches {trainer_summary["mismatches"]}'
+        )
     if agent_summary:
-        print(f'  agent applied model version {agent_summary["model_version"]}, '
-              f'dropped {agent_summary["dropped"]}, rejected models {len(agent_summary["rejected_models"])}')
+        print(
+            f'  agent applied model version {agent_summary["model_version"]}, '
+            f'dropped {agent_summary["dropped"]}, rejected models {len(agent_summary["rejected_models"])}'
+        )
     passed = (
-        codes.get('env') == 0 and codes.get('trainer') == 0 and agent_summary is not None
+        codes.get('env') == 0
+        and codes.get('trainer') == 0
+        and agent_summary is not None
         and agent_summary['model_version'] == 1
     )
     print(f'  node logs: {log_dir}')

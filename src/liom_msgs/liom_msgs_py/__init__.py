@@ -1,10 +1,10 @@
-"""NumPy view of the liom_msgs interfaces: typed batches, validated conversion, topics and QoS.
+"""The Python side of liom_msgs: typed NumPy batches, validated conversion, topics, QoS, run loop.
 
 Every node converts messages through this package, so a malformed message is rejected the same
 way everywhere: with a :class:`MessageError` that names the message, the field and the problem.
 """
 
-from liom_msgs_codec.batches import (
+from liom_msgs_py.batches import (
     AgentActionBatch,
     AgentEmbeddingBatch,
     AgentObservationBatch,
@@ -14,8 +14,8 @@ from liom_msgs_codec.batches import (
     OpponentObservationBatch,
     StepKeys,
 )
-from liom_msgs_codec.checksum import model_checksum
-from liom_msgs_codec.codec import (
+from liom_msgs_py.checksum import model_checksum
+from liom_msgs_py.codec import (
     decode_agent_action,
     decode_agent_embedding,
     decode_agent_observation,
@@ -31,8 +31,9 @@ from liom_msgs_codec.codec import (
     encode_opponent_episode,
     encode_opponent_observation,
 )
-from liom_msgs_codec.errors import MessageError
-from liom_msgs_codec.validation import (
+from liom_msgs_py.errors import MessageError
+from liom_msgs_py.spinning import spin_until_stopped
+from liom_msgs_py.validation import (
     require_finite,
     require_length,
     require_rows,
@@ -68,4 +69,5 @@ __all__ = [
     'require_length',
     'require_rows',
     'require_unique',
+    'spin_until_stopped',
 ]

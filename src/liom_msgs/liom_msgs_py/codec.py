@@ -1,4 +1,4 @@
-"""Conversion between liom_msgs messages and the batches of :mod:`liom_msgs_codec.batches`.
+"""Conversion between liom_msgs messages and the batches of :mod:`liom_msgs_py.batches`.
 
 Encoders take a validated batch and a stamp in nanoseconds; decoders take a received message and
 return a validated batch or raise :class:`MessageError`. Array fields are copied through the
@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from numpy.typing import DTypeLike, NDArray
+
 from liom_msgs.msg import (
     AgentAction,
     AgentEmbedding,
@@ -24,9 +26,7 @@ from liom_msgs.msg import (
     OpponentObservation,
     Tensor,
 )
-from numpy.typing import DTypeLike, NDArray
-
-from liom_msgs_codec.batches import (
+from liom_msgs_py.batches import (
     AgentActionBatch,
     AgentEmbeddingBatch,
     AgentObservationBatch,
@@ -36,9 +36,9 @@ from liom_msgs_codec.batches import (
     OpponentObservationBatch,
     StepKeys,
 )
-from liom_msgs_codec.checksum import model_checksum
-from liom_msgs_codec.errors import MessageError
-from liom_msgs_codec.validation import require_rows
+from liom_msgs_py.checksum import model_checksum
+from liom_msgs_py.errors import MessageError
+from liom_msgs_py.validation import require_rows
 
 __all__ = [
     'decode_agent_action',
@@ -58,8 +58,12 @@ __all__ = [
 ]
 
 # array.array type codes matching the rosidl sequence element types.
-_TYPECODE = {np.dtype(np.float32): 'f', np.dtype(np.int32): 'i', np.dtype(np.uint32): 'I',
-             np.dtype(np.uint64): 'Q'}
+_TYPECODE = {
+    np.dtype(np.float32): 'f',
+    np.dtype(np.int32): 'i',
+    np.dtype(np.uint32): 'I',
+    np.dtype(np.uint64): 'Q',
+}
 
 
 def _wire(values: NDArray[Any]) -> array.array[Any]:
@@ -166,9 +170,7 @@ def decode_agent_embedding(msg: AgentEmbedding) -> AgentEmbeddingBatch:
     )
 
 
-def encode_opponent_observation(
-    batch: OpponentObservationBatch, stamp_ns: int
-) -> OpponentObservation:
+def encode_opponent_observation(batch: OpponentObservationBatch, stamp_ns: int) -> OpponentObservation:
     """Return the OpponentObservation message for ``batch``, stamped ``stamp_ns``."""
     msg = OpponentObservation()
     _put_keys(msg, batch.arena, batch.keys, stamp_ns)

@@ -7,7 +7,7 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from liom_msgs_codec.errors import MessageError
+from liom_msgs_py.errors import MessageError
 
 __all__ = ['require_finite', 'require_length', 'require_rows', 'require_unique']
 
@@ -54,9 +54,7 @@ def require_rows(
 
     """
     if flat.shape[0] != rows * dim:
-        msg = (
-            f'{field} has {flat.shape[0]} values, expected {rows} rows x {dim} = {rows * dim}'
-        )
+        msg = f'{field} has {flat.shape[0]} values, expected {rows} rows x {dim} = {rows * dim}'
         raise MessageError(msg)
     return flat.reshape(rows, dim)
 
@@ -74,8 +72,8 @@ def require_finite(field: str, values: NDArray[np.floating]) -> NDArray[np.float
     """
     bad = ~np.isfinite(values)
     if bad.any():
-        where = np.flatnonzero(bad.reshape(values.shape[0], -1).any(axis=1)) if values.ndim else []
-        msg = f'{field} contains NaN or infinite values (rows {list(map(int, where))})'
+        rows = np.flatnonzero(bad.reshape(values.shape[0], -1).any(axis=1)).tolist() if values.ndim else []
+        msg = f'{field} contains NaN or infinite values (rows {rows})'
         raise MessageError(msg)
     return values
 

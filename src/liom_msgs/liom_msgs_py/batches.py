@@ -13,8 +13,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, DTypeLike, NDArray
 
-from liom_msgs_codec.errors import MessageError
-from liom_msgs_codec.validation import require_finite, require_length, require_unique
+from liom_msgs_py.errors import MessageError
+from liom_msgs_py.validation import require_finite, require_length, require_unique
 
 __all__ = [
     'AgentActionBatch',
@@ -152,9 +152,7 @@ class AgentEmbeddingBatch(_KeyedBatch):
         """Check that mean and log-variance have one finite row per entry and equal widths."""
         super().__post_init__()
         n = len(self)
-        mean = require_finite(
-            self._field('mean'), _matrix(self._field('mean'), self.mean, n, np.float32)
-        )
+        mean = require_finite(self._field('mean'), _matrix(self._field('mean'), self.mean, n, np.float32))
         log_var = require_finite(
             self._field('log_var'), _matrix(self._field('log_var'), self.log_var, n, np.float32)
         )

@@ -19,12 +19,14 @@ __all__ = [
     'AGENT_ACTION',
     'AGENT_EMBEDDING',
     'AGENT_OBSERVATION',
+    'ANSWER_HISTORY',
     'LOCAL_TOPICS',
     'MODEL',
     'OPPONENT_ACTION',
     'OPPONENT_EPISODE',
     'OPPONENT_OBSERVATION',
     'PRIVILEGED_TOPICS',
+    'answer_qos',
     'model_qos',
     'stream_qos',
 ]
@@ -54,6 +56,25 @@ def stream_qos() -> QoSProfile:
         depth=1000,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+ANSWER_HISTORY = 1000
+
+
+def answer_qos() -> QoSProfile:
+    """QoS of agent/action and agent/embedding for their publisher and for complete consumers.
+
+    Complete consumers are those that need every answer (trainer, recorder). Transient-local:
+    discovery is asymmetric, and a trainer's reader may be matched by the agent's writer only
+    after the first answers went out; the writer's history then still delivers them. The env node
+    subscribes with :func:`stream_qos` (volatile, compatible) and never sees old answers.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=ANSWER_HISTORY,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
 
 

@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Set up (scripts/install.sh, idempotent) and run every check: ruff, mypy, then the test suite.
+# Extra arguments go to pytest, e.g. `bash scripts/test.sh -m "not slow"`.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+bash "$root/scripts/install.sh"
+venv=${LIOM_VENV:-$root/.venv}
+cd "$root"
+echo "test: ruff"
+"$venv/bin/ruff" check .
+"$venv/bin/ruff" format --check .
+echo "test: mypy"
+"$venv/bin/mypy"
+echo "test: pytest"
+exec "$venv/bin/python" -m pytest "$@"
