@@ -1,0 +1,113 @@
+import os
+import signal
+import sys
+import textwrap
+import time
+
+import pytest
+
+from liom_trainer.processes import ProcessGroup, node_command
+
+IGNORES = {
+    'nothing': '',
+    'SIGINT': 'signal.signal(signal.SIGINT, signal.SIG_IGN)',
+    'SIGINT and SIGTERM': (
+        'signal.signal(signal.SIGINT, signal.SIG_IGN); signal.signal(signal.SIGTERM, signal.SIG_IGN)'
+    ),
+}
+
+
+def _sleeper(ignore: str) -> list[str]:
+    code = textwrap.dedent(f"""
+        import signal, sys, time
+        {ignore}
+        print('ready', flush=True)
+        time.sleep(600)
+    """)
+    return [sys.executable, '-c', code]
+
+
+def _gone(pid: int) -> bool:
+    # A killed orphan is reaped by init shortly after; signal 0 fails once it is gone.
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def _wait_ready(process) -> None:
+    deadline = time.monotonic() + 20
+    while 'ready' not in process.output():
+        assert time.monotonic() < deadline, process.output()
+        time.sleep(0.01)
+
+
+@pytest.mark.parametrize(
+    ('ignored', 'expected'),
+    [
+        ('nothing', -signal.SIGINT),
+        ('SIGINT', -signal.SIGTERM),
+        ('SIGINT and SIGTERM', -signal.SIGKILL),
+    ],
+)
+def test_stop_escalates_until_the_process_exits(tmp_path, ignored, expected):
+    with ProcessGroup(log_dir=tmp_path, grace_s=0.5) as group:
+        process = group.start('sleeper', _sleeper(IGNORES[ignored]))
+        _wait_ready(process)
+        codes = group.stop()
+    assert codes == {'sleeper': expected}
+
+
+def _fail_inside_group(tmp_path, started: list) -> None:
+    with ProcessGroup(log_dir=tmp_path, grace_s=0.5) as group:
+        started.append(group.start('a', _sleeper('')))
+        started.append(group.start('b', _sleeper(IGNORES['SIGINT and SIGTERM'])))
+        for process in started:
+            _wait_ready(process)
+        raise RuntimeError('test failure')
+
+
+def test_leaving_the_block_on_error_stops_everything(tmp_path):
+    started: list = []
+    with pytest.raises(RuntimeError, match='test failure'):
+        _fail_inside_group(tmp_path, started)
+    assert [p.returncode() for p in started] == [-signal.SIGINT, -signal.SIGKILL]
+
+
+def test_children_of_a_process_do_not_outlive_the_group(tmp_path):
+    code = textwrap.dedent("""
+        import subprocess, sys, time
+        child = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(600)'])
+        print('ready', child.pid, flush=True)
+        time.sleep(600)
+    """)
+    with ProcessGroup(log_dir=tmp_path, grace_s=0.5) as group:
+        parent = group.start('parent', [sys.executable, '-c', code])
+        _wait_ready(parent)
+        child_pid = int(parent.output().split()[1])
+    assert _gone(child_pid)
+
+
+def test_duplicate_names_are_refused(tmp_path):
+    with ProcessGroup(log_dir=tmp_path) as group:
+        group.start('x', [sys.executable, '-c', 'pass'])
+        with pytest.raises(ValueError, match="process name 'x' is already used"):
+            group.start('x', [sys.executable, '-c', 'pass'])
+
+
+def test_node_command_goes_through_liom_run():
+    argv = node_command('liom_env_node', 'smoke_env_node', ['-p', 'copies:=2'])
+    assert argv == [
+        sys.executable,
+        '-m',
+        'liom_trainer.run',
+        'liom_env_node',
+        'smoke_env_node',
+        '--ros-args',
+        '-p',
+        'copies:=2',
+    ]

@@ -1,0 +1,74 @@
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from tests.conftest import REPO
+
+pytestmark = pytest.mark.slow
+
+VENV = Path(sys.prefix)
+EXECUTABLES = {
+    'liom_env_node': ['smoke_env_node'],
+    'liom_agent_node': ['smoke_agent_node'],
+    'liom_trainer': ['smoke_trainer_node', 'liom-run', 'liom-smoke'],
+}
+
+
+@pytest.fixture(scope='module')
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A colcon workspace holding a copy of src/, built as on a full ROS 2 install."""
+    ws = tmp_path_factory.mktemp('ws')
+    shutil.copytree(REPO / 'src', ws / 'src', ignore=shutil.ignore_patterns('__pycache__', '*.egg-info'))
+    env = {
+        **os.environ,
+        'PATH': f'{VENV / "bin"}:{os.environ["PATH"]}',
+        'AMENT_PREFIX_PATH': str(VENV),
+        'CMAKE_PREFIX_PATH': str(VENV),
+    }
+    result = subprocess.run(
+        [
+            str(VENV / 'bin' / 'colcon'),
+            'build',
+            '--cmake-args',
+            f'-DPython3_EXECUTABLE={VENV / "bin" / "python"}',
+            '-DBUILD_TESTING=OFF',
+        ],
+        cwd=ws,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
+    assert result.returncode == 0, result.stdout[-5000:] + result.stderr[-5000:]
+    return ws
+
+
+@pytest.mark.parametrize('package', sorted(EXECUTABLES))
+def test_colcon_installs_executables_where_ros2_run_finds_them(workspace, package):
+    prefix = workspace / 'install' / package
+    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / package).is_file()
+    assert (prefix / 'share' / package / 'package.xml').is_file()
+    for executable in EXECUTABLES[package]:
+        path = prefix / 'lib' / package / executable
+        assert path.is_file(), path
+        assert os.access(path, os.X_OK), path
+
+
+def test_colcon_built_node_runs_from_the_workspace_install(workspace):
+    install = workspace / 'install'
+    script = (
+        f'source {install}/setup.bash && '
+        f'{VENV}/bin/python -c "import liom_env_node, liom_msgs.msg, liom_msgs_py; '
+        f'print(liom_env_node.__file__); print(liom_msgs.msg.__file__); print(liom_msgs_py.__file__)" && '
+        f'{install}/liom_env_node/lib/liom_env_node/smoke_env_node --ros-args -p copies:=0'
+    )
+    result = subprocess.run(['bash', '-c', script], capture_output=True, text=True, timeout=120, check=False)
+    modules = result.stdout.splitlines()[:3]
+    assert len(modules) == 3, result.stdout + result.stderr
+    assert all(m.startswith(str(install)) for m in modules), modules
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "parameter 'copies' must be an integer >= 1" in result.stdout
