@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from liom_trainer.processes import ProcessGroup, node_command
+from liom_trainer.processes import NodeProcess, ProcessGroup, node_command
 
 IGNORES = {
     'nothing': '',
@@ -62,7 +62,7 @@ def test_stop_escalates_until_the_process_exits(tmp_path, ignored, expected):
     assert codes == {'sleeper': expected}
 
 
-def _fail_inside_group(tmp_path, started: list) -> None:
+def _fail_inside_group(tmp_path, started: list[NodeProcess]) -> None:
     with ProcessGroup(log_dir=tmp_path, grace_s=0.5) as group:
         started.append(group.start('a', _sleeper('')))
         started.append(group.start('b', _sleeper(IGNORES['SIGINT and SIGTERM'])))
@@ -72,7 +72,7 @@ def _fail_inside_group(tmp_path, started: list) -> None:
 
 
 def test_leaving_the_block_on_error_stops_everything(tmp_path):
-    started: list = []
+    started: list[NodeProcess] = []
     with pytest.raises(RuntimeError, match='test failure'):
         _fail_inside_group(tmp_path, started)
     assert [p.returncode() for p in started] == [-signal.SIGINT, -signal.SIGKILL]
