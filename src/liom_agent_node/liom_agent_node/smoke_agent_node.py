@@ -12,13 +12,9 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import rclpy
 from numpy.typing import NDArray
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
-from rclpy.signals import SignalHandlerOptions
 
 from liom_msgs.msg import AgentAction, AgentEmbedding, AgentObservation, ModelUpdate
 from liom_msgs_py import (
@@ -31,7 +27,7 @@ from liom_msgs_py import (
     decode_model_update,
     encode_agent_action,
     encode_agent_embedding,
-    spin_until_stopped,
+    run_node,
     topics,
 )
 
@@ -171,22 +167,12 @@ class SmokeAgentNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Spin until SIGINT or SIGTERM, then print one ``SMOKE_AGENT`` JSON line."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node: SmokeAgentNode | None = None
-    try:
-        node = SmokeAgentNode()
-        spin_until_stopped(node)
-    except (ValueError, ParameterException) as exc:
-        print(f'smoke_agent_node: bad configuration: {exc}', flush=True)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            print('SMOKE_AGENT ' + json.dumps(node.summary(), sort_keys=True), flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+
+    def report(node: SmokeAgentNode, stopped: bool) -> int:
+        print('SMOKE_AGENT ' + json.dumps(node.summary(), sort_keys=True), flush=True)
+        return 0
+
+    return run_node('smoke_agent_node', SmokeAgentNode, args, exit_code=report)
 
 
 if __name__ == '__main__':

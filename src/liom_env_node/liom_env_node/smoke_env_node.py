@@ -12,11 +12,7 @@ import json
 import time
 
 import numpy as np
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from liom_msgs.msg import AgentAction, AgentObservation, OpponentAction, OpponentEpisode, OpponentObservation
@@ -32,7 +28,7 @@ from liom_msgs_py import (
     encode_opponent_action,
     encode_opponent_episode,
     encode_opponent_observation,
-    spin_until_stopped,
+    run_node,
     topics,
 )
 
@@ -238,23 +234,13 @@ def _same_keys(a: StepKeys, b: StepKeys) -> bool:
 
 def main(args: list[str] | None = None) -> int:
     """Run the node until it has answered ``ticks`` ticks; exit 0 only if none timed out."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node: SmokeEnvNode | None = None
-    ok = False
-    try:
-        node = SmokeEnvNode()
-        stopped = spin_until_stopped(node, node.done)
-        ok = stopped or bool(node.done.result())
-    except (ValueError, ParameterException) as exc:
-        print(f'smoke_env_node: bad configuration: {exc}', flush=True)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0 if ok else 1
+    return run_node(
+        'smoke_env_node',
+        SmokeEnvNode,
+        args,
+        done=lambda node: node.done,
+        exit_code=lambda node, stopped: 0 if stopped or node.done.result() else 1,
+    )
 
 
 if __name__ == '__main__':

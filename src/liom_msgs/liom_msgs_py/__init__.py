@@ -32,7 +32,7 @@ from liom_msgs_py.codec import (
     encode_opponent_observation,
 )
 from liom_msgs_py.errors import MessageError
-from liom_msgs_py.spinning import spin_until_stopped
+from liom_msgs_py.spinning import run_node, spin_until_stopped
 from liom_msgs_py.validation import (
     require_finite,
     require_length,
@@ -69,5 +69,6 @@ __all__ = [
     'require_length',
     'require_rows',
     'require_unique',
+    'run_node',
     'spin_until_stopped',
 ]

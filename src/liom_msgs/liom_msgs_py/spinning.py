@@ -1,22 +1,32 @@
 """The run loop every LIOM node uses: spin until done or until SIGINT/SIGTERM, then return.
 
+:func:`run_node` is the whole ``main`` of a node: init, construct (a bad parameter exits with code 2
+and a message naming it), spin, then destroy the node and shut rclpy down in order.
+
 rclpy's own signal handler shuts the context down from the handler, so a callback that is
 publishing at that moment fails with "publisher's context is invalid". Here the signals only set
 a flag; the loop notices it between callbacks, and the node's ``main`` destroys the node and shuts
-rclpy down in order. Start rclpy with ``signal_handler_options=SignalHandlerOptions.NO``.
+rclpy down in order.
 """
 
 from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Callable
 from types import FrameType
+from typing import TypeVar
 
-from rclpy.executors import SingleThreadedExecutor
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-__all__ = ['spin_until_stopped']
+__all__ = ['run_node', 'spin_until_stopped']
+
+NodeT = TypeVar('NodeT', bound=Node)
 
 
 def spin_until_stopped(node: Node, done: Future | None = None, poll_s: float = 0.05) -> bool:
@@ -48,3 +58,40 @@ def spin_until_stopped(node: Node, done: Future | None = None, poll_s: float = 0
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return stopped.is_set()
+
+
+def run_node(
+    name: str,
+    make_node: Callable[[], NodeT],
+    args: list[str] | None = None,
+    *,
+    done: Callable[[NodeT], Future | None] = lambda node: None,
+    exit_code: Callable[[NodeT, bool], int] = lambda node, stopped: 0,
+) -> int:
+    """Run a node as a process's ``main`` and return the process exit code.
+
+    Args:
+        name: Executable name, used in the bad-configuration message.
+        make_node: Builds the node; a ``ValueError`` or rclpy ``ParameterException`` it raises is a
+            bad configuration: printed as ``<name>: bad configuration: ...``, exit code 2.
+        args: Command-line arguments for rclpy (``--ros-args ...``); default ``sys.argv``.
+        done: Returns the future whose completion ends the run, or ``None`` to run until stopped.
+        exit_code: Called with the node and whether a signal stopped it; returns the exit code.
+
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node: NodeT | None = None
+    try:
+        try:
+            node = make_node()
+        except (ValueError, ParameterException) as exc:
+            print(f'{name}: bad configuration: {exc}', flush=True)
+            return 2
+        stopped = spin_until_stopped(node, done(node))
+        return exit_code(node, stopped)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

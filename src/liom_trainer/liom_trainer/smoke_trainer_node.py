@@ -14,12 +14,8 @@ import time
 from typing import Any
 
 import numpy as np
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
-from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from liom_agent_node.smoke_agent_node import linear_stand_in
@@ -42,7 +38,7 @@ from liom_msgs_py import (
     decode_opponent_episode,
     decode_opponent_observation,
     encode_model_update,
-    spin_until_stopped,
+    run_node,
     topics,
 )
 
@@ -239,23 +235,13 @@ class SmokeTrainerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run until the expected entries are joined; exit 0 only if all verified."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node: SmokeTrainerNode | None = None
-    ok = False
-    try:
-        node = SmokeTrainerNode()
-        stopped = spin_until_stopped(node, node.done)
-        ok = stopped or bool(node.done.result())
-    except (ValueError, ParameterException) as exc:
-        print(f'smoke_trainer_node: bad configuration: {exc}', flush=True)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0 if ok else 1
+    return run_node(
+        'smoke_trainer_node',
+        SmokeTrainerNode,
+        args,
+        done=lambda node: node.done,
+        exit_code=lambda node, stopped: 0 if stopped or node.done.result() else 1,
+    )
 
 
 if __name__ == '__main__':
