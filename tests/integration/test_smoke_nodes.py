@@ -140,6 +140,12 @@ def test_agent_node_survives_malformed_input_and_rejects_bad_models(nodes, probe
         corrupt = encode_model_update(good, 0)
         corrupt.checksum = '0' * 64
         model_pub.publish(corrupt)
+        # /liom/model keeps one sample: wait for each rejection before publishing the next update.
+        probe.spin_until(
+            lambda: agent.output().count('rejected model update') >= 1,
+            timeout_s=10,
+            what='the corrupt update to be rejected',
+        )
         wrong_shape = encode_model_update(
             ModelWeights(
                 2,
@@ -151,6 +157,11 @@ def test_agent_node_survives_malformed_input_and_rejects_bad_models(nodes, probe
             0,
         )
         model_pub.publish(wrong_shape)
+        probe.spin_until(
+            lambda: agent.output().count('rejected model update') >= 2,
+            timeout_s=10,
+            what='the mis-shaped update to be rejected',
+        )
 
         nan_obs = _observation(2, np.zeros((2, 13), np.float32), step=0)
         nan_obs.observation[5] = float('nan')

@@ -149,7 +149,8 @@ class SmokeEnvNode(Node):
             self._publish_tick(episode_start=False)
 
     def _drop(self, reason: str) -> None:
-        self._dropped[reason.split(':')[0]] = self._dropped.get(reason.split(':')[0], 0) + 1
+        kind = reason.split(':')[0]
+        self._dropped[kind] = self._dropped.get(kind, 0) + 1
         self.get_logger().warning(f'dropped AgentAction: {reason}')
 
     def _keys(self) -> StepKeys:

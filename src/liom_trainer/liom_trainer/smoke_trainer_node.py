@@ -139,8 +139,7 @@ class SmokeTrainerNode(Node):
                 self._verify(key, self._entries.pop(key))
 
     def _on_observation(self, msg: AgentObservation) -> None:
-        batch_probe = msg.terminated or msg.truncated
-        if any(batch_probe):
+        if any(msg.terminated) or any(msg.truncated):
             # Final observations of an episode expect no answer; keep them out of the join.
             self._received[topics.AGENT_OBSERVATION] += 1
             return
