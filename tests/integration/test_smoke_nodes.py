@@ -217,14 +217,16 @@ def test_sigterm_stops_every_node_cleanly(nodes, probe):
             'liom_env_node', 'smoke_env_node', [*NS, '-p', 'ticks:=100000000', '-p', 'wait_for_trainer:=true']
         ),
     )
-    probe.spin_until(
-        lambda: (
-            'peers matched' in nodes.processes['env'].output()
-            or bool(set(nodes.processes) - set(nodes.running()))
-        ),
-        timeout_s=30,
-        what='the env node to start its ticks',
+    answers: list[AgentAction] = []
+    watcher = probe.node.create_subscription(
+        AgentAction, f'{ARENA}/{topics.AGENT_ACTION}', answers.append, topics.stream_qos()
     )
+    probe.spin_until(
+        lambda: bool(answers) or bool(set(nodes.processes) - set(nodes.running())),
+        timeout_s=30,
+        what='the agent to answer a tick',
+    )
+    probe.node.destroy_subscription(watcher)
     assert nodes.running() == ['trainer', 'agent', 'env']
     for name in nodes.processes:
         nodes.signal(name, signal.SIGTERM)

@@ -67,7 +67,7 @@ class SmokeEnvNode(Node):
             OpponentEpisode, topics.OPPONENT_EPISODE, topics.stream_qos()
         )
         self._action_sub = self.create_subscription(
-            AgentAction, topics.AGENT_ACTION, self._on_action, topics.stream_qos()
+            AgentAction, topics.AGENT_ACTION, self._on_action, topics.answer_qos(depth=10)
         )
 
         self.done: Future = Future()

@@ -62,17 +62,18 @@ def stream_qos() -> QoSProfile:
 ANSWER_HISTORY = 1000
 
 
-def answer_qos() -> QoSProfile:
+def answer_qos(depth: int = ANSWER_HISTORY) -> QoSProfile:
     """QoS of agent/action and agent/embedding for their publisher and for complete consumers.
 
     Complete consumers are those that need every answer (trainer, recorder). Transient-local:
     discovery is asymmetric, and a trainer's reader may be matched by the agent's writer only
     after the first answers went out; the writer's history then still delivers them. The env node
-    subscribes with :func:`stream_qos` (volatile, compatible) and never sees old answers.
+    subscribes with a depth of 10, the same asymmetry covering its own first action; a restarted
+    env gets at most 10 old answers, which it drops as stale.
     """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=ANSWER_HISTORY,
+        depth=depth,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
