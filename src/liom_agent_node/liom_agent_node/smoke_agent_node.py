@@ -31,7 +31,21 @@ from liom_msgs_py import (
     topics,
 )
 
-__all__ = ['SmokeAgentNode', 'linear_stand_in', 'main']
+__all__ = ['SmokeAgentNode', 'initial_model', 'linear_stand_in', 'main']
+
+
+def initial_model(n_actions: int, latent_dim: int, observation_dim: int) -> ModelWeights:
+    """Return model version 0, the untrained model every smoke agent starts with: all-zero weights."""
+    return ModelWeights(
+        version=0,
+        environment='smoke',
+        method='linear',
+        config={},
+        tensors={
+            'policy': np.zeros((n_actions, observation_dim), np.float32),
+            'encoder': np.zeros((latent_dim, observation_dim), np.float32),
+        },
+    )
 
 
 def linear_stand_in(
@@ -59,17 +73,7 @@ class SmokeAgentNode(Node):
         ):
             if value < 1:
                 raise ValueError(f'parameter {name!r} must be >= 1, got {value}')
-        # Version 0 is the untrained model every agent starts with: all-zero weights.
-        self._model = ModelWeights(
-            version=0,
-            environment='smoke',
-            method='linear',
-            config={},
-            tensors={
-                'policy': np.zeros((n_actions, obs_dim), np.float32),
-                'encoder': np.zeros((latent_dim, obs_dim), np.float32),
-            },
-        )
+        self._model = initial_model(n_actions, latent_dim, obs_dim)
         self._answered = 0
         self._dropped: dict[str, int] = {}
         self._rejected_models: list[str] = []

@@ -12,6 +12,7 @@ import json
 import time
 
 import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -85,7 +86,7 @@ class SmokeEnvNode(Node):
         self._timer = self.create_timer(0.01, self._poll)
 
     def _int_parameter(self, name: str, default: int, description: str, minimum: int) -> int:
-        value = self.declare_parameter(name, default).value
+        value = self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
         if not isinstance(value, int) or value < minimum:
             raise ValueError(f'parameter {name!r} must be an integer >= {minimum}, got {value!r}')
         return value
@@ -116,10 +117,7 @@ class SmokeEnvNode(Node):
                 self.get_logger().error(f'no agent matched within {self._start_timeout_s} s')
                 self._finish()
             return
-        if (
-            self._pending is not None
-            and (time.clock_gettime_ns(time.CLOCK_MONOTONIC) - self._sent_ns) > self._timeout_s * 1e9
-        ):
+        if self._pending is not None and (time.monotonic_ns() - self._sent_ns) > self._timeout_s * 1e9:
             self._timeouts += 1
             self.get_logger().warning(
                 f'no action for step {self._step} within {self._timeout_s} s; truncating the episode'
@@ -136,7 +134,7 @@ class SmokeEnvNode(Node):
         if pending is None or batch.arena != self._arena or not _same_keys(batch.keys, pending):
             self._drop('does not answer the pending tick (stale, future or unknown copy)')
             return
-        self._latencies_ms.append((time.clock_gettime_ns(time.CLOCK_MONOTONIC) - self._sent_ns) / 1e6)
+        self._latencies_ms.append((time.monotonic_ns() - self._sent_ns) / 1e6)
         self._answered += 1
         self._pending = None
         if self._answered >= self._ticks:
@@ -204,7 +202,7 @@ class SmokeEnvNode(Node):
         self._published[topics.OPPONENT_OBSERVATION] += 1
         self._published[topics.OPPONENT_ACTION] += 1
         self._pending = keys
-        self._sent_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+        self._sent_ns = time.monotonic_ns()
         self._publish_observation(keys, terminated=False, truncated=False)
 
     def _finish(self) -> None:

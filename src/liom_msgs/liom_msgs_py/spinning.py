@@ -5,8 +5,7 @@ and a message naming it), spin, then destroy the node and shut rclpy down in ord
 
 rclpy's own signal handler shuts the context down from the handler, so a callback that is
 publishing at that moment fails with "publisher's context is invalid". Here the signals only set
-a flag; the loop notices it between callbacks, and the node's ``main`` destroys the node and shuts
-rclpy down in order.
+a flag, which the loop checks between callbacks.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.task import Future
 
-from liom_agent_node.smoke_agent_node import linear_stand_in
+from liom_agent_node.smoke_agent_node import initial_model, linear_stand_in
 from liom_msgs.msg import (
     AgentAction,
     AgentEmbedding,
@@ -64,16 +64,7 @@ class SmokeTrainerNode(Node):
             raise ValueError('parameters expected_entries must be >= 1 and timeout_s > 0')
         rng = np.random.default_rng(seed)
         self._models = {
-            0: ModelWeights(
-                0,
-                'smoke',
-                'linear',
-                {},
-                {
-                    'policy': np.zeros((n_actions, obs_dim), np.float32),
-                    'encoder': np.zeros((latent_dim, obs_dim), np.float32),
-                },
-            ),
+            0: initial_model(n_actions, latent_dim, obs_dim),
             1: ModelWeights(
                 1,
                 'smoke',
@@ -110,12 +101,17 @@ class SmokeTrainerNode(Node):
         ]
         self.done: Future = Future()
         self._deadline = time.monotonic() + self._timeout_s
-        self.create_timer(0.005, self._poll)
+        self._announce_timer = self.create_timer(0.005, self._announce_when_matched)
+        self.create_timer(0.1, self._check_deadline)
 
-    def _poll(self) -> None:
-        if self._model_pub is None and all(s.get_publisher_count() >= 1 for s in self._streams):
-            self._model_pub = self.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
-            self._model_pub.publish(encode_model_update(self._models[1], self.get_clock().now().nanoseconds))
+    def _announce_when_matched(self) -> None:
+        if not all(s.get_publisher_count() >= 1 for s in self._streams):
+            return
+        self._announce_timer.cancel()
+        self._model_pub = self.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
+        self._model_pub.publish(encode_model_update(self._models[1], self.get_clock().now().nanoseconds))
+
+    def _check_deadline(self) -> None:
         if time.monotonic() > self._deadline:
             self.get_logger().error(
                 f'only {self._joined} of {self._expected} entries joined in {self._timeout_s} s'
