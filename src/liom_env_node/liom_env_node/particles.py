@@ -1,0 +1,105 @@
+"""Batched point-mass physics of the multi-agent particle environments (mpe2 1.2.0's rules).
+
+mpe2 moves each agent as a unit point mass: a discrete movement picks an acceleration of
+``SENSITIVITY`` along one axis, and every step integrates position with the old velocity, damps
+the velocity, then adds the acceleration. Nothing in speaker-listener or double
+speaker-listener collides. These functions apply exactly that, for every copy at once, in
+float64 like mpe2, so that the batched environments reproduce mpe2 to rounding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    'DAMPING',
+    'DT',
+    'MESSAGE_SIZE',
+    'MOVEMENTS',
+    'SENSITIVITY',
+    'ParticleState',
+    'integrate',
+    'movement_force',
+    'one_hot',
+]
+
+DT = 0.1
+"""Simulation time step of mpe2's World."""
+DAMPING = 0.25
+"""Fraction of velocity lost per step."""
+SENSITIVITY = 5.0
+"""Acceleration of a discrete movement (mpe2's default when an agent sets no ``accel``)."""
+MESSAGE_SIZE = 5
+"""Length of the one-hot communication message, as in the paper (mpe2 uses 3 and 10)."""
+MOVEMENTS = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+"""Unit direction of each movement action: no-op, left (-x), right (+x), down (-y), up (+y)."""
+
+
+@dataclass(frozen=True)
+class ParticleState:
+    """Full state of a batch of particle-environment copies (leading axis: copy)."""
+
+    agent_position: NDArray[np.float64]
+    """Positions, shape (copies, agents, 2), agents in the environment's ``possible_agents`` order."""
+    agent_velocity: NDArray[np.float64]
+    """Velocities, shape (copies, agents, 2)."""
+    landmark_position: NDArray[np.float64]
+    """Positions of the red, green and blue landmarks, shape (copies, 3, 2)."""
+    message: NDArray[np.float64]
+    """Message each agent sent last step (one-hot, zeros before the first), shape (copies, agents, 5)."""
+    goal: NDArray[np.int64]
+    """Landmark each agent must reach, shape (copies, agents); a speaker holds its listener's goal."""
+    step: NDArray[np.int64]
+    """Steps taken in the current episode, shape (copies,)."""
+
+    @property
+    def copies(self) -> int:
+        """Number of copies in the batch."""
+        return int(self.step.shape[0])
+
+    def select(self, rows: NDArray[np.int64] | slice) -> ParticleState:
+        """Return the state of the chosen copies."""
+        return replace(
+            self,
+            agent_position=self.agent_position[rows].copy(),
+            agent_velocity=self.agent_velocity[rows].copy(),
+            landmark_position=self.landmark_position[rows].copy(),
+            message=self.message[rows].copy(),
+            goal=self.goal[rows].copy(),
+            step=self.step[rows].copy(),
+        )
+
+    @staticmethod
+    def concatenate(states: list[ParticleState]) -> ParticleState:
+        """Stack the copies of several states into one batch."""
+        return ParticleState(
+            agent_position=np.concatenate([s.agent_position for s in states]),
+            agent_velocity=np.concatenate([s.agent_velocity for s in states]),
+            landmark_position=np.concatenate([s.landmark_position for s in states]),
+            message=np.concatenate([s.message for s in states]),
+            goal=np.concatenate([s.goal for s in states]),
+            step=np.concatenate([s.step for s in states]),
+        )
+
+
+def movement_force(movement: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Return the force of each movement action (any shape), with a trailing axis of 2."""
+    return MOVEMENTS[movement] * SENSITIVITY
+
+
+def integrate(
+    position: NDArray[np.float64], velocity: NDArray[np.float64], force: NDArray[np.float64]
+) -> None:
+    """Advance positions and velocities in place by one step, in mpe2's order of operations."""
+    position += velocity * DT
+    velocity *= 1 - DAMPING
+    # mpe2 divides by the unit mass before scaling by dt; keep the order so rounding matches.
+    velocity += (force / 1.0) * DT
+
+
+def one_hot(index: NDArray[np.int64], size: int) -> NDArray[np.float64]:
+    """Return one-hot rows for integer indices of any shape."""
+    return np.eye(size)[index]
