@@ -21,6 +21,7 @@ setup(
     entry_points={
         'console_scripts': [
             'smoke_env_node = liom_env_node.smoke_env_node:main',
+            'liom-env-benchmark = liom_env_node.benchmark:main',
         ],
     },
 )

@@ -14,7 +14,7 @@ __all__ = ['BatchedParticleEnv']
 LANDMARKS = 3
 
 
-class BatchedParticleEnv(BatchedEnv[ParticleState]):
+class BatchedParticleEnv(BatchedEnv):
     """Holds every copy's positions, velocities, messages and goals as arrays, float64 like mpe2.
 
     Initial states follow mpe2's ``reset_world``: goals uniform over the three landmarks, agents and

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Generic, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,8 +26,6 @@ __all__ = [
     'BatchedEnv',
     'EnvironmentSpaces',
 ]
-
-StateT = TypeVar('StateT')
 
 
 @dataclass(frozen=True)
@@ -88,12 +85,12 @@ class BatchStep:
         return self.terminated | self.truncated
 
 
-class BatchedEnv(ABC, Generic[StateT]):
+class BatchedEnv(ABC):
     """Base of the batched environments: action checks, auto-reset and episode bookkeeping.
 
     Subclasses implement the simulation in :meth:`_reset_copies`, :meth:`_advance` and
-    :meth:`_observe`, and expose their full state through :meth:`get_state` / :meth:`set_state`
-    so that tests can load the state of a reference environment.
+    :meth:`_observe`. The built-in batched environments also expose their full state
+    (``get_state`` / ``set_state``) so that tests can load the state of a reference environment.
     """
 
     controlled_agent: str = 'controlled'
@@ -174,14 +171,6 @@ class BatchedEnv(ABC, Generic[StateT]):
         self._return[:] = 0.0
         self._opponent_return[:] = 0.0
         self._length[:] = 0
-
-    @abstractmethod
-    def get_state(self) -> StateT:
-        """Return a copy of the full simulation state of every copy."""
-
-    @abstractmethod
-    def set_state(self, state: StateT) -> None:
-        """Load the full simulation state of every copy (episode statistics restart at 0)."""
 
     @abstractmethod
     def _reset_copies(self, mask: NDArray[np.bool_]) -> None:

@@ -1,0 +1,214 @@
+"""What an environment is to the rest of LIOM on ROS 2, the built-in three, and how to plug in your own.
+
+An :class:`EnvironmentSpec` tells training and the env node everything they need: how to build
+the PettingZoo ``ParallelEnv`` (the reference), which of its two agents is controlled and which
+is the opponent, the opponent set, and optionally a batched implementation. Observation and
+action spaces are read from the ``ParallelEnv`` itself.
+
+Requirements on a user environment (checked by :meth:`EnvironmentSpec.spaces`):
+
+* exactly two agents, the controlled one and the opponent;
+* each observation space a 1-D ``Box``; each action space ``Discrete(n)`` or a 1-D
+  ``MultiDiscrete`` (components start at 0);
+* an episode ends for both when either agent is terminated or truncated.
+
+Anything selecting an environment by name (the trainer's ``--env``, the env node's
+``environment`` parameter) accepts a built-in name or ``package.module:attribute``, where the
+attribute is an :class:`EnvironmentSpec` or a function returning one. See the package README for
+a worked example.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from liom_env_node.actions import action_sizes
+from liom_env_node.opponents import OpponentMember, OpponentSet, PendingOpponent
+from liom_env_node.vector import BatchedEnv, EnvironmentSpaces
+
+__all__ = [
+    'BUILTIN_ENVIRONMENTS',
+    'EnvironmentSpec',
+    'builtin_environment',
+    'load_environment',
+]
+
+BUILTIN_ENVIRONMENTS = ('speaker_listener', 'double_speaker_listener', 'level_based_foraging')
+"""Names of the paper's three environments."""
+
+OPPONENTS_PER_ENVIRONMENT = 10
+
+
+@dataclass(frozen=True)
+class EnvironmentSpec:
+    """An environment as training and the env node see it."""
+
+    name: str
+    """Identifier used in logs, checkpoints and ROS parameters."""
+    make_reference: Callable[[], ParallelEnv[str, Any, Any]]
+    """Builds the PettingZoo ``ParallelEnv``; the source of truth for spaces and rules."""
+    controlled_agent: str
+    """The agent LIOM acts for (agent 1 in the paper)."""
+    opponent_agent: str
+    """The other agent (agent -1), played by members of ``opponents``."""
+    make_opponents: Callable[[], OpponentSet]
+    """Builds the opponent set; member ids are what users select."""
+    make_batched: Callable[[int, int | None], BatchedEnv] | None = None
+    """Optional fast path: ``(copies, seed) -> BatchedEnv`` equal to the reference."""
+    description: str = ''
+    """One line for listings."""
+
+    def spaces(self) -> EnvironmentSpaces:
+        """Read and check the two agents' spaces from a fresh reference environment.
+
+        Raises:
+            ValueError: The environment does not have the two named agents, or a space is of a
+                kind the learner cannot use.
+        """
+        env = self.make_reference()
+        try:
+            agents = list(env.possible_agents)
+            if sorted(agents) != sorted([self.controlled_agent, self.opponent_agent]):
+                msg = (
+                    f'environment {self.name!r} has agents {agents}; it must have exactly the controlled '
+                    f'agent {self.controlled_agent!r} and the opponent {self.opponent_agent!r}'
+                )
+                raise ValueError(msg)
+            return EnvironmentSpaces(
+                controlled_observation_dim=_observation_dim(
+                    env.observation_space(self.controlled_agent), self.controlled_agent
+                ),
+                opponent_observation_dim=_observation_dim(
+                    env.observation_space(self.opponent_agent), self.opponent_agent
+                ),
+                controlled_action_sizes=action_sizes(
+                    env.action_space(self.controlled_agent), self.controlled_agent
+                ),
+                opponent_action_sizes=action_sizes(
+                    env.action_space(self.opponent_agent), self.opponent_agent
+                ),
+            )
+        finally:
+            env.close()  # type: ignore[no-untyped-call]  # PettingZoo leaves close() unannotated
+
+
+def _observation_dim(space: spaces.Space[Any], agent: str) -> int:
+    """Return the length of a 1-D Box observation space."""
+    if isinstance(space, spaces.Box) and len(space.shape) == 1:
+        return int(space.shape[0])
+    msg = f'{agent}: observation space {space} is not supported; use a 1-D Box'
+    raise ValueError(msg)
+
+
+def _speaker_listener() -> EnvironmentSpec:
+    from liom_env_node.message_maps import speaker_listener_opponents
+    from liom_env_node.speaker_listener import SpeakerListener
+    from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
+
+    return EnvironmentSpec(
+        name='speaker_listener',
+        make_reference=SpeakerListener,
+        controlled_agent=SpeakerListener.controlled_agent,
+        opponent_agent=SpeakerListener.opponent_agent,
+        make_opponents=lambda: OpponentSet(speaker_listener_opponents()),
+        make_batched=BatchedSpeakerListener,
+        description='we are the listener; ten speakers with fixed colour->message maps',
+    )
+
+
+def _double_speaker_listener() -> EnvironmentSpec:
+    from liom_env_node.double_speaker_listener import DoubleSpeakerListener
+    from liom_env_node.double_speaker_listener_batched import BatchedDoubleSpeakerListener
+    from liom_env_node.message_maps import double_speaker_listener_opponents
+
+    return EnvironmentSpec(
+        name='double_speaker_listener',
+        make_reference=DoubleSpeakerListener,
+        controlled_agent=DoubleSpeakerListener.controlled_agent,
+        opponent_agent=DoubleSpeakerListener.opponent_agent,
+        make_opponents=lambda: OpponentSet(double_speaker_listener_opponents()),
+        make_batched=BatchedDoubleSpeakerListener,
+        description='both speak and listen; ten fixed message maps, random navigation until trained',
+    )
+
+
+def _level_based_foraging() -> EnvironmentSpec:
+    from liom_env_node.foraging import LevelBasedForaging
+    from liom_env_node.foraging_batched import BatchedLevelBasedForaging
+    from liom_env_node.foraging_heuristics import heuristic_opponents
+
+    def opponents() -> OpponentSet:
+        heuristics = heuristic_opponents()
+        pending = tuple(
+            OpponentMember(
+                id=k,
+                name=f'rl-{k - len(heuristics)}',
+                description='RL-trained stochastic policy',
+                policy=PendingOpponent('its trained weights are not shipped yet'),
+            )
+            for k in range(len(heuristics), OPPONENTS_PER_ENVIRONMENT)
+        )
+        return OpponentSet(heuristics + pending)
+
+    return EnvironmentSpec(
+        name='level_based_foraging',
+        make_reference=LevelBasedForaging,
+        controlled_agent=LevelBasedForaging.controlled_agent,
+        opponent_agent=LevelBasedForaging.opponent_agent,
+        make_opponents=opponents,
+        make_batched=BatchedLevelBasedForaging,
+        description='20x20 grid, 2 agents, 4 foods, sight 4; heuristics H1-H4 (RL members pending)',
+    )
+
+
+_BUILDERS: dict[str, Callable[[], EnvironmentSpec]] = {
+    'speaker_listener': _speaker_listener,
+    'double_speaker_listener': _double_speaker_listener,
+    'level_based_foraging': _level_based_foraging,
+}
+
+
+def builtin_environment(name: str) -> EnvironmentSpec:
+    """Return the spec of one of the paper's environments.
+
+    Raises:
+        ValueError: ``name`` is not a built-in environment.
+    """
+    try:
+        return _BUILDERS[name]()
+    except KeyError:
+        msg = f'unknown environment {name!r}: built-in environments are {", ".join(BUILTIN_ENVIRONMENTS)}'
+        raise ValueError(msg) from None
+
+
+def load_environment(name: str) -> EnvironmentSpec:
+    """Resolve a built-in name or a ``package.module:attribute`` reference to an environment spec.
+
+    Raises:
+        ValueError: The name is neither, the module or attribute cannot be found, or the attribute
+            is not an :class:`EnvironmentSpec` (or a function returning one).
+    """
+    if ':' not in name:
+        return builtin_environment(name)
+    module_name, _, attribute = name.partition(':')
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        msg = f'environment {name!r}: cannot import module {module_name!r}: {error}'
+        raise ValueError(msg) from error
+    try:
+        target = getattr(module, attribute)
+    except AttributeError:
+        msg = f'environment {name!r}: module {module_name!r} has no attribute {attribute!r}'
+        raise ValueError(msg) from None
+    spec = target() if callable(target) and not isinstance(target, EnvironmentSpec) else target
+    if not isinstance(spec, EnvironmentSpec):
+        msg = f'environment {name!r}: expected an EnvironmentSpec, got {type(spec).__name__}'
+        raise ValueError(msg)
+    return spec

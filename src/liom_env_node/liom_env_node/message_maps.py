@@ -1,0 +1,137 @@
+"""Scripted speakers: ten fixed colour→message maps, also the messages of double speaker-listener opponents.
+
+Opponent k always sends message ``MESSAGE_MAPS[k, colour]`` for the goal colour it sees (0 red,
+1 green, 2 blue), for the whole episode. The maps are the ones of the authors' code (design
+document, rows 1..10 = ids 0..9):
+
+=====  ===  =====  ====
+id     red  green  blue
+=====  ===  =====  ====
+0      0    1      2
+1      1    2      3
+2      1    0      3
+3      3    0      4
+4      0    2      4
+5      4    3      2
+6      3    2      1
+7      2    4      0
+8      3    4      1
+9      2    1      0
+=====  ===  =====  ====
+
+In double speaker-listener an opponent also navigates. Its navigation part is a separate policy
+on the same observation; until trained navigators ship, :class:`RandomNavigation` fills that
+place.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from liom_env_node.opponents import OpponentMember, OpponentPolicy
+from liom_env_node.particles import MOVEMENTS
+
+__all__ = [
+    'MESSAGE_MAPS',
+    'MessageMapSpeaker',
+    'RandomNavigation',
+    'SpeakingNavigator',
+    'double_speaker_listener_opponents',
+    'speaker_listener_opponents',
+]
+
+MESSAGE_MAPS = np.array(
+    [
+        [0, 1, 2],
+        [1, 2, 3],
+        [1, 0, 3],
+        [3, 0, 4],
+        [0, 2, 4],
+        [4, 3, 2],
+        [3, 2, 1],
+        [2, 4, 0],
+        [3, 4, 1],
+        [2, 1, 0],
+    ],
+    dtype=np.int64,
+)
+MESSAGE_MAPS.setflags(write=False)
+
+_COLOUR_SLICE = slice(8, 11)
+"""Where the one-hot goal colour sits in the double speaker-listener opponent's observation."""
+
+
+class MessageMapSpeaker(OpponentPolicy):
+    """Speaker-listener speaker: sends ``message_map[colour]`` for the one-hot colour it observes."""
+
+    def __init__(self, message_map: NDArray[np.int64], colour: slice = slice(0, 3)) -> None:
+        self.message_map = np.asarray(message_map, dtype=np.int64)
+        self.colour = colour
+
+    def messages(self, observation: NDArray[np.float32]) -> NDArray[np.int64]:
+        """Return the message index for each row's observed colour, shape (copies,)."""
+        messages: NDArray[np.int64] = self.message_map[np.argmax(observation[:, self.colour], axis=1)]
+        return messages
+
+    def act(
+        self, observation: NDArray[np.float32], state: NDArray[np.float32], rng: np.random.Generator
+    ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """Return (message,) per copy."""
+        return self.messages(observation)[:, None], state
+
+
+class RandomNavigation(OpponentPolicy):
+    """Moves uniformly at random: the navigation part of an opponent that has no trained navigator."""
+
+    def act(
+        self, observation: NDArray[np.float32], state: NDArray[np.float32], rng: np.random.Generator
+    ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """Return (movement,) per copy."""
+        return rng.integers(len(MOVEMENTS), size=(observation.shape[0], 1)), state
+
+
+class SpeakingNavigator(OpponentPolicy):
+    """Double speaker-listener opponent: a fixed message map plus a navigation policy.
+
+    The action is (movement, message): the movement from ``navigation`` (which sees the whole
+    observation and may be recurrent), the message from the colour→message map.
+    """
+
+    def __init__(self, message_map: NDArray[np.int64], navigation: OpponentPolicy) -> None:
+        self.speaker = MessageMapSpeaker(message_map, _COLOUR_SLICE)
+        self.navigation = navigation
+        self.state_size = navigation.state_size
+
+    def act(
+        self, observation: NDArray[np.float32], state: NDArray[np.float32], rng: np.random.Generator
+    ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """Return (movement, message) per copy and the navigator's next state."""
+        movement, next_state = self.navigation.act(observation, state, rng)
+        return np.concatenate([movement, self.speaker.messages(observation)[:, None]], axis=1), next_state
+
+
+def speaker_listener_opponents() -> tuple[OpponentMember, ...]:
+    """Return the ten speaker-listener speakers, ids 0..9."""
+    return tuple(
+        OpponentMember(
+            id=k,
+            name=f'message-map-{k}',
+            description=f'says {row[0]}/{row[1]}/{row[2]} for red/green/blue',
+            policy=MessageMapSpeaker(row),
+        )
+        for k, row in enumerate(MESSAGE_MAPS)
+    )
+
+
+def double_speaker_listener_opponents() -> tuple[OpponentMember, ...]:
+    """Return the ten double speaker-listener opponents, ids 0..9 (navigation: random for now)."""
+    return tuple(
+        OpponentMember(
+            id=k,
+            name=f'message-map-{k}+random-navigation',
+            description=f'says {row[0]}/{row[1]}/{row[2]} for red/green/blue, moves uniformly at random',
+            policy=SpeakingNavigator(row, RandomNavigation()),
+        )
+        for k, row in enumerate(MESSAGE_MAPS)
+    )
