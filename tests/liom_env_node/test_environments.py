@@ -1,0 +1,181 @@
+"""Environment specs: the built-in three, user environments by module:attribute, the PettingZoo path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from gymnasium import spaces
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+from liom_env_node.arena import Arena
+from liom_env_node.environments import (
+    BUILTIN_ENVIRONMENTS,
+    EnvironmentSpec,
+    builtin_environment,
+    load_environment,
+)
+from liom_env_node.example_environment import CODEBOOKS, SignalGame
+from liom_env_node.opponents import OpponentSet
+from liom_env_node.pettingzoo_vector import PettingZooVectorEnv, make_vector_env
+from liom_env_node.vector import EnvironmentSpaces
+
+EXAMPLE = 'liom_env_node.example_environment:signal_game'
+
+
+@pytest.mark.parametrize(
+    ('name', 'expected'),
+    [
+        ('speaker_listener', EnvironmentSpaces(13, 3, (5,), (5,))),
+        ('double_speaker_listener', EnvironmentSpaces(18, 16, (5, 5), (5, 5))),
+        ('level_based_foraging', EnvironmentSpaces(18, 18, (6,), (6,))),
+    ],
+)
+def test_builtin_spaces_are_the_papers_and_the_batched_env_agrees(name, expected):
+    spec = builtin_environment(name)
+    assert spec.spaces() == expected
+    assert spec.make_batched is not None
+    assert spec.make_batched(2, 0).spaces == expected
+    assert len(spec.make_opponents()) == 10
+
+
+def test_every_builtin_environment_is_listed():
+    assert {builtin_environment(name).name for name in BUILTIN_ENVIRONMENTS} == set(BUILTIN_ENVIRONMENTS)
+
+
+def test_user_environment_loads_by_module_and_attribute():
+    spec = load_environment(EXAMPLE)
+    assert spec.name == 'signal_game'
+    assert spec.spaces() == EnvironmentSpaces(4, 3, (3,), (3,))
+    assert spec.make_batched is None
+    assert load_environment('speaker_listener').name == 'speaker_listener'
+
+
+@pytest.mark.parametrize(
+    ('name', 'match'),
+    [
+        ('cart_pole', r"unknown environment 'cart_pole': built-in environments are speaker_listener, "),
+        ('no_such_module_xyz:spec', r"cannot import module 'no_such_module_xyz'"),
+        (
+            'liom_env_node.example_environment:nothing',
+            r"module 'liom_env_node.example_environment' has no attribute",
+        ),
+        ('liom_env_node.example_environment:CODEBOOKS', r'expected an EnvironmentSpec, got tuple'),
+    ],
+)
+def test_bad_environment_names_are_explained(name, match):
+    with pytest.raises(ValueError, match=match):
+        load_environment(name)
+
+
+def test_example_environment_passes_the_pettingzoo_tests():
+    parallel_api_test(SignalGame(), num_cycles=30)
+    parallel_seed_test(SignalGame)
+
+
+def test_example_environment_rejects_bad_actions():
+    env = SignalGame()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r'guesser: action 3 is outside the action space Discrete\(3\)'):
+        env.step({'guesser': 3, 'signaller': 0})
+
+
+def test_user_environment_runs_in_an_arena_through_the_pettingzoo_path():
+    spec = load_environment(EXAMPLE)
+    env = make_vector_env(spec, 6, seed=0)
+    assert isinstance(env, PettingZooVectorEnv)
+    arena = Arena(env, spec.make_opponents(), seed=1)
+    start = arena.reset(seed=2)
+    # A guesser that knows every codebook decodes the signal once it has seen one.
+    inverse = np.argsort(np.asarray(CODEBOOKS), axis=1)
+    observation = start.observation
+    returns, opponents = [], []
+    for _ in range(8 * 5):
+        signal = np.argmax(observation[:, :3], axis=1)
+        seen = observation[:, :3].any(axis=1)
+        guess = np.where(seen, inverse[arena.opponent_id, signal], 0)
+        step = arena.step(guess[:, None])
+        observation = step.result.observation
+        returns += list(step.result.episode_return[step.result.done])
+        opponents += list(step.opponent_id[step.result.done])
+    assert len(returns) == 6 * 5
+    # Every step after the first is right; the first is right only when the secret is symbol 0.
+    assert min(returns) >= 7.0
+    assert set(opponents) == {0, 1, 2}
+
+
+class TwoDimensionalObservation(SignalGame):
+    """A user environment with an image-like observation."""
+
+    def observation_space(self, agent):
+        """Return a 2-D Box."""
+        return spaces.Box(0.0, 1.0, shape=(2, 2))
+
+
+class ContinuousAction(SignalGame):
+    """A user environment with a continuous action."""
+
+    def action_space(self, agent):
+        """Return a Box."""
+        return spaces.Box(-1.0, 1.0, shape=(1,))
+
+
+@pytest.mark.parametrize(
+    ('make', 'controlled', 'match'),
+    [
+        (
+            TwoDimensionalObservation,
+            'guesser',
+            r'guesser: observation space Box.* is not supported; use a 1-D Box',
+        ),
+        (ContinuousAction, 'guesser', r'guesser: action space Box.* is not supported; use Discrete\(n\)'),
+        (
+            SignalGame,
+            'listener',
+            r"has agents \['guesser', 'signaller'\]; it must have exactly the controlled",
+        ),
+    ],
+)
+def test_unsupported_user_environments_are_explained(make, controlled, match):
+    spec = EnvironmentSpec(
+        name='bad',
+        make_reference=make,
+        controlled_agent=controlled,
+        opponent_agent='signaller',
+        make_opponents=lambda: OpponentSet([]),
+    )
+    with pytest.raises(ValueError, match=match):
+        spec.spaces()
+
+
+@pytest.mark.parametrize('name', ['speaker_listener', 'double_speaker_listener'])
+def test_pettingzoo_vector_is_reproducible_and_auto_resets(name):
+    spec = builtin_environment(name)
+    runs = []
+    for _ in range(2):
+        env = PettingZooVectorEnv(spec, 3, seed=7)
+        first = env.reset()
+        sizes = env.spaces
+        rng = np.random.default_rng(0)
+        total = np.zeros(3)
+        for _ in range(25):
+            step = env.step(
+                rng.integers(sizes.controlled_action_sizes, size=(3, len(sizes.controlled_action_sizes))),
+                rng.integers(sizes.opponent_action_sizes, size=(3, len(sizes.opponent_action_sizes))),
+            )
+            total += step.reward
+        assert step.truncated.all()
+        np.testing.assert_array_equal(step.episode_length, [25, 25, 25])
+        np.testing.assert_allclose(step.episode_return, total, rtol=1e-5)
+        assert not np.array_equal(step.observation, step.final_observation)
+        runs.append((first.observation, step.final_observation))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+def test_pettingzoo_vector_checks_actions_like_the_batched_envs():
+    env = PettingZooVectorEnv(builtin_environment('speaker_listener'), 2, seed=0)
+    env.reset()
+    with pytest.raises(
+        ValueError, match=r'speaker_0: action 9 \(copy 0\) is outside the action space Discrete\(5\)'
+    ):
+        env.step(np.zeros((2, 1), dtype=np.int64), np.array([[9], [0]]))
