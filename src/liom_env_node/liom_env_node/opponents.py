@@ -91,6 +91,9 @@ class OpponentSet:
         self.members = tuple(members)
         sizes = {member.policy.state_size for member in members if isinstance(member.policy, OpponentPolicy)}
         self.state_size = max(sizes, default=0)
+        # Ids only change at episode starts, so the grouping of copies by member is reused.
+        self._grouped_ids: NDArray[np.int64] | None = None
+        self._groups: list[tuple[OpponentMember, NDArray[np.int64]]] = []
 
     def __len__(self) -> int:
         return len(self.members)
@@ -146,13 +149,11 @@ class OpponentSet:
         """
         actions: NDArray[np.int64] | None = None
         next_state = state.copy()
-        for member_id in np.unique(ids):
-            member = self.members[int(member_id)]
+        for member, rows in self._group(ids):
             policy = member.policy
             if isinstance(policy, PendingOpponent):
                 msg = f'opponent {member.id} ({member.name}) is not available: {policy.reason}'
                 raise ValueError(msg)
-            rows = np.flatnonzero(ids == member_id)
             chosen, member_state = policy.act(observation[rows], state[rows, : policy.state_size], rng)
             if actions is None:
                 actions = np.zeros((ids.shape[0], chosen.shape[1]), dtype=np.int64)
@@ -162,3 +163,14 @@ class OpponentSet:
             msg = 'no copies to act for'
             raise ValueError(msg)
         return actions, next_state
+
+    def _group(self, ids: NDArray[np.int64]) -> list[tuple[OpponentMember, NDArray[np.int64]]]:
+        """Return (member, rows it plays) for every member that plays in ``ids``."""
+        if self._grouped_ids is None or not np.array_equal(ids, self._grouped_ids):
+            unknown = ids[(ids < 0) | (ids >= len(self.members))]
+            if unknown.size:
+                msg = f'opponent id {int(unknown[0])} does not exist: ids are 0..{len(self.members) - 1}'
+                raise ValueError(msg)
+            self._groups = [(self.members[int(i)], np.flatnonzero(ids == i)) for i in np.unique(ids)]
+            self._grouped_ids = ids.copy()
+        return self._groups
