@@ -10,13 +10,13 @@ from liom_env_node.double_speaker_listener_batched import BatchedDoubleSpeakerLi
 from liom_env_node.environments import builtin_environment
 from liom_env_node.message_maps import (
     MESSAGE_MAPS,
-    MessageMapSpeaker,
+    MessageMaps,
     RandomNavigation,
     SpeakingNavigator,
     double_speaker_listener_opponents,
     speaker_listener_opponents,
 )
-from liom_env_node.opponents import OpponentMember, OpponentPolicy, OpponentSet, PendingOpponent
+from liom_env_node.opponents import FamilyMember, OpponentMember, OpponentPolicy, OpponentSet, PendingOpponent
 from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
 
 # The design document's table, rows 1..10 (message index for red, green, blue).
@@ -32,7 +32,8 @@ def test_message_maps_are_the_design_table():
 @pytest.mark.parametrize('member', range(10))
 def test_speaker_sends_its_message_for_every_colour(member):
     speaker = speaker_listener_opponents()[member].policy
-    assert isinstance(speaker, MessageMapSpeaker)
+    assert isinstance(speaker, FamilyMember)
+    assert isinstance(speaker.family, MessageMaps)
     actions, _ = speaker.act(np.eye(3, dtype=np.float32), speaker.initial_state(3), np.random.default_rng())
     np.testing.assert_array_equal(actions[:, 0], MESSAGE_MAPS[member])
 
@@ -99,6 +100,42 @@ def test_opponent_set_routes_each_copy_to_its_member_and_carries_recurrent_state
         seen.append(actions[:, 0].tolist())
     assert seen == [[4, 0, 0, 4], [4, 1, 1, 4], [4, 2, 2, 4]]
     np.testing.assert_array_equal(state[:, 0], [0.0, 3.0, 3.0, 0.0])
+
+
+def test_opponent_set_serves_a_family_in_one_call_and_other_members_alone():
+    calls = []
+
+    class RecordingMaps(MessageMaps):
+        """Message maps that record how many copies each call served."""
+
+        def act_as(self, variant, observation, state, rng):
+            """Record, then act as the maps."""
+            calls.append(('family', variant.tolist()))
+            return super().act_as(variant, observation, state, rng)
+
+    maps = RecordingMaps()
+    members = [OpponentMember(k, f'map-{k}', '', maps.member(k)) for k in range(3)]
+    members.append(OpponentMember(3, 'constant-4', '', ConstantPolicy(4)))
+    opponents = OpponentSet(members)
+    ids = np.array([2, 0, 3, 2, 1])
+    colours = np.eye(3, dtype=np.float32)[[0, 1, 2, 2, 0]]
+    actions, _ = opponents.act(ids, colours, opponents.initial_state(5), np.random.default_rng())
+    np.testing.assert_array_equal(
+        actions[:, 0], [MESSAGE_MAPS[2, 0], MESSAGE_MAPS[0, 1], 4, MESSAGE_MAPS[2, 2], 1]
+    )
+    # One call for the three maps (rows 0, 1, 3, 4 with their own variants); the constant acts alone.
+    assert calls == [('family', [2, 0, 2, 1])]
+
+
+def test_opponent_set_rejects_unknown_ids_when_acting():
+    opponents = OpponentSet(speaker_listener_opponents())
+    with pytest.raises(ValueError, match=r'opponent id 12 does not exist: ids are 0..9'):
+        opponents.act(
+            np.array([0, 12]),
+            np.eye(3, dtype=np.float32)[:2],
+            opponents.initial_state(2),
+            np.random.default_rng(),
+        )
 
 
 def test_arena_resets_recurrent_opponent_state_at_each_episode_start():

@@ -28,7 +28,9 @@ def public_action(env: ParticleReferenceEnv, agent: str, row: np.ndarray) -> Any
     return row if env.action_space(agent).shape else int(row[0])
 
 
-def references_at_reset(reference: Callable[[], ParticleReferenceEnv], seeds: range) -> list[ParticleReferenceEnv]:
+def references_at_reset(
+    reference: Callable[[], ParticleReferenceEnv], seeds: range
+) -> list[ParticleReferenceEnv]:
     envs = [reference() for _ in seeds]
     for env, seed in zip(envs, seeds, strict=True):
         env.reset(seed=seed)

@@ -4,14 +4,14 @@ from liom_trainer.run import executables, main
 
 
 def test_executables_lists_each_packages_console_scripts():
-    assert set(executables('liom_env_node')) == {'smoke_env_node'}
+    assert set(executables('liom_env_node')) == {'smoke_env_node', 'liom-env-benchmark'}
     assert {'smoke_trainer_node', 'liom-run', 'liom-smoke'} <= set(executables('liom_trainer'))
 
 
 def test_unknown_executable_names_what_exists(capsys):
     assert main(['liom_env_node', 'no_such_node']) == 2
     err = capsys.readouterr().err
-    assert "no executable 'no_such_node' in package 'liom_env_node'; it has: smoke_env_node" in err
+    assert "no executable 'no_such_node' in package 'liom_env_node'; it has: liom-env-benchmark, smoke_env_node" in err
 
 
 def test_unknown_package_is_reported(capsys):

@@ -29,12 +29,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from liom_env_node.opponents import OpponentMember, OpponentPolicy
+from liom_env_node.opponents import OpponentFamily, OpponentMember, OpponentPolicy
 from liom_env_node.particles import MOVEMENTS
 
 __all__ = [
     'MESSAGE_MAPS',
-    'MessageMapSpeaker',
+    'MessageMaps',
     'RandomNavigation',
     'SpeakingNavigator',
     'double_speaker_listener_opponents',
@@ -62,23 +62,32 @@ _COLOUR_SLICE = slice(8, 11)
 """Where the one-hot goal colour sits in the double speaker-listener opponent's observation."""
 
 
-class MessageMapSpeaker(OpponentPolicy):
-    """Speaker-listener speaker: sends ``message_map[colour]`` for the one-hot colour it observes."""
+class MessageMaps(OpponentFamily):
+    """The speakers: member k sends ``maps[k, colour]`` for the one-hot colour it observes.
 
-    def __init__(self, message_map: NDArray[np.int64], colour: slice = slice(0, 3)) -> None:
-        self.message_map = np.asarray(message_map, dtype=np.int64)
+    Args:
+        maps: One row per member: the message index for red, green and blue.
+        colour: Where the one-hot goal colour sits in the observation.
+    """
+
+    def __init__(self, maps: NDArray[np.int64] = MESSAGE_MAPS, colour: slice = slice(0, 3)) -> None:
+        self.maps = np.asarray(maps, dtype=np.int64)
         self.colour = colour
 
-    def messages(self, observation: NDArray[np.float32]) -> NDArray[np.int64]:
-        """Return the message index for each row's observed colour, shape (copies,)."""
-        messages: NDArray[np.int64] = self.message_map[np.argmax(observation[:, self.colour], axis=1)]
+    def messages(self, variant: NDArray[np.int64], observation: NDArray[np.float32]) -> NDArray[np.int64]:
+        """Return the message of member ``variant[i]`` for row ``i``'s observed colour, shape (copies,)."""
+        messages: NDArray[np.int64] = self.maps[variant, np.argmax(observation[:, self.colour], axis=1)]
         return messages
 
-    def act(
-        self, observation: NDArray[np.float32], state: NDArray[np.float32], rng: np.random.Generator
+    def act_as(
+        self,
+        variant: NDArray[np.int64],
+        observation: NDArray[np.float32],
+        state: NDArray[np.float32],
+        rng: np.random.Generator,
     ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
         """Return (message,) per copy."""
-        return self.messages(observation)[:, None], state
+        return self.messages(variant, observation)[:, None], state
 
 
 class RandomNavigation(OpponentPolicy):
@@ -98,8 +107,9 @@ class SpeakingNavigator(OpponentPolicy):
     observation and may be recurrent), the message from the colour→message map.
     """
 
-    def __init__(self, message_map: NDArray[np.int64], navigation: OpponentPolicy) -> None:
-        self.speaker = MessageMapSpeaker(message_map, _COLOUR_SLICE)
+    def __init__(self, maps: MessageMaps, variant: int, navigation: OpponentPolicy) -> None:
+        self.maps = maps
+        self.variant = variant
         self.navigation = navigation
         self.state_size = navigation.state_size
 
@@ -108,17 +118,21 @@ class SpeakingNavigator(OpponentPolicy):
     ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
         """Return (movement, message) per copy and the navigator's next state."""
         movement, next_state = self.navigation.act(observation, state, rng)
-        return np.concatenate([movement, self.speaker.messages(observation)[:, None]], axis=1), next_state
+        variant = np.full(observation.shape[0], self.variant, dtype=np.int64)
+        return np.concatenate(
+            [movement, self.maps.messages(variant, observation)[:, None]], axis=1
+        ), next_state
 
 
 def speaker_listener_opponents() -> tuple[OpponentMember, ...]:
     """Return the ten speaker-listener speakers, ids 0..9."""
+    maps = MessageMaps()
     return tuple(
         OpponentMember(
             id=k,
             name=f'message-map-{k}',
             description=f'says {row[0]}/{row[1]}/{row[2]} for red/green/blue',
-            policy=MessageMapSpeaker(row),
+            policy=maps.member(k),
         )
         for k, row in enumerate(MESSAGE_MAPS)
     )
@@ -126,12 +140,13 @@ def speaker_listener_opponents() -> tuple[OpponentMember, ...]:
 
 def double_speaker_listener_opponents() -> tuple[OpponentMember, ...]:
     """Return the ten double speaker-listener opponents, ids 0..9 (navigation: random for now)."""
+    maps = MessageMaps(colour=_COLOUR_SLICE)
     return tuple(
         OpponentMember(
             id=k,
             name=f'message-map-{k}+random-navigation',
             description=f'says {row[0]}/{row[1]}/{row[2]} for red/green/blue, moves uniformly at random',
-            policy=SpeakingNavigator(row, RandomNavigation()),
+            policy=SpeakingNavigator(maps, k, RandomNavigation()),
         )
         for k, row in enumerate(MESSAGE_MAPS)
     )

@@ -5,6 +5,10 @@ action a_-1, for a batch of environment copies at once. It never sees the contro
 observation. An :class:`OpponentSet` holds the ten members of an environment, identified by ids
 0..9; a member whose policy is not shipped yet is a :class:`PendingOpponent`, which names what is
 missing instead of acting.
+
+Members that share one rule and differ only in parameters (the ten message maps, the four
+foraging heuristics) can be written as one :class:`OpponentFamily`; the set then makes one call
+per family and step instead of one per member.
 """
 
 from __future__ import annotations
@@ -17,6 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    'FamilyMember',
+    'OpponentFamily',
     'OpponentMember',
     'OpponentPolicy',
     'OpponentSet',
@@ -54,6 +60,60 @@ class OpponentPolicy(ABC):
         """
 
 
+class OpponentFamily(ABC):
+    """Opponents that share one rule and differ in parameters, acting for any mix of them at once.
+
+    ``variant[i]`` says which member of the family plays copy ``i``. Members are made with
+    :meth:`member`.
+    """
+
+    state_size: int = 0
+
+    @abstractmethod
+    def act_as(
+        self,
+        variant: NDArray[np.int64],
+        observation: NDArray[np.float32],
+        state: NDArray[np.float32],
+        rng: np.random.Generator,
+    ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """Choose actions for a batch of copies, copy ``i`` played by member ``variant[i]``.
+
+        Args and returns as :meth:`OpponentPolicy.act`, plus the variant per copy.
+        """
+
+    def member(self, variant: int) -> FamilyMember:
+        """Return the policy of one member of the family."""
+        return FamilyMember(self, variant)
+
+
+class FamilyMember(OpponentPolicy):
+    """One member of an :class:`OpponentFamily`, usable wherever a policy is."""
+
+    def __init__(self, family: OpponentFamily, variant: int) -> None:
+        self.family = family
+        self.variant = variant
+        self.state_size = family.state_size
+
+    def act(
+        self, observation: NDArray[np.float32], state: NDArray[np.float32], rng: np.random.Generator
+    ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """Act as this member for every copy."""
+        variant = np.full(observation.shape[0], self.variant, dtype=np.int64)
+        return self.family.act_as(variant, observation, state, rng)
+
+
+@dataclass(frozen=True)
+class _Group:
+    """Copies that one call serves: a policy, or a family with the variant of each copy."""
+
+    rows: NDArray[np.int64]
+    policy: OpponentPolicy | None
+    family: OpponentFamily | None
+    variant: NDArray[np.int64]
+    state_size: int
+
+
 @dataclass(frozen=True)
 class PendingOpponent:
     """A member of an opponent set whose policy is not available in this release."""
@@ -80,7 +140,7 @@ class OpponentSet:
     """The opponents of one environment, with ids 0..K-1, acting batched per copy.
 
     Each copy plays against one member per episode; :meth:`act` groups the copies by member id and
-    calls each member once per step on its copies.
+    calls each member (or each family of members) once per step on its copies.
     """
 
     def __init__(self, members: Sequence[OpponentMember]) -> None:
@@ -93,7 +153,7 @@ class OpponentSet:
         self.state_size = max(sizes, default=0)
         # Ids only change at episode starts, so the grouping of copies by member is reused.
         self._grouped_ids: NDArray[np.int64] | None = None
-        self._groups: list[tuple[OpponentMember, NDArray[np.int64]]] = []
+        self._groups: list[_Group] = []
 
     def __len__(self) -> int:
         return len(self.members)
@@ -149,28 +209,53 @@ class OpponentSet:
         """
         actions: NDArray[np.int64] | None = None
         next_state = state.copy()
-        for member, rows in self._group(ids):
-            policy = member.policy
-            if isinstance(policy, PendingOpponent):
-                msg = f'opponent {member.id} ({member.name}) is not available: {policy.reason}'
-                raise ValueError(msg)
-            chosen, member_state = policy.act(observation[rows], state[rows, : policy.state_size], rng)
+        for group in self._group(ids):
+            rows, size = group.rows, group.state_size
+            if group.family is not None:
+                chosen, group_state = group.family.act_as(
+                    group.variant, observation[rows], state[rows, :size], rng
+                )
+            else:
+                assert group.policy is not None
+                chosen, group_state = group.policy.act(observation[rows], state[rows, :size], rng)
             if actions is None:
                 actions = np.zeros((ids.shape[0], chosen.shape[1]), dtype=np.int64)
             actions[rows] = chosen
-            next_state[rows, : policy.state_size] = member_state
+            next_state[rows, :size] = group_state
         if actions is None:
             msg = 'no copies to act for'
             raise ValueError(msg)
         return actions, next_state
 
-    def _group(self, ids: NDArray[np.int64]) -> list[tuple[OpponentMember, NDArray[np.int64]]]:
-        """Return (member, rows it plays) for every member that plays in ``ids``."""
-        if self._grouped_ids is None or not np.array_equal(ids, self._grouped_ids):
-            unknown = ids[(ids < 0) | (ids >= len(self.members))]
-            if unknown.size:
-                msg = f'opponent id {int(unknown[0])} does not exist: ids are 0..{len(self.members) - 1}'
-                raise ValueError(msg)
-            self._groups = [(self.members[int(i)], np.flatnonzero(ids == i)) for i in np.unique(ids)]
-            self._grouped_ids = ids.copy()
-        return self._groups
+    def _group(self, ids: NDArray[np.int64]) -> list[_Group]:
+        """Return the calls that serve every copy: one per family, one per member outside a family."""
+        if self._grouped_ids is not None and np.array_equal(ids, self._grouped_ids):
+            return self._groups
+        present = [int(i) for i in np.unique(ids)]
+        self.check_ids(present)
+        groups = []
+        families: dict[int, list[int]] = {}
+        for member_id in present:
+            policy = self.members[member_id].policy
+            if isinstance(policy, FamilyMember):
+                families.setdefault(id(policy.family), []).append(member_id)
+            else:
+                assert isinstance(policy, OpponentPolicy)
+                groups.append(
+                    _Group(np.flatnonzero(ids == member_id), policy, None, ids[:0], policy.state_size)
+                )
+        for member_ids in families.values():
+            rows = np.flatnonzero(np.isin(ids, member_ids))
+            # Translate each copy's member id into the variant of the family that member is.
+            variant_of = {m: self._family_member(m).variant for m in member_ids}
+            variant = np.array([variant_of[int(m)] for m in ids[rows]], dtype=np.int64)
+            family = self._family_member(member_ids[0]).family
+            groups.append(_Group(rows, None, family, variant, family.state_size))
+        self._groups = groups
+        self._grouped_ids = ids.copy()
+        return groups
+
+    def _family_member(self, member_id: int) -> FamilyMember:
+        policy = self.members[member_id].policy
+        assert isinstance(policy, FamilyMember)
+        return policy
