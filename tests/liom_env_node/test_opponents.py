@@ -12,7 +12,7 @@ from liom_env_node.message_maps import (
     MESSAGE_MAPS,
     MessageMaps,
     RandomNavigation,
-    SpeakingNavigator,
+    SpeakingNavigators,
     double_speaker_listener_opponents,
     speaker_listener_opponents,
 )
@@ -206,8 +206,26 @@ def test_registry_names_ten_opponents_per_environment():
     assert foraging.available_ids == (0, 1, 2, 3)
     assert all(isinstance(m.policy, PendingOpponent) for m in foraging.members[4:])
     navigator = double_speaker_listener_opponents()[0].policy
-    assert isinstance(navigator, SpeakingNavigator)
-    assert isinstance(navigator.navigation, RandomNavigation)
+    assert isinstance(navigator, FamilyMember)
+    assert isinstance(navigator.family, SpeakingNavigators)
+    assert all(isinstance(policy, RandomNavigation) for policy in navigator.family.navigation)
+
+
+def test_speaking_navigators_route_rows_to_each_members_navigation():
+    maps = MessageMaps(colour=slice(8, 11))
+    navigation = [ConstantPolicy(k % 5) for k in range(10)]
+    family = SpeakingNavigators(maps, navigation)
+    observation = np.zeros((4, 16), dtype=np.float32)
+    observation[:, 8:11] = np.eye(3, dtype=np.float32)[[0, 1, 2, 0]]
+    variant = np.array([3, 7, 3, 9])
+    actions, _ = family.act_as(variant, observation, family.initial_state(4), np.random.default_rng())
+    np.testing.assert_array_equal(actions[:, 0], [3, 2, 3, 4])
+    np.testing.assert_array_equal(actions[:, 1], MESSAGE_MAPS[variant, [0, 1, 2, 0]])
+
+
+def test_speaking_navigators_need_one_navigation_per_map():
+    with pytest.raises(ValueError, match='10 message maps need as many navigation policies, got 2'):
+        SpeakingNavigators(MessageMaps(), [RandomNavigation(), RandomNavigation()])
 
 
 def test_opponent_set_ids_must_count_from_zero():

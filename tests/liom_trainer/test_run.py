@@ -11,7 +11,10 @@ def test_executables_lists_each_packages_console_scripts():
 def test_unknown_executable_names_what_exists(capsys):
     assert main(['liom_env_node', 'no_such_node']) == 2
     err = capsys.readouterr().err
-    assert "no executable 'no_such_node' in package 'liom_env_node'; it has: liom-env-benchmark, smoke_env_node" in err
+    assert (
+        "no executable 'no_such_node' in package 'liom_env_node'; it has: liom-env-benchmark, smoke_env_node"
+        in err
+    )
 
 
 def test_unknown_package_is_reported(capsys):

@@ -20,11 +20,13 @@ id     red  green  blue
 =====  ===  =====  ====
 
 In double speaker-listener an opponent also navigates. Its navigation part is a separate policy
-on the same observation; until trained navigators ship, :class:`RandomNavigation` fills that
-place.
+on the same observation (:class:`SpeakingNavigators` holds one per member); until trained
+navigators ship, :class:`RandomNavigation` fills that place.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,7 +38,7 @@ __all__ = [
     'MESSAGE_MAPS',
     'MessageMaps',
     'RandomNavigation',
-    'SpeakingNavigator',
+    'SpeakingNavigators',
     'double_speaker_listener_opponents',
     'speaker_listener_opponents',
 ]
@@ -100,28 +102,39 @@ class RandomNavigation(OpponentPolicy):
         return rng.integers(len(MOVEMENTS), size=(observation.shape[0], 1)), state
 
 
-class SpeakingNavigator(OpponentPolicy):
-    """Double speaker-listener opponent: a fixed message map plus a navigation policy.
+class SpeakingNavigators(OpponentFamily):
+    """Double speaker-listener opponents: member k speaks with map k and moves with ``navigation[k]``.
 
-    The action is (movement, message): the movement from ``navigation`` (which sees the whole
-    observation and may be recurrent), the message from the colour→message map.
+    The action is (movement, message). Each navigation policy sees the member's whole observation
+    and may be recurrent; members that share one navigation object are served by one call.
     """
 
-    def __init__(self, maps: MessageMaps, variant: int, navigation: OpponentPolicy) -> None:
+    def __init__(self, maps: MessageMaps, navigation: Sequence[OpponentPolicy]) -> None:
+        if len(navigation) != len(maps.maps):
+            msg = f'{len(maps.maps)} message maps need as many navigation policies, got {len(navigation)}'
+            raise ValueError(msg)
         self.maps = maps
-        self.variant = variant
-        self.navigation = navigation
-        self.state_size = navigation.state_size
+        self.navigation = tuple(navigation)
+        self.state_size = max(policy.state_size for policy in navigation)
 
-    def act(
-        self, observation: NDArray[np.float32], state: NDArray[np.float32], rng: np.random.Generator
+    def act_as(
+        self,
+        variant: NDArray[np.int64],
+        observation: NDArray[np.float32],
+        state: NDArray[np.float32],
+        rng: np.random.Generator,
     ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
-        """Return (movement, message) per copy and the navigator's next state."""
-        movement, next_state = self.navigation.act(observation, state, rng)
-        variant = np.full(observation.shape[0], self.variant, dtype=np.int64)
-        return np.concatenate(
-            [movement, self.maps.messages(variant, observation)[:, None]], axis=1
-        ), next_state
+        """Return (movement, message) per copy and the navigators' next states."""
+        movement = np.empty(observation.shape[0], dtype=np.int64)
+        next_state = state.copy()
+        for navigator in {id(policy): policy for policy in self.navigation}.values():
+            members = [k for k, policy in enumerate(self.navigation) if policy is navigator]
+            rows = np.flatnonzero(np.isin(variant, members))
+            if rows.size:
+                size = navigator.state_size
+                chosen, next_state[rows, :size] = navigator.act(observation[rows], state[rows, :size], rng)
+                movement[rows] = chosen[:, 0]
+        return np.stack([movement, self.maps.messages(variant, observation)], axis=1), next_state
 
 
 def speaker_listener_opponents() -> tuple[OpponentMember, ...]:
@@ -140,13 +153,15 @@ def speaker_listener_opponents() -> tuple[OpponentMember, ...]:
 
 def double_speaker_listener_opponents() -> tuple[OpponentMember, ...]:
     """Return the ten double speaker-listener opponents, ids 0..9 (navigation: random for now)."""
-    maps = MessageMaps(colour=_COLOUR_SLICE)
+    navigators = SpeakingNavigators(
+        MessageMaps(colour=_COLOUR_SLICE), [RandomNavigation()] * len(MESSAGE_MAPS)
+    )
     return tuple(
         OpponentMember(
             id=k,
             name=f'message-map-{k}+random-navigation',
             description=f'says {row[0]}/{row[1]}/{row[2]} for red/green/blue, moves uniformly at random',
-            policy=SpeakingNavigator(maps, k, RandomNavigation()),
+            policy=navigators.member(k),
         )
         for k, row in enumerate(MESSAGE_MAPS)
     )

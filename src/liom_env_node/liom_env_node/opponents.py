@@ -69,6 +69,10 @@ class OpponentFamily(ABC):
 
     state_size: int = 0
 
+    def initial_state(self, copies: int) -> NDArray[np.float32]:
+        """Return the state of ``copies`` copies at the start of an episode."""
+        return np.zeros((copies, self.state_size), dtype=np.float32)
+
     @abstractmethod
     def act_as(
         self,
