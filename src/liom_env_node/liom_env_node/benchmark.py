@@ -36,13 +36,13 @@ class Measurement:
     """Copies stepped together."""
     pettingzoo: float
     """Environment steps/s (copies * steps / s) through the PettingZoo reference."""
-    batched: float
-    """Environment steps/s through the batched implementation."""
+    batched: float | None
+    """Environment steps/s through the batched implementation; None if the environment has none."""
 
     @property
-    def ratio(self) -> float:
+    def ratio(self) -> float | None:
         """How many times faster the batched path is."""
-        return self.batched / self.pettingzoo
+        return None if self.batched is None else self.batched / self.pettingzoo
 
 
 def measure_steps_per_second(
@@ -83,11 +83,10 @@ def _format_table(rows: Sequence[Measurement]) -> str:
         '| environment | copies | PettingZoo steps/s | batched steps/s | batched / PettingZoo |',
         '|---|---:|---:|---:|---:|',
     ]
-    lines += [
-        f'| {row.environment} | {row.copies} | {row.pettingzoo:,.0f} | {row.batched:,.0f} '
-        f'| {row.ratio:.1f}x |'
-        for row in rows
-    ]
+    for row in rows:
+        batched = '-' if row.batched is None else f'{row.batched:,.0f}'
+        ratio = '-' if row.ratio is None else f'{row.ratio:.1f}x'
+        lines.append(f'| {row.environment} | {row.copies} | {row.pettingzoo:,.0f} | {batched} | {ratio} |')
     return '\n'.join(lines)
 
 
@@ -109,15 +108,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         spec = load_environment(name)
         for copies in args.copies:
             pettingzoo = measure_steps_per_second(spec, copies, batched=False, seconds=args.seconds)
-            batched = measure_steps_per_second(spec, copies, batched=True, seconds=args.seconds)
+            batched = (
+                None
+                if spec.make_batched is None
+                else measure_steps_per_second(spec, copies, batched=True, seconds=args.seconds)
+            )
             rows.append(Measurement(spec.name, copies, pettingzoo, batched))
     machine = platform.processor() or platform.machine()
     print(f'# {machine}, Python {platform.python_version()}, NumPy {np.__version__}, {args.seconds:g} s each')
     print(_format_table(rows))
     largest = max(args.copies)
-    missed = [row for row in rows if row.copies == largest and row.ratio < args.target]
+    missed = [
+        row for row in rows if row.copies == largest and row.ratio is not None and row.ratio < args.target
+    ]
     for row in missed:
-        print(f'below target: {row.environment} at {largest} copies is {row.ratio:.1f}x < {args.target:.0f}x')
+        ratio = row.ratio or 0.0
+        print(f'below target: {row.environment} at {largest} copies is {ratio:.1f}x < {args.target:.0f}x')
     print('target met' if not missed else 'target missed')
     return 1 if missed else 0
 
