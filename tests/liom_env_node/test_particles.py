@@ -245,3 +245,12 @@ def test_set_state_rejects_a_state_of_another_size():
         ValueError, match=r'state field agent_position has shape \(1, 2, 2\), this batch needs \(3, 2, 2\)'
     ):
         env.set_state(BatchedSpeakerListener(1, seed=0).get_state())
+
+
+def test_reference_rejects_an_action_for_an_agent_not_in_play():
+    env = SpeakerListener()
+    env.reset(seed=0)
+    with pytest.raises(
+        ValueError, match=r"ghost: not an agent of this episode \(agents are \['speaker_0', 'listener_0'\]\)"
+    ):
+        env.step({'listener_0': 0, 'speaker_0': 0, 'ghost': 1})

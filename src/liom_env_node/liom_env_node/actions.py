@@ -9,6 +9,7 @@ the agent, the value and the space; it is never mapped to a no-op.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ __all__ = [
     'action_sizes',
     'check_action',
     'check_actions',
+    'check_agent_actions',
     'describe_sizes',
 ]
 
@@ -108,4 +110,28 @@ def check_action(agent: str, action: object, space: spaces.Space[Any]) -> None:
             raise ValueError(msg)
     if not space.contains(action):
         msg = f'{agent}: action {action!r} is outside the action space {space}'
+        raise ValueError(msg)
+
+
+def check_agent_actions(
+    agents: Sequence[str], actions: Mapping[str, object], action_space: Callable[[str], spaces.Space[Any]]
+) -> None:
+    """Validate a PettingZoo joint action: one valid action for every live agent, and no others.
+
+    Args:
+        agents: The live agents, each of which must act.
+        actions: The joint action, by agent.
+        action_space: The environment's ``action_space`` method.
+
+    Raises:
+        ValueError: An agent's action is missing or invalid, or an action names an agent not in play.
+    """
+    for agent in agents:
+        if agent not in actions:
+            msg = f'{agent}: no action given (actions were given for {sorted(actions)})'
+            raise ValueError(msg)
+        check_action(agent, actions[agent], action_space(agent))
+    unknown = sorted(set(actions) - set(agents))
+    if unknown:
+        msg = f'{unknown[0]}: not an agent of this episode (agents are {list(agents)})'
         raise ValueError(msg)

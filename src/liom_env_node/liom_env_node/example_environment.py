@@ -18,7 +18,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
-from liom_env_node.actions import check_action
+from liom_env_node.actions import check_agent_actions
 from liom_env_node.environments import EnvironmentSpec
 from liom_env_node.opponents import OpponentMember, OpponentPolicy, OpponentSet
 
@@ -78,8 +78,7 @@ class SignalGame(ParallelEnv[str, NDArray[np.float32], int]):
         dict[str, NDArray[np.float32]], dict[str, float], dict[str, bool], dict[str, bool], dict[str, Any]
     ]:
         """Score the guess, pass the signal on, and end the episode at the horizon."""
-        for agent in self.agents:
-            check_action(agent, actions.get(agent), self._action_space)
+        check_agent_actions(self.agents, actions, self.action_space)
         reward = float(actions['guesser'] == self._secret)
         self._signal = int(actions['signaller'])
         self._t += 1

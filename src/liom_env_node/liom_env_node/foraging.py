@@ -55,7 +55,7 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
-from liom_env_node.actions import check_action
+from liom_env_node.actions import check_agent_actions
 
 __all__ = [
     'ACTIONS',
@@ -271,15 +271,7 @@ class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):
             msg = 'the episode has ended (or not started): call reset() before step()'
             raise RuntimeError(msg)
         # Everything is checked before lbforaging sees an action: it would turn a bad one into NONE.
-        for agent in self.agents:
-            if agent not in actions:
-                msg = f'{agent}: no action given (actions were given for {sorted(actions)})'
-                raise ValueError(msg)
-            check_action(agent, actions[agent], self.action_space(agent))
-        unknown = sorted(set(actions) - set(self.agents))
-        if unknown:
-            msg = f'{unknown[0]}: not an agent of this episode (agents are {self.agents})'
-            raise ValueError(msg)
+        check_agent_actions(self.agents, actions, self.action_space)
         observations, rewards, done, _, _ = self._env.step([int(actions[agent]) for agent in self.agents])
         terminated = bool(self._env.field.sum() == 0)
         truncated = bool(done) and not terminated

@@ -19,7 +19,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import aec_to_parallel
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from liom_env_node.actions import check_action
+from liom_env_node.actions import check_agent_actions
 from liom_env_node.particles import MESSAGE_SIZE, ParticleState
 
 __all__ = ['HORIZON', 'ParticleReferenceEnv']
@@ -78,15 +78,11 @@ class ParticleReferenceEnv(ParallelEnv[str, NDArray[np.float32], Any]):
         """Step with one action per live agent.
 
         Raises:
-            ValueError: An agent's action is missing, has the wrong shape or lies outside its space.
+            ValueError: An agent's action is missing, has the wrong shape or lies outside its space,
+                or an action names an agent not in play.
         """
-        inner = {}
-        for agent in self.agents:
-            if agent not in actions:
-                msg = f'{agent}: no action given (actions were given for {sorted(actions)})'
-                raise ValueError(msg)
-            check_action(agent, actions[agent], self.action_space(agent))
-            inner[agent] = self._to_mpe_action(agent, actions[agent])
+        check_agent_actions(self.agents, actions, self.action_space)
+        inner = {agent: self._to_mpe_action(agent, actions[agent]) for agent in self.agents}
         result = self._parallel.step(inner)
         self.agents = list(self._parallel.agents)
         return result
