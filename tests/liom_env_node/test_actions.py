@@ -26,7 +26,7 @@ def test_action_sizes_of_discrete_spaces(space, sizes):
     [
         spaces.Discrete(5, start=1),
         spaces.MultiDiscrete([5, 5], start=[1, 0]),
-        spaces.MultiDiscrete([[2, 2], [2, 2]]),
+        spaces.MultiDiscrete(np.array([[2, 2], [2, 2]])),
         spaces.Box(-1.0, 1.0, shape=(2,)),
     ],
 )
