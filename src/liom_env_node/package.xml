@@ -10,6 +10,8 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>liom_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <!-- pettingzoo, gymnasium, mpe2 and lbforaging have no rosdep keys: they come pinned from PyPI
+       through scripts/install.sh (requirements.lock). -->
   <test_depend>python3-pytest</test_depend>
 
   <export>
