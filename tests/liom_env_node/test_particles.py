@@ -127,6 +127,8 @@ def test_auto_reset_restarts_only_finished_copies_and_reports_their_episodes(ref
     np.testing.assert_array_equal(step.episode_return[2:], [0.0, 0.0])
     after = env.get_state()
     np.testing.assert_array_equal(after.step, [0, 0, 1, 1])
+    # Statistics restarted when the state was loaded: one step into the loaded episodes.
+    np.testing.assert_array_equal(env.episode_step, [0, 0, 1, 1])
     assert not np.array_equal(after.landmark_position[:2], state.landmark_position[:2])
     np.testing.assert_array_equal(after.landmark_position[2:], state.landmark_position[2:])
     np.testing.assert_array_equal(step.final_observation[2:], step.observation[2:])

@@ -107,6 +107,11 @@ class BatchedEnv(ABC):
         self._opponent_return = np.zeros(copies)
         self._length = np.zeros(copies, dtype=np.int64)
 
+    @property
+    def episode_step(self) -> NDArray[np.int64]:
+        """Step t of each copy's running episode (0 right after its reset)."""
+        return self._length.copy()
+
     def reset(self, seed: int | None = None) -> BatchObservation:
         """Start a new episode in every copy; ``seed`` re-seeds the environment's generator."""
         if seed is not None:
