@@ -116,6 +116,12 @@ class SpeakingNavigators(OpponentFamily):
         self.maps = maps
         self.navigation = tuple(navigation)
         self.state_size = max(policy.state_size for policy in navigation)
+        # Each distinct navigation object with the variants it serves, fixed at construction.
+        distinct = {id(policy): policy for policy in self.navigation}.values()
+        self._served = [
+            (policy, np.array([k for k, other in enumerate(self.navigation) if other is policy]))
+            for policy in distinct
+        ]
 
     def act_as(
         self,
@@ -127,8 +133,7 @@ class SpeakingNavigators(OpponentFamily):
         """Return (movement, message) per copy and the navigators' next states."""
         movement = np.empty(observation.shape[0], dtype=np.int64)
         next_state = state.copy()
-        for navigator in {id(policy): policy for policy in self.navigation}.values():
-            members = [k for k, policy in enumerate(self.navigation) if policy is navigator]
+        for navigator, members in self._served:
             rows = np.flatnonzero(np.isin(variant, members))
             if rows.size:
                 size = navigator.state_size
