@@ -56,6 +56,7 @@ from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
 from liom_env_node.actions import check_agent_actions
+from liom_env_node.vector import CopyBatch
 
 __all__ = [
     'ACTIONS',
@@ -99,7 +100,7 @@ def _int64(value: Any, shape: tuple[int, ...], name: str) -> NDArray[np.int64]:
 
 
 @dataclass(frozen=True, eq=False)
-class ForagingState:
+class ForagingState(CopyBatch):
     """Full simulation state of a batch of level-based foraging copies (leading axis: copy).
 
     The constructor copies every array (as int64, ``game_over`` as bool) and checks the shapes
@@ -163,32 +164,6 @@ class ForagingState:
     def copies(self) -> int:
         """Number of copies in the batch."""
         return int(self.step.shape[0])
-
-    def select(self, rows: NDArray[np.int64] | NDArray[np.bool_] | slice | int) -> ForagingState:
-        """Return the state of the chosen copies (an int selects one copy, kept as a batch of one)."""
-        index = [rows] if isinstance(rows, int) else rows
-        return ForagingState(
-            player_position=self.player_position[index],
-            player_level=self.player_level[index],
-            food_position=self.food_position[index],
-            food_level=self.food_level[index],
-            food_spawned=self.food_spawned[index],
-            step=self.step[index],
-            game_over=self.game_over[index],
-        )
-
-    @staticmethod
-    def concatenate(states: Sequence[ForagingState]) -> ForagingState:
-        """Stack the copies of several states into one batch."""
-        return ForagingState(
-            player_position=np.concatenate([s.player_position for s in states]),
-            player_level=np.concatenate([s.player_level for s in states]),
-            food_position=np.concatenate([s.food_position for s in states]),
-            food_level=np.concatenate([s.food_level for s in states]),
-            food_spawned=np.concatenate([s.food_spawned for s in states]),
-            step=np.concatenate([s.step for s in states]),
-            game_over=np.concatenate([s.game_over for s in states]),
-        )
 
 
 class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):

@@ -9,10 +9,12 @@ float64 like mpe2, so that the batched environments reproduce mpe2 to rounding.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+from liom_env_node.vector import CopyBatch
 
 __all__ = [
     'DAMPING',
@@ -39,7 +41,7 @@ MOVEMENTS = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.
 
 
 @dataclass(frozen=True)
-class ParticleState:
+class ParticleState(CopyBatch):
     """Full state of a batch of particle-environment copies (leading axis: copy)."""
 
     agent_position: NDArray[np.float64]
@@ -59,30 +61,6 @@ class ParticleState:
     def copies(self) -> int:
         """Number of copies in the batch."""
         return int(self.step.shape[0])
-
-    def select(self, rows: NDArray[np.int64] | slice) -> ParticleState:
-        """Return the state of the chosen copies."""
-        return replace(
-            self,
-            agent_position=self.agent_position[rows].copy(),
-            agent_velocity=self.agent_velocity[rows].copy(),
-            landmark_position=self.landmark_position[rows].copy(),
-            message=self.message[rows].copy(),
-            goal=self.goal[rows].copy(),
-            step=self.step[rows].copy(),
-        )
-
-    @staticmethod
-    def concatenate(states: list[ParticleState]) -> ParticleState:
-        """Stack the copies of several states into one batch."""
-        return ParticleState(
-            agent_position=np.concatenate([s.agent_position for s in states]),
-            agent_velocity=np.concatenate([s.agent_velocity for s in states]),
-            landmark_position=np.concatenate([s.landmark_position for s in states]),
-            message=np.concatenate([s.message for s in states]),
-            goal=np.concatenate([s.goal for s in states]),
-            step=np.concatenate([s.step for s in states]),
-        )
 
 
 def movement_force(movement: NDArray[np.int64]) -> NDArray[np.float64]:

@@ -13,7 +13,9 @@ every step: the controlled agent's actions come from the learner, the opponent's
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from typing import Any, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,8 +26,28 @@ __all__ = [
     'BatchObservation',
     'BatchStep',
     'BatchedEnv',
+    'CopyBatch',
     'EnvironmentSpaces',
 ]
+
+
+class CopyBatch:
+    """Mixin for a frozen dataclass whose fields are all arrays with a leading copy axis."""
+
+    def select(self, rows: NDArray[np.int64] | NDArray[np.bool_] | slice | int) -> Self:
+        """Return the state of the chosen copies (an int selects one copy, kept as a batch of one)."""
+        index = [rows] if isinstance(rows, int) else rows
+        values: dict[str, Any] = {f.name: np.array(getattr(self, f.name)[index]) for f in fields(self)}  # type: ignore[arg-type]
+        return type(self)(**values)
+
+    @classmethod
+    def concatenate(cls, states: Sequence[Self]) -> Self:
+        """Stack the copies of several states into one batch."""
+        values: dict[str, Any] = {
+            f.name: np.concatenate([getattr(state, f.name) for state in states])
+            for f in fields(cls)  # type: ignore[arg-type]
+        }
+        return cls(**values)
 
 
 @dataclass(frozen=True)
