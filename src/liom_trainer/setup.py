@@ -23,6 +23,7 @@ setup(
             'smoke_trainer_node = liom_trainer.smoke_trainer_node:main',
             'liom-run = liom_trainer.run:main',
             'liom-smoke = liom_trainer.smoke:main',
+            'liom = liom_trainer.cli:main',
         ],
     },
 )

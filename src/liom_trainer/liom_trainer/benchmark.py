@@ -1,0 +1,159 @@
+"""``liom benchmark``: training throughput of the in-process trainer, updates included.
+
+Each measurement trains one method on one environment (10 copies by default, one torch thread,
+the default configuration otherwise) for a fixed wall-clock budget after a warm-up, and reports
+environment steps/s (copies * steps / s, acting and updates together) and the process's peak
+resident memory. Every measurement runs in its own process, so peak memory is that run's alone.
+The same trainer fed by the PettingZoo reference environments is measured in the same run, for
+the batched / PettingZoo ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from liom_env_node.environments import BUILTIN_ENVIRONMENTS, load_environment
+from liom_trainer.config import TrainConfig
+from liom_trainer.methods import method
+from liom_trainer.rollout import ArenaActor, RolloutCollector
+from liom_trainer.training import build_arena, build_learner
+
+__all__ = ['TARGETS', 'Throughput', 'add_parser', 'measure_training']
+
+TARGETS = {'speaker_listener': 12_000.0, 'double_speaker_listener': 12_000.0, 'level_based_foraging': 8_000.0}
+"""LIOM steps/s each built-in environment should reach on the 2-core development machine."""
+
+
+@dataclass(frozen=True)
+class Throughput:
+    """One measured training configuration."""
+
+    environment: str
+    method: str
+    batched: bool
+    steps_per_second: float
+    peak_memory_mib: float
+
+
+def measure_training(
+    env: str, method_name: str, batched: bool, seconds: float, copies: int = 10
+) -> Throughput:
+    """Train for about ``seconds`` (after a warm-up) in this process and measure it."""
+    config = TrainConfig(env=env, method=method_name, num_envs=copies, batched=batched)
+    torch.set_num_threads(config.torch_threads)
+    spec = load_environment(env)
+    learner = build_learner(config, spec, spec.spaces())
+    actor = ArenaActor(
+        build_arena(config, spec, copies, 0), learner.model, method(method_name), np.random.default_rng(0)
+    )
+    actor.reset(0)
+    collector = RolloutCollector(actor, config.rollout_length)
+    for _ in range(10):
+        learner.update(collector.collect())
+    steps = 0
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        chunk = collector.collect()
+        learner.update(chunk)
+        steps += chunk.action.shape[0] * chunk.action.shape[1]
+    rate = steps / (time.perf_counter() - start)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+    return Throughput(spec.name, method_name, batched, rate, peak)
+
+
+def _measure_in_subprocess(
+    env: str, method_name: str, batched: bool, seconds: float, copies: int
+) -> Throughput:
+    command = [
+        sys.executable,
+        '-m',
+        'liom_trainer.benchmark',
+        env,
+        method_name,
+        str(int(batched)),
+        str(seconds),
+        str(copies),
+    ]
+    completed = subprocess.run(command, capture_output=True, text=True, check=False)
+    if completed.returncode != 0:
+        msg = f'measurement {env}/{method_name} failed:\n{completed.stderr[-2000:]}'
+        raise RuntimeError(msg)
+    data = json.loads(completed.stdout.strip().splitlines()[-1])
+    return Throughput(**data)
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    rows: list[Throughput] = []
+    for env in arguments.env:
+        for name in arguments.method:
+            rows.append(_measure_in_subprocess(env, name, True, arguments.seconds, arguments.copies))
+        if arguments.pettingzoo:
+            rows.append(_measure_in_subprocess(env, 'liom', False, arguments.seconds, arguments.copies))
+    print(
+        f'# {platform.processor() or platform.machine()}, torch {torch.__version__}, 1 torch thread, '
+        f'{arguments.copies} copies, {arguments.seconds:g} s per row, each row its own process'
+    )
+    print('| environment | method | environments | steps/s (updates included) | peak memory MiB |')
+    print('|---|---|---|---:|---:|')
+    for row in rows:
+        source = 'batched' if row.batched else 'PettingZoo'
+        rate, memory = f'{row.steps_per_second:,.0f}', f'{row.peak_memory_mib:,.0f}'
+        print(f'| {row.environment} | {row.method} | {source} | {rate} | {memory} |')
+    missed = []
+    for env in arguments.env:
+        liom = [r for r in rows if r.environment == load_environment(env).name and r.method == 'liom']
+        batched = next((r for r in liom if r.batched), None)
+        reference = next((r for r in liom if not r.batched), None)
+        if batched is not None and reference is not None:
+            ratio = batched.steps_per_second / reference.steps_per_second
+            print(f'{batched.environment}: LIOM batched / PettingZoo = {ratio:.1f}x')
+        target = TARGETS.get(env) if arguments.target else None
+        if batched is not None and target is not None and batched.steps_per_second < target:
+            missed.append(f'below target: {env} LIOM {batched.steps_per_second:,.0f} steps/s < {target:,.0f}')
+    for line in missed:
+        print(line)
+    print('targets met' if not missed else 'targets missed')
+    return 1 if missed else 0
+
+
+def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``liom benchmark``."""
+    parser = commands.add_parser(
+        'benchmark', help='training throughput (steps/s, updates included) and peak memory'
+    )
+    parser.add_argument('--env', nargs='+', default=list(BUILTIN_ENVIRONMENTS), help='environments')
+    parser.add_argument('--method', nargs='+', default=['liom', 'fiom', 'nom'], help='methods')
+    parser.add_argument('--seconds', type=float, default=10.0, help='timed budget per row')
+    parser.add_argument('--copies', type=int, default=10, help='parallel environment copies')
+    parser.add_argument(
+        '--pettingzoo',
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help='also measure LIOM on PettingZoo',
+    )
+    parser.add_argument(
+        '--target', action=argparse.BooleanOptionalAction, default=True, help='exit 1 below the LIOM targets'
+    )
+    parser.set_defaults(run=_run)
+
+
+def _main(argv: Sequence[str]) -> int:
+    env, method_name, batched, seconds, copies = argv
+    result = measure_training(env, method_name, bool(int(batched)), float(seconds), int(copies))
+    print(json.dumps(result.__dict__))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(_main(sys.argv[1:]))

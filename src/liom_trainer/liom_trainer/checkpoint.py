@@ -1,0 +1,122 @@
+"""Resumable training checkpoints: weights, optimiser state, counters and configuration.
+
+Random state needs no bytes here: at every checkpoint the trainer re-derives each random stream
+(environments, opponent draws, action sampling, VAE noise) from (seed, segment), so the segment
+counter stored below is the random state, and a resumed run continues exactly as an uninterrupted
+one would.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from liom_agent_node.agent_model import load_weights, model_weights
+from liom_agent_node.archive import ArchiveError, read_archive, write_archive
+from liom_trainer.config import TrainConfig
+from liom_trainer.learner import Learner
+
+__all__ = [
+    'TRAINING_CHECKPOINT',
+    'TrainingProgress',
+    'load_training_checkpoint',
+    'read_checkpoint_config',
+    'save_training_checkpoint',
+]
+
+TRAINING_CHECKPOINT = 'liom-training'
+"""Archive kind of a training checkpoint."""
+
+
+@dataclass(frozen=True)
+class TrainingProgress:
+    """Counters of a run at a checkpoint."""
+
+    step: int
+    """Environment steps so far, summed over copies."""
+    episodes: int
+    """Training episodes completed."""
+    updates: int
+    """Gradient steps taken."""
+    segment: int
+    """Checkpoints written so far; also seeds the random streams of the next stretch."""
+    csv_rows: int
+    """Evaluation rows in the CSV that belong to this checkpoint."""
+    wall_time: float
+    """Seconds of training wall time so far."""
+
+
+def save_training_checkpoint(
+    path: Path, config: TrainConfig, learner: Learner, progress: TrainingProgress
+) -> None:
+    """Atomically write a training checkpoint."""
+    arrays = {}
+    for prefix, module in learner.modules().items():
+        arrays.update({f'{prefix}.{name}': value for name, value in model_weights(module).items()})
+    state = learner.optimizer.optimizer.state_dict()['state']
+    for index, entry in state.items():
+        for key, value in entry.items():
+            arrays[f'optimizer.{index}.{key}'] = value.detach().numpy().copy()
+    write_archive(
+        path, TRAINING_CHECKPOINT, arrays, {'config': config.to_json(), 'progress': asdict(progress)}
+    )
+
+
+def read_checkpoint_config(path: Path) -> TrainConfig:
+    """The configuration stored in a training checkpoint.
+
+    Raises:
+        ArchiveError: The file is not a readable training checkpoint.
+    """
+    _, metadata = read_archive(path, TRAINING_CHECKPOINT)
+    try:
+        return TrainConfig.from_json(metadata['config'])
+    except (KeyError, TypeError, ValueError) as error:
+        msg = f'{path}: bad configuration in checkpoint: {error}'
+        raise ArchiveError(msg) from error
+
+
+def load_training_checkpoint(path: Path, learner: Learner) -> TrainingProgress:
+    """Load weights and optimiser state into ``learner``; return the stored progress.
+
+    Raises:
+        ArchiveError: The file is missing, damaged, of another kind, or its tensors do not fit
+            ``learner`` (the message names the tensor and both shapes).
+    """
+    arrays, metadata = read_archive(path, TRAINING_CHECKPOINT)
+    for prefix, module in learner.modules().items():
+        head = f'{prefix}.'
+        load_weights(module, {k[len(head) :]: v for k, v in arrays.items() if k.startswith(head)}, str(path))
+    optimizer = learner.optimizer.optimizer
+    state_dict = optimizer.state_dict()
+    groups = len(learner.optimizer.flat)
+    stored = {k for k in arrays if k.startswith('optimizer.')}
+    if stored and stored != {
+        f'optimizer.{i}.{key}' for i in range(groups) for key in ('step', 'exp_avg', 'exp_avg_sq')
+    }:
+        msg = f'{path}: optimiser state has entries {sorted(stored)}; this learner has {groups} groups'
+        raise ArchiveError(msg)
+    state_dict['state'] = {
+        i: {
+            key: torch.from_numpy(np.array(arrays[f'optimizer.{i}.{key}']))
+            for key in ('step', 'exp_avg', 'exp_avg_sq')
+        }
+        for i in range(groups)
+        if f'optimizer.{i}.step' in arrays
+    }
+    for i, entry in state_dict['state'].items():
+        expected = tuple(learner.optimizer.flat[i].shape)
+        for key in ('exp_avg', 'exp_avg_sq'):
+            if tuple(entry[key].shape) != expected:
+                shape = tuple(entry[key].shape)
+                msg = f'{path}: optimiser {key} of group {i} has shape {shape}, this learner needs {expected}'
+                raise ArchiveError(msg)
+    optimizer.load_state_dict(state_dict)
+    try:
+        return TrainingProgress(**metadata['progress'])
+    except (KeyError, TypeError) as error:
+        msg = f'{path}: bad progress record in checkpoint: {error}'
+        raise ArchiveError(msg) from error

@@ -1,0 +1,95 @@
+"""The ``liom`` command line: ``liom train``, ``liom benchmark``, ``liom curves``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from liom_agent_node.archive import ArchiveError
+from liom_trainer import benchmark, curves
+from liom_trainer.config import TrainConfig, field_help
+
+__all__ = ['config_from_arguments', 'main', 'train_parser']
+
+_SHORT_NAMES = {'total_steps': 'steps'}
+"""Fields whose flag is shorter than the field name (``--steps`` for total_steps)."""
+
+
+def _add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    for f in dataclasses.fields(TrainConfig):
+        flag = '--' + _SHORT_NAMES.get(f.name, f.name).replace('_', '-')
+        default = f.default
+        kwargs: dict[str, Any] = {'dest': f.name, 'help': f'{field_help(f.name)} (default: {default})'}
+        if isinstance(default, bool):
+            kwargs['action'] = argparse.BooleanOptionalAction
+            kwargs['default'] = default
+        elif isinstance(default, tuple):
+            kwargs.update(nargs='*', type=int, default=list(default))
+        else:
+            kwargs.update(type=type(default), default=default)
+        parser.add_argument(flag, **kwargs)
+
+
+def train_parser(parser: argparse.ArgumentParser) -> None:
+    """Options of ``liom train``: one per :class:`TrainConfig` field, plus the run directory."""
+    _add_config_arguments(parser)
+    parser.add_argument(
+        '--run-dir',
+        type=Path,
+        default=None,
+        help='run directory (default: runs/<env>/<method>/seed<seed>); rerun on it to resume',
+    )
+    parser.add_argument('--no-progress', action='store_true', help='no live progress line')
+
+
+def config_from_arguments(arguments: argparse.Namespace) -> TrainConfig:
+    """The :class:`TrainConfig` the parsed options describe.
+
+    Raises:
+        ValueError: An option has a bad value.
+    """
+    values = {f.name: getattr(arguments, f.name) for f in dataclasses.fields(TrainConfig)}
+    values['opponent_ids'] = tuple(values['opponent_ids'])
+    return TrainConfig(**values)
+
+
+def _train(arguments: argparse.Namespace) -> int:
+    from liom_trainer.training import train
+
+    config = config_from_arguments(arguments)
+    run_dir = (
+        arguments.run_dir
+        or Path('runs') / config.env.replace(':', '_') / config.method / f'seed{config.seed}'
+    )
+    train(config, run_dir, progress_stream=None if arguments.no_progress else sys.stderr)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``liom``."""
+    parser = argparse.ArgumentParser(
+        prog='liom', description='LIOM on ROS 2: training and evaluation commands'
+    )
+    commands = parser.add_subparsers(dest='command', required=True)
+    train_command = commands.add_parser('train', help='train an agent in-process on batched environments')
+    train_parser(train_command)
+    train_command.set_defaults(run=_train)
+    benchmark.add_parser(commands)
+    curves.add_parser(commands)
+    arguments = parser.parse_args(argv)
+    try:
+        return int(arguments.run(arguments))
+    except (ValueError, ArchiveError) as error:
+        print(f'liom {arguments.command}: error: {error}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f'liom {arguments.command}: interrupted; rerun the same command to resume', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,121 @@
+"""Training configuration: the paper's hyperparameters (Appendix D) as defaults, one line per field."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from liom_trainer.methods import method
+
+__all__ = ['LATENT_DIMS', 'TrainConfig', 'field_help']
+
+LATENT_DIMS = {'speaker_listener': 15, 'double_speaker_listener': 20, 'level_based_foraging': 15}
+"""The paper's latent size per environment; other environments get 15."""
+
+
+def _option(default: Any, help_text: str) -> Any:
+    return field(default=default, metadata={'help': help_text})
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that decides a training run; stored with its checkpoints."""
+
+    env: str = _option('speaker_listener', 'environment: a built-in name or package.module:attribute')
+    method: str = _option('liom', 'learner: liom, fiom, nom, liom_obs_act, liom_obs_rew or liom_act_rew')
+    seed: int = _option(0, 'seed of the environments, opponents, initial weights and sampling')
+    total_steps: int = _option(10_000_000, 'environment steps to train for, summed over the parallel copies')
+    num_envs: int = _option(10, 'parallel environment copies E')
+    rollout_length: int = _option(5, 'steps per copy between updates (also the truncated-BPTT length)')
+    gamma: float = _option(0.99, 'discount factor')
+    gae_lambda: float = _option(0.95, 'lambda of generalised advantage estimation')
+    entropy_coef: float = _option(1e-3, 'entropy bonus beta in the A2C loss (8)')
+    value_coef: float = _option(1.0, 'weight of the 1/2 squared value error in the A2C loss (8)')
+    normalize_advantage: bool = _option(False, 'standardise advantages over each update batch')
+    a2c_learning_rate: float = _option(3e-4, 'Adam learning rate of the actor-critic')
+    vae_learning_rate: float = _option(7e-4, 'Adam learning rate of encoder and decoder (VAE loss 9)')
+    max_grad_norm: float = _option(0.5, 'gradient-norm clip, applied to actor-critic and VAE separately')
+    hidden_size: int = _option(128, 'width of every hidden layer')
+    lstm_size: int = _option(128, 'width of the encoder LSTM')
+    latent_dim: int = _option(0, "size of z; 0 = the paper's size for the environment (15, 20, 15; else 15)")
+    mmd_weight: float = _option(1.0, 'lambda, the weight of the MMD term in the VAE loss (9)')
+    mmd_scale: float = _option(0.0, 'Gaussian-kernel 2*sigma^2 of the MMD; 0 = the latent size')
+    eval_every_episodes: int = _option(1000, 'evaluate after every this many training episodes')
+    eval_episodes: int = _option(100, 'episodes per evaluation (embedding mean, stochastic policy)')
+    opponent_ids: tuple[int, ...] = _option((), 'opponent ids to train and evaluate against; empty = all')
+    batched: bool = _option(True, 'use the batched environment when there is one (False: PettingZoo)')
+    torch_threads: int = _option(1, 'torch intra-op threads')
+
+    def __post_init__(self) -> None:
+        method(self.method)
+        positive = (
+            'total_steps',
+            'num_envs',
+            'rollout_length',
+            'hidden_size',
+            'lstm_size',
+            'eval_every_episodes',
+        )
+        for name in (*positive, 'eval_episodes', 'torch_threads'):
+            if getattr(self, name) < 1:
+                msg = f'{name} must be at least 1, got {getattr(self, name)}'
+                raise ValueError(msg)
+        for name in ('a2c_learning_rate', 'vae_learning_rate', 'max_grad_norm'):
+            if not getattr(self, name) > 0:
+                msg = f'{name} must be positive, got {getattr(self, name)}'
+                raise ValueError(msg)
+        for name in ('gamma', 'gae_lambda'):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                msg = f'{name} must lie in [0, 1], got {getattr(self, name)}'
+                raise ValueError(msg)
+        for name in ('entropy_coef', 'mmd_weight', 'mmd_scale', 'latent_dim'):
+            if getattr(self, name) < 0:
+                msg = f'{name} must not be negative, got {getattr(self, name)}'
+                raise ValueError(msg)
+
+    @property
+    def latent_size(self) -> int:
+        """The latent size this run uses."""
+        return self.latent_dim or LATENT_DIMS.get(self.env, 15)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON form (lists for tuples)."""
+        data = dataclasses.asdict(self)
+        data['opponent_ids'] = list(self.opponent_ids)
+        return data
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> TrainConfig:
+        """Inverse of :meth:`to_json`; unknown or ill-typed fields are errors.
+
+        Raises:
+            ValueError: A field is unknown or has a bad value.
+        """
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            msg = f'unknown training configuration fields {unknown}'
+            raise ValueError(msg)
+        values = dict(data)
+        if 'opponent_ids' in values:
+            values['opponent_ids'] = tuple(int(i) for i in values['opponent_ids'])
+        return cls(**values)
+
+    def differences(self, other: TrainConfig, ignore: tuple[str, ...] = ('total_steps',)) -> list[str]:
+        """Fields (except ``ignore``) on which two configurations differ, as 'name: a vs b'."""
+        return [
+            f'{f.name}: {getattr(self, f.name)!r} vs {getattr(other, f.name)!r}'
+            for f in dataclasses.fields(self)
+            if f.name not in ignore and getattr(self, f.name) != getattr(other, f.name)
+        ]
+
+    def dumps(self) -> str:
+        """Indented JSON text."""
+        return json.dumps(self.to_json(), indent=2, sort_keys=True)
+
+
+def field_help(name: str) -> str:
+    """The one-line description of a :class:`TrainConfig` field."""
+    return str(next(f.metadata['help'] for f in dataclasses.fields(TrainConfig) if f.name == name))

@@ -1,0 +1,159 @@
+"""One update of LIOM / FIOM / NOM from a time-major chunk of experience (Algorithm 1's inner step).
+
+The chunk is plain data (what the in-process rollout, the ROS topics or a bag provide); the update
+recomputes the encoder over the chunk from its initial state (truncated BPTT), runs the policy on
+[o1, mu(z)] with mu detached, and takes one optimiser step on the A2C loss (8) plus the VAE loss
+(9). The two losses touch disjoint parameters (no RL gradient reaches the encoder, no VAE gradient
+reaches the policy), so one backward pass gives each its own gradient; each set is clipped to its
+own norm and stepped with its own learning rate by one fused Adam.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from liom_agent_node.agent_model import AgentModel
+from liom_agent_node.distributions import MultiCategorical
+from liom_agent_node.encoder import EncoderOutput, EncoderState
+from liom_trainer.config import TrainConfig
+from liom_trainer.decoder import OpponentDecoder
+from liom_trainer.losses import a2c_loss, generalized_advantages, vae_loss
+from liom_trainer.optimizer import FlatAdam, ParameterGroup
+
+__all__ = ['METRICS', 'Chunk', 'Learner']
+
+METRICS = (
+    'policy_loss',
+    'value_loss',
+    'entropy',
+    'observation_reconstruction',
+    'action_reconstruction',
+    'mmd',
+    'vae_loss',
+)
+"""Names of the per-update metrics, in the order :meth:`Learner.update` returns them."""
+
+
+@dataclass
+class Chunk:
+    """T steps of E copies, time-major, plus the step after them for the bootstrap value."""
+
+    encoder_input: Tensor | None
+    """Encoder's per-step input, (T+1, E, input_dim); ``None`` without an opponent model."""
+    observation: Tensor
+    """o1,t, (T+1, E, observation_dim)."""
+    episode_start: Tensor
+    """Step t is an episode's first: the encoder state is zeroed before it, (T+1, E) bool."""
+    action: Tensor
+    """a1,t, (T, E, components) int64."""
+    reward: Tensor
+    """r1,t, (T, E)."""
+    done: Tensor
+    """The episode ended with step t (terminated or truncated), (T, E) bool."""
+    opponent_observation: Tensor
+    """o-1,t, the decoder's target and its action head's input, (T, E, opponent_observation_dim)."""
+    opponent_action: Tensor
+    """a-1,t, the decoder's target, (T, E, opponent_components) int64."""
+    initial_state: EncoderState | None
+    """Encoder state before step 0 (no gradient flows into it)."""
+
+
+class Learner:
+    """The parameters of one agent (encoder, policy, decoder), their optimiser, and the update."""
+
+    def __init__(
+        self,
+        model: AgentModel,
+        decoder: OpponentDecoder | None,
+        config: TrainConfig,
+        generator: torch.Generator,
+    ) -> None:
+        if (model.encoder is None) != (decoder is None):
+            msg = 'an opponent model needs both its encoder and its decoder'
+            raise ValueError(msg)
+        self.model = model
+        self.decoder = decoder
+        self.config = config
+        self.generator = generator
+        groups = [
+            ParameterGroup(list(model.policy.parameters()), config.a2c_learning_rate, config.max_grad_norm)
+        ]
+        if model.encoder is not None and decoder is not None:
+            vae_parameters = [*model.encoder.parameters(), *decoder.parameters()]
+            groups.append(ParameterGroup(vae_parameters, config.vae_learning_rate, config.max_grad_norm))
+        self.optimizer = FlatAdam(groups)
+
+    def modules(self) -> dict[str, nn.Module]:
+        """The trained modules by checkpoint prefix."""
+        out: dict[str, nn.Module] = {'model': self.model}
+        if self.decoder is not None:
+            out['decoder'] = self.decoder
+        return out
+
+    def embed(self, chunk: Chunk) -> EncoderOutput | None:
+        """q(z_t | ...) at every step of the chunk, (T+1, E, latent_dim), with gradient."""
+        encoder = self.model.encoder
+        if encoder is None:
+            return None
+        if chunk.encoder_input is None or chunk.initial_state is None:
+            msg = 'the chunk has no encoder input or initial state for the opponent model'
+            raise ValueError(msg)
+        embedding, _ = encoder.sequence(chunk.encoder_input, chunk.episode_start, chunk.initial_state)
+        return embedding
+
+    def update(self, chunk: Chunk) -> Tensor:
+        """One gradient step on (8) + (9); returns the :data:`METRICS` as one detached tensor."""
+        config = self.config
+        steps, copies = chunk.action.shape[:2]
+        embedding = self.embed(chunk)
+        logits, all_values = self.model.policy.logits_and_value(
+            self.model.policy_input(chunk.observation, embedding)
+        )
+        # One split per tensor (one backward node) rather than several slices.
+        logits, _ = logits.split([steps, 1])
+        value, next_value = all_values.split([steps, 1])
+        distribution = MultiCategorical(logits, self.model.config.action_sizes)
+        advantage = generalized_advantages(
+            chunk.reward.numpy(),
+            value.detach().numpy(),
+            next_value.detach().numpy()[0],
+            chunk.done.numpy(),
+            config.gamma,
+            config.gae_lambda,
+        )
+        returns = torch.from_numpy(advantage + value.detach().numpy())
+        if config.normalize_advantage:
+            advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+        rl = a2c_loss(
+            distribution, chunk.action, value, torch.from_numpy(advantage), returns, config.entropy_coef, config.value_coef
+        )
+        total = rl.total
+        zero = torch.zeros(())
+        vae_terms = (zero, zero, zero, zero)
+        if embedding is not None and self.decoder is not None:
+            rows = steps * copies
+            mean = embedding.mean[:steps].reshape(rows, -1)
+            log_variance = embedding.log_variance[:steps].reshape(rows, -1)
+            noise = torch.randn(mean.shape, generator=self.generator)
+            z = mean + torch.exp(0.5 * log_variance) * noise  # reparameterisation trick
+            prior = torch.randn(mean.shape, generator=self.generator)
+            opponent_observation = chunk.opponent_observation.reshape(rows, -1)
+            vae = vae_loss(
+                self.decoder.observation(z),
+                opponent_observation,
+                self.decoder.action(opponent_observation, z),
+                chunk.opponent_action.reshape(rows, -1),
+                z,
+                prior,
+                config.mmd_weight,
+                config.mmd_scale or None,
+            )
+            total = total + vae.total
+            vae_terms = (vae.observation_reconstruction, vae.action_reconstruction, vae.mmd, vae.total)
+        self.optimizer.zero_grad()
+        total.backward()
+        self.optimizer.step()
+        return torch.stack([rl.policy_loss, rl.value_loss, rl.entropy, *vae_terms]).detach()

@@ -1,0 +1,71 @@
+"""Parameter groups packed into flat buffers, optimised by torch's fused Adam.
+
+The networks here are small (about 160k weights in ~30 tensors), and torch's Adam spends most of
+an update on per-tensor bookkeeping. Each group's parameters (and gradients) are therefore moved
+into views of one flat tensor per group; the optimiser, the clipping and the zeroing then see one
+tensor per group. Arithmetic stays torch's own: ``torch.optim.Adam(fused=True)`` and
+``clip_grad_norm_``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+__all__ = ['FlatAdam', 'ParameterGroup']
+
+
+@dataclass(frozen=True)
+class ParameterGroup:
+    """Parameters that share a learning rate and a gradient-norm clip."""
+
+    parameters: Sequence[nn.Parameter]
+    learning_rate: float
+    max_grad_norm: float | None = None
+    """Clip the group's gradient to this L2 norm before the step; ``None`` leaves it."""
+
+
+class FlatAdam:
+    """Adam with per-group learning rate and gradient clip, one flat tensor per group."""
+
+    def __init__(self, groups: Sequence[ParameterGroup]) -> None:
+        parameters = [p for group in groups for p in group.parameters]
+        if len({id(p) for p in parameters}) != len(parameters):
+            msg = 'a parameter appears in more than one group'
+            raise ValueError(msg)
+        self.groups = list(groups)
+        self.flat: list[Tensor] = []
+        for group in groups:
+            flat = torch.cat([p.detach().flatten() for p in group.parameters]).requires_grad_()
+            flat.grad = torch.zeros_like(flat)
+            offset = 0
+            for p in group.parameters:
+                size = p.numel()
+                p.data = flat.data[offset : offset + size].view_as(p)
+                # Autograd accumulates into an existing .grad in place: gradients land in flat.grad.
+                p.grad = flat.grad[offset : offset + size].view_as(p)
+                offset += size
+            self.flat.append(flat)
+        self.optimizer = torch.optim.Adam(
+            [
+                {'params': [flat], 'lr': group.learning_rate}
+                for flat, group in zip(self.flat, groups, strict=True)
+            ],
+            fused=True,
+        )
+
+    def zero_grad(self) -> None:
+        """Zero every gradient in place (the parameters keep their gradient views)."""
+        for flat in self.flat:
+            if flat.grad is not None:
+                flat.grad.zero_()
+
+    def step(self) -> None:
+        """Clip each group's gradient norm, then take one Adam step."""
+        for flat, group in zip(self.flat, self.groups, strict=True):
+            if group.max_grad_norm is not None:
+                nn.utils.clip_grad_norm_([flat], group.max_grad_norm)
+        self.optimizer.step()

@@ -1,0 +1,223 @@
+"""The in-process data source: the controlled agent acting in an :class:`Arena`, chunk by chunk.
+
+:class:`ArenaActor` carries what acting needs between steps (the encoder state, the previous
+action and reward, all reset at each copy's episode start) and samples from the stochastic policy
+on [o1, mu(z)] (paper §5.2: the mean is used, the action is sampled). It evaluates the model with
+:class:`~liom_agent_node.inference.NumpyActing`, on the live weights. :class:`RolloutCollector`
+stacks T of its steps into a :class:`~liom_trainer.learner.Chunk` for the learner.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from liom_agent_node.agent_model import AgentModel
+from liom_agent_node.encoder import EncoderState
+from liom_agent_node.inference import ActingOutput, NumpyActing, one_hot_codes, sample_actions
+from liom_env_node.arena import Arena, ArenaStep
+from liom_trainer.learner import Chunk
+from liom_trainer.methods import Method
+
+__all__ = ['ActingStep', 'ArenaActor', 'RolloutCollector', 'encoder_input_dim']
+
+_NOISE_BLOCK = 64
+"""Steps of sampling noise drawn at once."""
+
+Array = NDArray[np.float32]
+
+
+def encoder_input_dim(
+    method: Method,
+    observation_dim: int,
+    action_sizes: tuple[int, ...],
+    opponent_observation_dim: int,
+    opponent_action_sizes: tuple[int, ...],
+) -> int:
+    """Width of the method's per-step encoder input (0 without an opponent model)."""
+    if method.privileged:
+        return opponent_observation_dim + sum(opponent_action_sizes)
+    if method.local_inputs is not None:
+        return method.local_inputs.dim(observation_dim, action_sizes)
+    return 0
+
+
+@dataclass(frozen=True)
+class ActingStep:
+    """What the actor saw and did at one step of every copy."""
+
+    encoder_input: Array | None
+    observation: Array
+    episode_start: NDArray[np.bool_]
+    opponent_observation: Array
+    action: NDArray[np.int64]
+    acting: ActingOutput
+    arena: ArenaStep
+
+
+class ArenaActor:
+    """Acts for the controlled agent in every copy of an arena."""
+
+    def __init__(self, arena: Arena, model: AgentModel, method: Method, rng: np.random.Generator) -> None:
+        self.arena = arena
+        self.method = method
+        self.rng = rng
+        self.acting = NumpyActing(model)
+        self.copies = arena.copies
+        spaces = arena.env.spaces
+        self.action_sizes = spaces.controlled_action_sizes
+        self.opponent_action_sizes = spaces.opponent_action_sizes
+        self._observation = np.zeros((self.copies, spaces.controlled_observation_dim), np.float32)
+        self._opponent_observation = np.zeros((self.copies, spaces.opponent_observation_dim), np.float32)
+        self._previous_action = np.zeros((self.copies, sum(self.action_sizes)), np.float32)
+        self._previous_reward = np.zeros((self.copies, 1), np.float32)
+        self._previous_opponent_action = np.zeros((self.copies, sum(self.opponent_action_sizes)), np.float32)
+        self._episode_start = np.ones(self.copies, np.bool_)
+        self.state = self.acting.initial_state(self.copies)
+        self._noise = np.empty((0, self.copies, sum(self.action_sizes)), np.float32)
+        self._noise_used = 0
+
+    def reset(self, seed: int) -> None:
+        """Start every copy afresh (new episodes, new opponents, zero encoder state)."""
+        first = self.arena.reset(seed)
+        self._observation = first.observation
+        self._opponent_observation = first.opponent_observation
+        self._previous_action[:] = 0.0
+        self._previous_reward[:] = 0.0
+        self._previous_opponent_action[:] = 0.0
+        self._episode_start[:] = True
+        self.state = self.acting.initial_state(self.copies)
+
+    def encoder_input(self) -> Array | None:
+        """The method's encoder input for the current step."""
+        if self.method.privileged:
+            return np.concatenate([self._opponent_observation, self._previous_opponent_action], axis=1)
+        inputs = self.method.local_inputs
+        if inputs is None:
+            return None
+        parts = [self._observation] if inputs.observation else []
+        if inputs.action:
+            parts.append(self._previous_action)
+        if inputs.reward:
+            parts.append(self._previous_reward)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+
+    @property
+    def observation(self) -> Array:
+        """o1 of the current step."""
+        return self._observation
+
+    @property
+    def episode_start(self) -> NDArray[np.bool_]:
+        """Whether the current step is the first of its episode, per copy."""
+        return self._episode_start
+
+    def torch_state(self) -> EncoderState | None:
+        """The encoder state as torch tensors (sharing memory)."""
+        if self.state is None:
+            return None
+        return EncoderState(torch.from_numpy(self.state[0]), torch.from_numpy(self.state[1]))
+
+    def step(self) -> ActingStep:
+        """Encode, sample a1 ~ pi(o1, mu(z)), and step the arena."""
+        encoder_input = self.encoder_input()
+        observation, start = self._observation, self._episode_start
+        if self.state is not None and start.any():
+            self.state[0][start] = 0.0
+            self.state[1][start] = 0.0
+        out = self.acting.step(encoder_input, observation, self.state)
+        action = sample_actions(out.logits, self._next_noise(), self.action_sizes)
+        if out.hidden is not None and out.cell is not None:
+            self.state = (out.hidden, out.cell)
+        arena_step = self.arena.step(action)
+        result = arena_step.result
+        done = result.done
+        acted = ActingStep(
+            encoder_input, observation, start, self._opponent_observation, action, out, arena_step
+        )
+        self._observation = result.observation
+        self._opponent_observation = result.opponent_observation
+        self._previous_action = one_hot_codes(action, self.action_sizes)
+        self._previous_reward = result.reward[:, None].copy()
+        if self.method.privileged:
+            self._previous_opponent_action = one_hot_codes(
+                arena_step.opponent_action, self.opponent_action_sizes
+            )
+        if done.any():
+            self._previous_action[done] = 0.0
+            self._previous_reward[done] = 0.0
+            self._previous_opponent_action[done] = 0.0
+        self._episode_start = done
+        return acted
+
+    def _next_noise(self) -> Array:
+        if self._noise_used == len(self._noise):
+            shape = (_NOISE_BLOCK, self.copies, sum(self.action_sizes))
+            self._noise = self.rng.gumbel(size=shape).astype(np.float32)
+            self._noise_used = 0
+        self._noise_used += 1
+        noise: Array = self._noise[self._noise_used - 1]
+        return noise
+
+
+class RolloutCollector:
+    """Stacks ``steps`` acting steps of every copy into a chunk, plus finished-episode statistics."""
+
+    def __init__(self, actor: ArenaActor, steps: int) -> None:
+        self.actor = actor
+        self.steps = steps
+        self.finished_returns: list[float] = []
+        """Returns of the episodes that ended during the last :meth:`collect`."""
+
+    def collect(self) -> Chunk:
+        """Act ``steps`` times and return the chunk (with the step after it for bootstrapping)."""
+        actor = self.actor
+        initial_state = (
+            None
+            if actor.state is None
+            else EncoderState(
+                torch.from_numpy(actor.state[0].copy()), torch.from_numpy(actor.state[1].copy())
+            )
+        )
+        encoder_inputs: list[Array] = []
+        observations: list[Array] = []
+        starts: list[NDArray[np.bool_]] = []
+        actions: list[NDArray[np.int64]] = []
+        rewards: list[Array] = []
+        dones: list[NDArray[np.bool_]] = []
+        opponent_observations: list[Array] = []
+        opponent_actions: list[NDArray[np.int64]] = []
+        self.finished_returns = []
+        for _ in range(self.steps):
+            acted = actor.step()
+            result = acted.arena.result
+            if acted.encoder_input is not None:
+                encoder_inputs.append(acted.encoder_input)
+            observations.append(acted.observation)
+            starts.append(acted.episode_start)
+            actions.append(acted.action)
+            rewards.append(result.reward)
+            dones.append(result.done)
+            opponent_observations.append(acted.opponent_observation)
+            opponent_actions.append(acted.arena.opponent_action)
+            if result.done.any():
+                self.finished_returns.extend(result.episode_return[result.done].tolist())
+        bootstrap_input = actor.encoder_input()
+        if bootstrap_input is not None:
+            encoder_inputs.append(bootstrap_input)
+        observations.append(actor.observation)
+        starts.append(actor.episode_start)
+        return Chunk(
+            encoder_input=torch.from_numpy(np.stack(encoder_inputs)) if encoder_inputs else None,
+            observation=torch.from_numpy(np.stack(observations)),
+            episode_start=torch.from_numpy(np.stack(starts)),
+            action=torch.from_numpy(np.stack(actions)),
+            reward=torch.from_numpy(np.stack(rewards)),
+            done=torch.from_numpy(np.stack(dones)),
+            opponent_observation=torch.from_numpy(np.stack(opponent_observations)),
+            opponent_action=torch.from_numpy(np.stack(opponent_actions)),
+            initial_state=initial_state,
+        )

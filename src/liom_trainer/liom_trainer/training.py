@@ -1,0 +1,318 @@
+"""The in-process trainer: Algorithm 1 over the batched environments, with evaluation and resuming.
+
+A run lives in one directory::
+
+    config.json       the TrainConfig (also stored in every checkpoint)
+    evaluation.csv    one row per evaluation: the paper's protocol, plus training losses
+    checkpoint.npz    the last resumable checkpoint (atomic replace)
+    agent.npz         the last exported execution checkpoint (encoder + policy + config)
+
+Training is cut into segments at the evaluation points (every ``eval_every_episodes`` training
+episodes, and the end). At the end of a segment the agent is evaluated, the CSV row and the
+checkpoint are written, and every random stream is re-derived from (seed, segment) with fresh
+episodes in every copy. Rerunning the same command on the directory resumes from the last
+checkpoint, drops any CSV row written after it and reproduces the uninterrupted run exactly.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+import torch
+
+from liom_agent_node.agent_model import AgentModel, AgentModelConfig, save_execution_checkpoint
+from liom_env_node.arena import Arena
+from liom_env_node.environments import EnvironmentSpec, load_environment
+from liom_env_node.pettingzoo_vector import make_vector_env
+from liom_env_node.vector import EnvironmentSpaces
+from liom_trainer.checkpoint import (
+    TrainingProgress,
+    load_training_checkpoint,
+    read_checkpoint_config,
+    save_training_checkpoint,
+)
+from liom_trainer.config import TrainConfig
+from liom_trainer.decoder import OpponentDecoder
+from liom_trainer.evaluation import evaluate
+from liom_trainer.learner import METRICS, Learner
+from liom_trainer.methods import Method, method
+from liom_trainer.progress import ProgressLine
+from liom_trainer.rollout import ArenaActor, RolloutCollector, encoder_input_dim
+
+__all__ = [
+    'CSV_COLUMNS',
+    'RunFiles',
+    'RunSummary',
+    'build_arena',
+    'build_learner',
+    'model_config',
+    'segment_seeds',
+    'train',
+]
+
+CSV_COLUMNS = (
+    'step',
+    'episodes',
+    'updates',
+    'wall_time_s',
+    'eval_return_mean',
+    'eval_return_ci95',
+    'eval_episodes',
+    'train_return_mean',
+    *METRICS,
+    'steps_per_second',
+)
+"""Columns of ``evaluation.csv``; the metric columns average the updates since the previous row."""
+
+
+@dataclass(frozen=True)
+class RunFiles:
+    """Paths of a run directory."""
+
+    root: Path
+
+    @property
+    def config(self) -> Path:
+        """The run's configuration (JSON)."""
+        return self.root / 'config.json'
+
+    @property
+    def evaluation(self) -> Path:
+        """The evaluation CSV."""
+        return self.root / 'evaluation.csv'
+
+    @property
+    def checkpoint(self) -> Path:
+        """The resumable checkpoint."""
+        return self.root / 'checkpoint.npz'
+
+    @property
+    def agent(self) -> Path:
+        """The exported execution checkpoint."""
+        return self.root / 'agent.npz'
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What a finished (or already complete) run reports."""
+
+    progress: TrainingProgress
+    final_return: float
+    final_ci95: float
+    resumed: bool
+
+
+def segment_seeds(seed: int, segment: int) -> tuple[int, int, int, int]:
+    """Seeds of (training arena, acting noise, VAE noise, evaluation) for one segment."""
+    a, b, c, d = np.random.SeedSequence([seed, segment]).generate_state(4)
+    return int(a), int(b), int(c), int(d)
+
+
+def model_config(config: TrainConfig, spec: EnvironmentSpec, spaces: EnvironmentSpaces) -> AgentModelConfig:
+    """The execution model's shapes for a run."""
+    chosen = method(config.method)
+    return AgentModelConfig(
+        environment=spec.name,
+        method=chosen.name,
+        observation_dim=spaces.controlled_observation_dim,
+        action_sizes=spaces.controlled_action_sizes,
+        latent_dim=config.latent_size if chosen.has_opponent_model else 0,
+        encoder_input_dim=encoder_input_dim(
+            chosen,
+            spaces.controlled_observation_dim,
+            spaces.controlled_action_sizes,
+            spaces.opponent_observation_dim,
+            spaces.opponent_action_sizes,
+        ),
+        lstm_size=config.lstm_size,
+        hidden_size=config.hidden_size,
+        local_inputs=chosen.local_inputs,
+    )
+
+
+def build_learner(config: TrainConfig, spec: EnvironmentSpec, spaces: EnvironmentSpaces) -> Learner:
+    """Fresh networks (initialised from ``config.seed``) and their optimiser."""
+    shapes = model_config(config, spec, spaces)
+    with torch.random.fork_rng():
+        torch.manual_seed(config.seed)
+        model = AgentModel(shapes)
+        decoder = (
+            OpponentDecoder(
+                shapes.latent_dim,
+                spaces.opponent_observation_dim,
+                spaces.opponent_action_sizes,
+                config.hidden_size,
+            )
+            if shapes.has_encoder
+            else None
+        )
+    return Learner(model, decoder, config, torch.Generator().manual_seed(config.seed))
+
+
+def build_arena(config: TrainConfig, spec: EnvironmentSpec, copies: int, seed: int) -> Arena:
+    """``copies`` copies of the environment with the configured opponents."""
+    return Arena(
+        make_vector_env(spec, copies, seed, batched=config.batched),
+        spec.make_opponents(),
+        config.opponent_ids or None,
+        seed,
+    )
+
+
+def _prepare_directory(config: TrainConfig, files: RunFiles) -> TrainConfig | None:
+    """Check a run directory against ``config``; return the stored config when resuming."""
+    if not files.checkpoint.exists():
+        return None
+    stored = read_checkpoint_config(files.checkpoint)
+    differences = stored.differences(config)
+    if differences:
+        msg = (
+            f'{files.root} holds a run with another configuration ({"; ".join(differences)}); '
+            'choose another run directory or the same settings'
+        )
+        raise ValueError(msg)
+    return stored
+
+
+def _truncate_csv(path: Path, rows: int) -> None:
+    with path.open(newline='') as stream:
+        lines = list(csv.reader(stream))
+    if not lines or tuple(lines[0]) != CSV_COLUMNS:
+        msg = f'{path}: not an evaluation CSV of this trainer (header {lines[:1]})'
+        raise ValueError(msg)
+    if len(lines) - 1 < rows:
+        msg = f'{path} has {len(lines) - 1} rows but the checkpoint was written after {rows}'
+        raise ValueError(msg)
+    with path.open('w', newline='') as stream:
+        csv.writer(stream).writerows(lines[: rows + 1])
+
+
+def _append_row(path: Path, row: dict[str, float]) -> None:
+    with path.open('a', newline='') as stream:
+        csv.writer(stream).writerow([_format(row[column]) for column in CSV_COLUMNS])
+
+
+def _format(value: float) -> str:
+    return str(value) if isinstance(value, int) else f'{value:.6g}'
+
+
+def train(
+    config: TrainConfig,
+    run_dir: Path,
+    progress_stream: TextIO | None = sys.stderr,
+    log: Callable[[str], None] = print,
+) -> RunSummary:
+    """Train (or resume) the run in ``run_dir`` until ``config.total_steps``.
+
+    Raises:
+        ValueError: ``run_dir`` holds a run of another configuration, or its files disagree.
+        ArchiveError: Its checkpoint is damaged or does not fit the model.
+    """
+    torch.set_num_threads(config.torch_threads)
+    files = RunFiles(run_dir)
+    resumed = _prepare_directory(config, files) is not None
+    spec = load_environment(config.env)
+    spaces = spec.spaces()
+    chosen: Method = method(config.method)
+    learner = build_learner(config, spec, spaces)
+    arena = build_arena(config, spec, config.num_envs, config.seed)
+    eval_arena = build_arena(config, spec, config.eval_episodes, config.seed)
+    actor = ArenaActor(arena, learner.model, chosen, np.random.default_rng(config.seed))
+    collector = RolloutCollector(actor, config.rollout_length)
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    def evaluation_row(
+        progress: TrainingProgress, metrics: list[float], train_returns: list[float], rate: float
+    ) -> dict[str, float]:
+        result = evaluate(eval_arena, learner.model, chosen, segment_seeds(config.seed, progress.segment)[3])
+        return {
+            'step': progress.step,
+            'episodes': progress.episodes,
+            'updates': progress.updates,
+            'wall_time_s': progress.wall_time,
+            'eval_return_mean': result.mean,
+            'eval_return_ci95': result.ci95,
+            'eval_episodes': len(result.returns),
+            'train_return_mean': float(np.mean(train_returns)) if train_returns else float('nan'),
+            **dict(zip(METRICS, metrics, strict=True)),
+            'steps_per_second': rate,
+        }
+
+    if resumed:
+        progress = load_training_checkpoint(files.checkpoint, learner)
+        _truncate_csv(files.evaluation, progress.csv_rows)
+        log(f'resuming {run_dir} at step {progress.step:,} ({progress.csv_rows} evaluations logged)')
+    else:
+        files.config.write_text(config.dumps() + '\n')
+        with files.evaluation.open('w', newline='') as stream:
+            csv.writer(stream).writerow(CSV_COLUMNS)
+        progress = TrainingProgress(step=0, episodes=0, updates=0, segment=0, csv_rows=0, wall_time=0.0)
+        _append_row(files.evaluation, evaluation_row(progress, [float('nan')] * len(METRICS), [], 0.0))
+        progress = TrainingProgress(0, 0, 0, segment=0, csv_rows=1, wall_time=0.0)
+        save_training_checkpoint(files.checkpoint, config, learner, progress)
+    last = _read_last_row(files.evaluation)
+    if progress.step >= config.total_steps:
+        log(f'{run_dir} is complete at step {progress.step:,}')
+        return RunSummary(progress, last[0], last[1], resumed)
+
+    bar = ProgressLine(config.total_steps, progress_stream) if progress_stream is not None else None
+    if bar is not None:
+        bar.restart(progress.step)
+    step, episodes, updates, segment = progress.step, progress.episodes, progress.updates, progress.segment
+    wall_time = progress.wall_time
+    recent: list[float] = []
+    while step < config.total_steps:
+        arena_seed, acting_seed, noise_seed, _ = segment_seeds(config.seed, segment)
+        actor.rng = np.random.default_rng(acting_seed)
+        actor.reset(arena_seed)
+        learner.generator.manual_seed(noise_seed)
+        next_evaluation = (episodes // config.eval_every_episodes + 1) * config.eval_every_episodes
+        metrics = torch.zeros(len(METRICS))
+        metrics_count = 0
+        segment_returns: list[float] = []
+        started, segment_start_step = time.perf_counter(), step
+        while step < config.total_steps and episodes < next_evaluation:
+            chunk = collector.collect()
+            metrics += learner.update(chunk)
+            metrics_count += 1
+            step += chunk.action.shape[0] * chunk.action.shape[1]
+            updates += 1
+            episodes += len(collector.finished_returns)
+            segment_returns.extend(collector.finished_returns)
+            recent = (recent + collector.finished_returns)[-100:]
+            if bar is not None:
+                figures = {'return': float(np.mean(recent)) if recent else float('nan')}
+                figures.update(
+                    zip(('policy', 'value', 'entropy'), (metrics[:3] / metrics_count).tolist(), strict=True)
+                )
+                if learner.decoder is not None:
+                    figures['vae'] = float(metrics[6] / metrics_count)
+                bar.update(step, figures)
+        elapsed = time.perf_counter() - started
+        wall_time += elapsed
+        segment += 1
+        progress = TrainingProgress(step, episodes, updates, segment, progress.csv_rows + 1, wall_time)
+        rate = (step - segment_start_step) / max(elapsed, 1e-9)
+        row = evaluation_row(progress, (metrics / max(1, metrics_count)).tolist(), segment_returns, rate)
+        _append_row(files.evaluation, row)
+        save_training_checkpoint(files.checkpoint, config, learner, progress)
+        if chosen.local_inputs is not None or not chosen.has_opponent_model:
+            save_execution_checkpoint(files.agent, learner.model)
+        last = (row['eval_return_mean'], row['eval_return_ci95'])
+    if bar is not None:
+        bar.close()
+    log(f'{run_dir}: step {step:,}, evaluation return {last[0]:.3f} +- {last[1]:.3f} (95% CI)')
+    return RunSummary(progress, last[0], last[1], resumed)
+
+
+def _read_last_row(path: Path) -> tuple[float, float]:
+    with path.open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    return float(rows[-1]['eval_return_mean']), float(rows[-1]['eval_return_ci95'])
