@@ -60,9 +60,15 @@ def read_archive(path: Path, kind: str) -> tuple[dict[str, NDArray[Any]], dict[s
         msg = f'{path}: no such checkpoint file'
         raise ArchiveError(msg)
     try:
-        with np.load(path, allow_pickle=False) as archive:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            msg = f'{path}: not a LIOM checkpoint (a single array, not an archive)'
+            raise ArchiveError(msg)
+        with loaded as archive:
             arrays = {name: archive[name] for name in archive.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
+        if isinstance(error, ArchiveError):
+            raise
         msg = f'{path}: not a readable checkpoint ({error})'
         raise ArchiveError(msg) from error
     try:

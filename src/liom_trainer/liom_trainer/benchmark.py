@@ -20,7 +20,6 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from liom_env_node.environments import BUILTIN_ENVIRONMENTS, load_environment
@@ -54,9 +53,7 @@ def measure_training(
     torch.set_num_threads(config.torch_threads)
     spec = load_environment(env)
     learner = build_learner(config, spec, spec.spaces())
-    actor = ArenaActor(
-        build_arena(config, spec, copies, 0), learner.model, method(method_name), np.random.default_rng(0)
-    )
+    actor = ArenaActor(build_arena(config, spec, copies, 0), learner.model, method(method_name))
     actor.reset(0)
     collector = RolloutCollector(actor, config.rollout_length)
     for _ in range(10):

@@ -51,7 +51,7 @@ def evaluate(arena: Arena, model: AgentModel, method: Method, seed: int) -> Eval
     The arena is reset with ``seed`` (environments, opponent draws and action sampling), so the
     same weights and seed give the same evaluation.
     """
-    actor = ArenaActor(arena, model, method, np.random.default_rng(seed))
+    actor = ArenaActor(arena, model, method)
     actor.reset(seed)
     copies = arena.copies
     returns = np.zeros(copies)

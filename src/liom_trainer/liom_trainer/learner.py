@@ -128,7 +128,13 @@ class Learner:
         if config.normalize_advantage:
             advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
         rl = a2c_loss(
-            distribution, chunk.action, value, torch.from_numpy(advantage), returns, config.entropy_coef, config.value_coef
+            distribution,
+            chunk.action,
+            value,
+            torch.from_numpy(advantage),
+            returns,
+            config.entropy_coef,
+            config.value_coef,
         )
         total = rl.total
         zero = torch.zeros(())

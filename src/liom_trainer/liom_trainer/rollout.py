@@ -61,10 +61,11 @@ class ActingStep:
 class ArenaActor:
     """Acts for the controlled agent in every copy of an arena."""
 
-    def __init__(self, arena: Arena, model: AgentModel, method: Method, rng: np.random.Generator) -> None:
+    def __init__(self, arena: Arena, model: AgentModel, method: Method) -> None:
         self.arena = arena
+        self.model = model
         self.method = method
-        self.rng = rng
+        self.rng = np.random.default_rng()
         self.acting = NumpyActing(model)
         self.copies = arena.copies
         spaces = arena.env.spaces
@@ -81,8 +82,15 @@ class ArenaActor:
         self._noise_used = 0
 
     def reset(self, seed: int) -> None:
-        """Start every copy afresh (new episodes, new opponents, zero encoder state)."""
+        """Start every copy afresh (new episodes, new opponents, zero encoder state).
+
+        ``seed`` seeds the arena and the action sampling, so acting from here on depends on the
+        weights and ``seed`` only.
+        """
         first = self.arena.reset(seed)
+        self.rng = np.random.default_rng([seed, 1])
+        self._noise = self._noise[:0]
+        self._noise_used = 0
         self._observation = first.observation
         self._opponent_observation = first.opponent_observation
         self._previous_action[:] = 0.0

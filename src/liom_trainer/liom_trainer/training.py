@@ -109,10 +109,10 @@ class RunSummary:
     resumed: bool
 
 
-def segment_seeds(seed: int, segment: int) -> tuple[int, int, int, int]:
-    """Seeds of (training arena, acting noise, VAE noise, evaluation) for one segment."""
-    a, b, c, d = np.random.SeedSequence([seed, segment]).generate_state(4)
-    return int(a), int(b), int(c), int(d)
+def segment_seeds(seed: int, segment: int) -> tuple[int, int, int]:
+    """Seeds of (training arena and acting, VAE noise, evaluation) for one segment."""
+    a, b, c = np.random.SeedSequence([seed, segment]).generate_state(3)
+    return int(a), int(b), int(c)
 
 
 def model_config(config: TrainConfig, spec: EnvironmentSpec, spaces: EnvironmentSpaces) -> AgentModelConfig:
@@ -224,14 +224,14 @@ def train(
     learner = build_learner(config, spec, spaces)
     arena = build_arena(config, spec, config.num_envs, config.seed)
     eval_arena = build_arena(config, spec, config.eval_episodes, config.seed)
-    actor = ArenaActor(arena, learner.model, chosen, np.random.default_rng(config.seed))
+    actor = ArenaActor(arena, learner.model, chosen)
     collector = RolloutCollector(actor, config.rollout_length)
     run_dir.mkdir(parents=True, exist_ok=True)
 
     def evaluation_row(
         progress: TrainingProgress, metrics: list[float], train_returns: list[float], rate: float
     ) -> dict[str, float]:
-        result = evaluate(eval_arena, learner.model, chosen, segment_seeds(config.seed, progress.segment)[3])
+        result = evaluate(eval_arena, learner.model, chosen, segment_seeds(config.seed, progress.segment)[2])
         return {
             'step': progress.step,
             'episodes': progress.episodes,
@@ -269,8 +269,7 @@ def train(
     wall_time = progress.wall_time
     recent: list[float] = []
     while step < config.total_steps:
-        arena_seed, acting_seed, noise_seed, _ = segment_seeds(config.seed, segment)
-        actor.rng = np.random.default_rng(acting_seed)
+        arena_seed, noise_seed, _ = segment_seeds(config.seed, segment)
         actor.reset(arena_seed)
         learner.generator.manual_seed(noise_seed)
         next_evaluation = (episodes // config.eval_every_episodes + 1) * config.eval_every_episodes

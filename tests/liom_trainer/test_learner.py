@@ -1,0 +1,101 @@
+"""The update: which parameters each loss reaches, what the decoder reads, and that it optimises."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from liom_env_node.environments import builtin_environment
+from liom_trainer.config import TrainConfig
+from liom_trainer.learner import METRICS, Chunk, Learner
+from liom_trainer.methods import method
+from liom_trainer.rollout import ArenaActor, RolloutCollector
+from liom_trainer.training import build_arena, build_learner
+
+
+def _learner_and_chunk(env: str, method_name: str, seed: int = 0) -> tuple[Learner, Chunk]:
+    config = TrainConfig(env=env, method=method_name, seed=seed)
+    spec = builtin_environment(env)
+    learner = build_learner(config, spec, spec.spaces())
+    actor = ArenaActor(build_arena(config, spec, 4, seed), learner.model, method(method_name))
+    actor.reset(seed)
+    return learner, RolloutCollector(actor, config.rollout_length).collect()
+
+
+@pytest.mark.parametrize('env', ['speaker_listener', 'double_speaker_listener', 'level_based_foraging'])
+def test_rl_loss_reaches_the_policy_only_and_vae_loss_the_encoder_and_decoder_only(env):
+    learner, chunk = _learner_and_chunk(env, 'liom')
+    model, decoder = learner.model, learner.decoder
+    assert model.encoder is not None
+    assert decoder is not None
+    # Everything the A2C loss is made of (logits and values on [o1, mu(z)]) reaches the policy only.
+    learner.optimizer.zero_grad()
+    embedding = learner.embed(chunk)
+    logits, values = model.policy.logits_and_value(model.policy_input(chunk.observation, embedding))
+    values.sum().backward(retain_graph=True)
+    logits.sum().backward()
+    encoder_grad = sum(p.grad.abs().sum().item() for p in model.encoder.parameters() if p.grad is not None)
+    policy_grad = sum(p.grad.abs().sum().item() for p in model.policy.parameters() if p.grad is not None)
+    assert encoder_grad == 0.0
+    assert policy_grad > 0.0
+    # The VAE loss's inputs (decoder outputs on z) reach encoder and decoder, never the policy.
+    learner.optimizer.zero_grad()
+    assert embedding is not None
+    rows = chunk.action.shape[0] * chunk.action.shape[1]
+    z = embedding.mean[:-1].reshape(rows, -1)
+    reconstruction = (
+        decoder.observation(z).sum()
+        + decoder.action(chunk.opponent_observation.reshape(rows, -1), z).logits.sum()
+    )
+    reconstruction.backward()
+    assert sum(p.grad.abs().sum().item() for p in model.policy.parameters() if p.grad is not None) == 0.0
+    assert sum(p.grad.abs().sum().item() for p in model.encoder.parameters() if p.grad is not None) > 0.0
+
+
+def test_one_update_moves_only_parameters_with_gradient_and_reports_every_metric():
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom')
+    before = {name: p.detach().clone() for name, p in learner.model.named_parameters()}
+    metrics = learner.update(chunk)
+    assert metrics.shape == (len(METRICS),)
+    assert torch.isfinite(metrics).all()
+    changed = {name for name, p in learner.model.named_parameters() if not torch.equal(before[name], p)}
+    assert any(name.startswith('policy.') for name in changed)
+    assert any(name.startswith('encoder.') for name in changed)
+
+
+def test_the_decoder_action_head_reads_the_opponents_observation_and_z():
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom')
+    assert learner.decoder is not None
+    seen: list[torch.Tensor] = []
+    first_layer = learner.decoder.action_net[0]
+    handle = first_layer.register_forward_hook(
+        lambda _module, inputs, _output: seen.append(inputs[0].detach())
+    )
+    try:
+        learner.update(chunk)
+    finally:
+        handle.remove()
+    assert len(seen) == 1
+    steps, copies = chunk.action.shape[:2]
+    width = chunk.opponent_observation.shape[-1]
+    torch.testing.assert_close(seen[0][:, :width], chunk.opponent_observation.reshape(steps * copies, width))
+    assert seen[0].shape[1] == width + learner.model.config.latent_dim
+
+
+def test_nom_has_no_opponent_model_and_fiom_reads_the_opponent():
+    nom, nom_chunk = _learner_and_chunk('speaker_listener', 'nom')
+    assert nom.model.encoder is None
+    assert nom.decoder is None
+    assert nom_chunk.encoder_input is None
+    assert torch.isfinite(nom.update(nom_chunk)).all()
+    _, fiom_chunk = _learner_and_chunk('speaker_listener', 'fiom')
+    assert fiom_chunk.encoder_input is not None
+    # FIOM's encoder input is the speaker's observation plus its previous action (one-hot).
+    width = fiom_chunk.opponent_observation.shape[-1]
+    torch.testing.assert_close(fiom_chunk.encoder_input[:-1, :, :width], fiom_chunk.opponent_observation)
+
+
+def test_learner_refuses_an_encoder_without_a_decoder():
+    learner, _ = _learner_and_chunk('speaker_listener', 'liom')
+    with pytest.raises(ValueError, match='both its encoder and its decoder'):
+        Learner(learner.model, None, learner.config, torch.Generator())

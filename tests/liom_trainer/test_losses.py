@@ -1,0 +1,91 @@
+"""The loss terms against hand computations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from liom_agent_node.distributions import MultiCategorical
+from liom_trainer.losses import a2c_loss, gaussian_kernel, generalized_advantages, mmd
+
+
+def test_gaussian_kernel_matches_its_formula():
+    x = torch.tensor([[0.0, 0.0], [1.0, 2.0]])
+    y = torch.tensor([[1.0, 0.0]])
+    kernel = gaussian_kernel(x, y, scale=2.0)
+    assert kernel.shape == (2, 1)
+    assert kernel[0, 0].item() == pytest.approx(math.exp(-1.0 / 2.0))
+    assert kernel[1, 0].item() == pytest.approx(math.exp(-4.0 / 2.0))
+
+
+def test_mmd_matches_a_hand_computation():
+    # One-dimensional samples q = {0, 1}, p = {2}; kernel exp(-d^2 / 1) (scale = latent size 1).
+    q = torch.tensor([[0.0], [1.0]])
+    p = torch.tensor([[2.0]])
+    k = math.exp
+    within_q = (k(0) + k(-1) + k(-1) + k(0)) / 4
+    within_p = k(0)
+    across = (k(-4) + k(-1)) / 2
+    assert mmd(q, p).item() == pytest.approx(within_q + within_p - 2 * across, rel=1e-6)
+
+
+def test_mmd_default_scale_is_the_latent_size():
+    generator = torch.Generator().manual_seed(0)
+    q, p = torch.randn(7, 4, generator=generator), torch.randn(5, 4, generator=generator)
+    assert mmd(q, p).item() == pytest.approx(mmd(q, p, scale=4.0).item())
+    assert mmd(q, p).item() != pytest.approx(mmd(q, p, scale=1.0).item())
+
+
+def test_mmd_is_zero_for_identical_samples_and_grows_with_a_shift():
+    samples = torch.randn(50, 15, generator=torch.Generator().manual_seed(1))
+    assert mmd(samples, samples.clone()).item() == pytest.approx(0.0, abs=1e-6)
+    shifted = [mmd(samples + shift, samples).item() for shift in (0.5, 1.0, 2.0)]
+    assert 0.0 < shifted[0] < shifted[1] < shifted[2]
+
+
+def test_gae_matches_a_hand_computation_across_an_episode_end():
+    gamma, lam = 0.9, 0.8
+    reward = np.array([[1.0], [2.0], [3.0]], np.float32)
+    value = np.array([[0.5], [1.0], [1.5]], np.float32)
+    next_value = np.array([4.0], np.float32)
+    done = np.array([[False], [True], [False]])
+    # Step 2 bootstraps from the value after the chunk; step 1 ends its episode; step 0 sees step 1.
+    delta2 = 3.0 + gamma * 4.0 - 1.5
+    delta1 = 2.0 - 1.0
+    delta0 = 1.0 + gamma * 1.0 - 0.5
+    expected = [delta0 + gamma * lam * delta1, delta1, delta2]
+    advantage = generalized_advantages(reward, value, next_value, done, gamma, lam)
+    np.testing.assert_allclose(advantage[:, 0], expected, rtol=1e-6)
+
+
+def test_gae_with_lambda_one_is_the_discounted_return_minus_value():
+    rng = np.random.default_rng(2)
+    reward = rng.normal(size=(6, 3)).astype(np.float32)
+    value = rng.normal(size=(6, 3)).astype(np.float32)
+    next_value = rng.normal(size=3).astype(np.float32)
+    done = np.zeros((6, 3), np.bool_)
+    advantage = generalized_advantages(reward, value, next_value, done, 0.95, 1.0)
+    returns = next_value.copy()
+    for t in range(5, -1, -1):
+        returns = reward[t] + 0.95 * returns
+        np.testing.assert_allclose(advantage[t], returns - value[t], rtol=1e-5, atol=1e-5)
+
+
+def test_a2c_loss_terms():
+    logits = torch.tensor([[0.0, 1.0], [2.0, 0.0]], requires_grad=True)
+    distribution = MultiCategorical(logits, (2,))
+    action = torch.tensor([[1], [0]])
+    value = torch.tensor([0.5, -0.5], requires_grad=True)
+    advantage = torch.tensor([1.0, -2.0])
+    returns = torch.tensor([1.5, -2.5])
+    loss = a2c_loss(distribution, action, value, advantage, returns, entropy_coef=0.1, value_coef=1.0)
+    log_p = torch.log_softmax(logits.detach(), -1)
+    expected_policy = -(1.0 * log_p[0, 1] + -2.0 * log_p[1, 0]) / 2
+    expected_value = 0.5 * ((1.5 - 0.5) ** 2 + (-2.5 + 0.5) ** 2) / 2
+    entropy = -(log_p.exp() * log_p).sum(-1).mean()
+    assert loss.policy_loss.item() == pytest.approx(expected_policy.item())
+    assert loss.value_loss.item() == pytest.approx(expected_value)
+    assert loss.total.item() == pytest.approx((expected_policy + expected_value - 0.1 * entropy).item())

@@ -1,0 +1,177 @@
+"""The in-process trainer: CSV protocol, checkpoints, resuming, export, and the command line."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from liom_agent_node.agent_model import load_execution_checkpoint
+from liom_agent_node.archive import ArchiveError
+from liom_env_node.environments import builtin_environment
+from liom_trainer.checkpoint import load_training_checkpoint, save_training_checkpoint
+from liom_trainer.cli import main
+from liom_trainer.config import TrainConfig
+from liom_trainer.training import CSV_COLUMNS, build_learner, train
+
+# Speaker-listener with 4 copies: 4 episodes per 100 steps, an evaluation every 1,000 steps.
+SMALL = {'num_envs': 4, 'eval_every_episodes': 40, 'eval_episodes': 8}
+TIMING_COLUMNS = ('wall_time_s', 'steps_per_second')
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline='') as stream:
+        return list(csv.DictReader(stream))
+
+
+def _without_timing(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in rows]
+
+
+def _weights(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as archive:
+        return {name: archive[name] for name in archive.files if name != '__metadata__'}
+
+
+def test_a_run_logs_the_evaluation_protocol_and_exports_the_agent(tmp_path):
+    config = TrainConfig(total_steps=3000, **SMALL)
+    summary = train(config, tmp_path, progress_stream=None, log=lambda _: None)
+    rows = _rows(tmp_path / 'evaluation.csv')
+    assert tuple(rows[0]) == CSV_COLUMNS
+    assert [int(r['step']) for r in rows] == [0, 1000, 2000, 3000]
+    assert [int(r['episodes']) for r in rows] == [0, 40, 80, 120]
+    assert all(int(r['eval_episodes']) == 8 for r in rows)
+    assert summary.final_return == pytest.approx(float(rows[-1]['eval_return_mean']))
+    assert float(rows[-1]['eval_return_mean']) < 0  # speaker-listener returns are negative distances
+    agent = load_execution_checkpoint(tmp_path / 'agent.npz')
+    assert agent.config.method == 'liom'
+    assert agent.config.latent_dim == 15
+    learner = build_learner(
+        config, builtin_environment('speaker_listener'), builtin_environment('speaker_listener').spaces()
+    )
+    load_training_checkpoint(tmp_path / 'checkpoint.npz', learner)
+    for name, value in learner.model.state_dict().items():
+        assert torch.equal(value, agent.state_dict()[name])
+
+
+def test_fiom_has_no_execution_checkpoint(tmp_path):
+    train(
+        TrainConfig(method='fiom', total_steps=1000, **SMALL),
+        tmp_path,
+        progress_stream=None,
+        log=lambda _: None,
+    )
+    assert (tmp_path / 'checkpoint.npz').exists()
+    assert not (tmp_path / 'agent.npz').exists()
+
+
+def test_training_checkpoint_round_trip_is_bit_identical(tmp_path):
+    config = TrainConfig(total_steps=1000, **SMALL)
+    train(config, tmp_path / 'run', progress_stream=None, log=lambda _: None)
+    spec = builtin_environment('speaker_listener')
+    first = build_learner(config, spec, spec.spaces())
+    progress = load_training_checkpoint(tmp_path / 'run' / 'checkpoint.npz', first)
+    save_training_checkpoint(tmp_path / 'again.npz', config, first, progress)
+    second = build_learner(TrainConfig(seed=99, **SMALL), spec, spec.spaces())
+    assert load_training_checkpoint(tmp_path / 'again.npz', second) == progress
+    original, copy = _weights(tmp_path / 'run' / 'checkpoint.npz'), _weights(tmp_path / 'again.npz')
+    assert original.keys() == copy.keys()
+    assert any(name.startswith('optimizer.') for name in original)
+    for name in original:
+        assert original[name].dtype == copy[name].dtype
+        assert np.array_equal(original[name], copy[name]), name
+    for a, b in zip(first.optimizer.flat, second.optimizer.flat, strict=True):
+        assert torch.equal(a, b)
+
+
+def test_a_checkpoint_of_another_environment_names_both_shapes(tmp_path):
+    config = TrainConfig(total_steps=1000, **SMALL)
+    train(config, tmp_path, progress_stream=None, log=lambda _: None)
+    spec = builtin_environment('double_speaker_listener')
+    other = build_learner(TrainConfig(env='double_speaker_listener'), spec, spec.spaces())
+    listener_input = 13 + 5 + 1  # o1 + onehot(a1) + r1 of speaker-listener
+    dsl_input = 18 + 10 + 1
+    with pytest.raises(ArchiveError, match=rf'\(512, {listener_input}\).*\(512, {dsl_input}\)'):
+        load_training_checkpoint(tmp_path / 'checkpoint.npz', other)
+
+
+def test_a_model_of_another_width_refuses_the_checkpoint(tmp_path):
+    train(TrainConfig(total_steps=1000, **SMALL), tmp_path, progress_stream=None, log=lambda _: None)
+    spec = builtin_environment('speaker_listener')
+    narrower = build_learner(TrainConfig(hidden_size=64), spec, spec.spaces())
+    with pytest.raises(
+        ArchiveError, match=r'has shape \(128, 128\) in the checkpoint but \(64, 128\) in this model'
+    ):
+        load_training_checkpoint(tmp_path / 'checkpoint.npz', narrower)
+
+
+def test_resuming_continues_exactly_like_an_uninterrupted_run(tmp_path):
+    straight, resumed = tmp_path / 'straight', tmp_path / 'resumed'
+    train(TrainConfig(total_steps=4000, **SMALL), straight, progress_stream=None, log=lambda _: None)
+    train(TrainConfig(total_steps=2000, **SMALL), resumed, progress_stream=None, log=lambda _: None)
+    summary = train(TrainConfig(total_steps=4000, **SMALL), resumed, progress_stream=None, log=lambda _: None)
+    assert summary.resumed
+    assert _without_timing(_rows(resumed / 'evaluation.csv')) == _without_timing(
+        _rows(straight / 'evaluation.csv')
+    )
+    a, b = _weights(straight / 'checkpoint.npz'), _weights(resumed / 'checkpoint.npz')
+    assert all(np.array_equal(a[name], b[name]) for name in a)
+
+
+def test_another_configuration_in_the_same_directory_is_refused(tmp_path):
+    train(TrainConfig(total_steps=1000, **SMALL), tmp_path, progress_stream=None, log=lambda _: None)
+    with pytest.raises(ValueError, match=r'entropy_coef: 0\.001 vs 0\.01'):
+        train(TrainConfig(total_steps=2000, entropy_coef=0.01, **SMALL), tmp_path, progress_stream=None)
+
+
+def test_a_killed_run_resumes_from_its_checkpoint_and_continues_the_same_csv(tmp_path):
+    arguments = ['--steps', '30000', '--num-envs', '4', '--eval-every-episodes', '40', '--eval-episodes', '8']
+    command = [sys.executable, '-m', 'liom_trainer.cli', 'train', *arguments, '--no-progress']
+    killed, straight = tmp_path / 'killed', tmp_path / 'straight'
+    process = subprocess.Popen([*command, '--run-dir', str(killed)], stdout=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if (killed / 'evaluation.csv').exists() and len(_rows(killed / 'evaluation.csv')) >= 6:
+            break
+        time.sleep(0.05)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    interrupted_rows = len(_rows(killed / 'evaluation.csv'))
+    assert 6 <= interrupted_rows < 31
+    subprocess.run([*command, '--run-dir', str(killed)], check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([*command, '--run-dir', str(straight)], check=True, stdout=subprocess.DEVNULL)
+    rows = _rows(killed / 'evaluation.csv')
+    assert [int(r['step']) for r in rows] == list(range(0, 30001, 1000))
+    assert _without_timing(rows) == _without_timing(_rows(straight / 'evaluation.csv'))
+
+
+def test_train_command_rejects_bad_options_with_a_message(capsys):
+    assert main(['train', '--method', 'telepathy', '--steps', '10']) == 2
+    assert "unknown method 'telepathy'" in capsys.readouterr().err
+    assert main(['train', '--num-envs', '0']) == 2
+    assert 'num_envs must be at least 1' in capsys.readouterr().err
+
+
+def test_train_help_describes_every_configuration_field(capsys):
+    with pytest.raises(SystemExit):
+        main(['train', '--help'])
+    out = capsys.readouterr().out
+    for flag in (
+        '--env',
+        '--method',
+        '--seed',
+        '--steps',
+        '--entropy-coef',
+        '--vae-learning-rate',
+        '--no-batched',
+    ):
+        assert flag in out
+    assert 'Adam learning rate of encoder and decoder' in out
