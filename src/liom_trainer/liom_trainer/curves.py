@@ -1,13 +1,169 @@
-"""``liom curves``: evaluation-return curves over seeds, mean and 95% CI, as CSV and PNG."""
+"""``liom curves``: evaluation-return curves over seeds (mean and 95% CI) as CSV and PNG.
+
+Reads ``<runs>/<method>/seed*/evaluation.csv`` as written by ``liom train`` and, per method,
+averages the seeds' evaluation returns at each evaluation step. The confidence interval is
+Student's t over the seed means (5 seeds: t = 2.776), the paper's "average over five runs with a
+95% confidence interval".
+"""
 
 from __future__ import annotations
 
 import argparse
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
 
-__all__ = ['add_parser']
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ['MethodCurve', 'add_parser', 'load_curves', 't_quantile_975', 'write_curves']
+
+_T_975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+          2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+          2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)  # fmt: skip
+"""Two-sided 95% quantiles of Student's t for 1..30 degrees of freedom."""
+
+
+def t_quantile_975(dof: int) -> float:
+    """The 0.975 quantile of Student's t with ``dof`` degrees of freedom (normal beyond 30)."""
+    if dof < 1:
+        return math.nan
+    return _T_975[dof - 1] if dof <= len(_T_975) else 1.96
+
+
+@dataclass(frozen=True)
+class MethodCurve:
+    """One method's evaluation returns over seeds."""
+
+    method: str
+    seeds: tuple[str, ...]
+    step: NDArray[np.int64]
+    """Evaluation steps shared by every seed."""
+    returns: NDArray[np.float64]
+    """Evaluation return, (seeds, steps)."""
+    wall_time: NDArray[np.float64]
+    """Training wall time of each seed at its last evaluation, seconds."""
+
+    @property
+    def mean(self) -> NDArray[np.float64]:
+        """Mean over seeds at each step."""
+        return self.returns.mean(axis=0)
+
+    @property
+    def ci95(self) -> NDArray[np.float64]:
+        """Half-width of the 95% CI of that mean."""
+        count = self.returns.shape[0]
+        if count < 2:
+            return np.full(self.returns.shape[1], np.nan)
+        spread: NDArray[np.float64] = self.returns.std(axis=0, ddof=1) / math.sqrt(count)
+        return t_quantile_975(count - 1) * spread
+
+
+def _read(path: Path) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
+    with path.open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    if not rows:
+        msg = f'{path}: no evaluations'
+        raise ValueError(msg)
+    step = np.array([int(r['step']) for r in rows], np.int64)
+    returns = np.array([float(r['eval_return_mean']) for r in rows])
+    return step, returns, float(rows[-1]['wall_time_s'])
+
+
+def load_curves(runs: Path, methods: list[str]) -> list[MethodCurve]:
+    """Read every seed of every method under ``runs``; seeds are cut to their common length.
+
+    Raises:
+        ValueError: A method has no runs, or its seeds evaluated at different steps.
+    """
+    curves = []
+    for name in methods:
+        paths = sorted((runs / name).glob('seed*/evaluation.csv'))
+        if not paths:
+            msg = f'no runs of {name!r} under {runs} (expected {runs / name}/seed*/evaluation.csv)'
+            raise ValueError(msg)
+        read = [_read(p) for p in paths]
+        length = min(len(step) for step, _, _ in read)
+        step = read[0][0][:length]
+        for path, (other, _, _) in zip(paths, read, strict=True):
+            if not np.array_equal(other[:length], step):
+                msg = f'{path}: evaluated at other steps than {paths[0]}; curves need the same schedule'
+                raise ValueError(msg)
+        curves.append(
+            MethodCurve(
+                name,
+                tuple(p.parent.name for p in paths),
+                step,
+                np.stack([r[:length] for _, r, _ in read]),
+                np.array([w for _, _, w in read]),
+            )
+        )
+    return curves
+
+
+def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, title: str) -> None:
+    """Write the long-format CSV (step, method, seeds, mean, CI bounds) and the PNG plot."""
+    csv_path.parent.mkdir(parents=True, exist_ok=True)
+    with csv_path.open('w', newline='') as stream:
+        writer = csv.writer(stream)
+        writer.writerow(['method', 'step', 'seeds', 'mean_return', 'ci95_low', 'ci95_high'])
+        for curve in curves:
+            for step, mean, half in zip(curve.step, curve.mean, curve.ci95, strict=True):
+                writer.writerow(
+                    [
+                        curve.method,
+                        int(step),
+                        len(curve.seeds),
+                        f'{mean:.4f}',
+                        f'{mean - half:.4f}',
+                        f'{mean + half:.4f}',
+                    ]
+                )
+    import matplotlib
+
+    matplotlib.use('Agg')
+    from matplotlib import pyplot
+
+    figure, axes = pyplot.subplots(figsize=(6.4, 4.0), dpi=120)
+    for curve in curves:
+        mean, half = curve.mean, curve.ci95
+        axes.plot(curve.step, mean, label=f'{curve.method.upper()} ({len(curve.seeds)} seeds)')
+        axes.fill_between(curve.step, mean - half, mean + half, alpha=0.25)
+    axes.set_xlabel('environment steps')
+    axes.set_ylabel('evaluation return (100 episodes)')
+    axes.set_title(title)
+    axes.grid(alpha=0.3)
+    axes.legend()
+    figure.tight_layout()
+    figure.savefig(png_path)
+    pyplot.close(figure)
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    curves = load_curves(arguments.runs, arguments.method)
+    out: Path = arguments.out
+    write_curves(
+        curves, out.with_suffix('.csv'), out.with_suffix('.png'), arguments.title or arguments.runs.name
+    )
+    print(f'wrote {out.with_suffix(".csv")} and {out.with_suffix(".png")}')
+    print('| method | seeds | final step | final return (mean +- 95% CI) | wall time per seed (s) |')
+    print('|---|---:|---:|---:|---:|')
+    for curve in curves:
+        print(
+            f'| {curve.method} | {len(curve.seeds)} | {int(curve.step[-1]):,} | '
+            f'{curve.mean[-1]:.2f} +- {curve.ci95[-1]:.2f} | {curve.wall_time.mean():.0f} |'
+        )
+    return 0
 
 
 def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Register ``liom curves``."""
     parser = commands.add_parser('curves', help='curves of evaluation return over seeds (CSV + PNG)')
-    parser.set_defaults(run=lambda _: 0)
+    parser.add_argument(
+        '--runs', type=Path, required=True, help='directory holding <method>/seed*/ run directories'
+    )
+    parser.add_argument('--method', nargs='+', default=['liom', 'fiom', 'nom'], help='methods to plot')
+    parser.add_argument('--out', type=Path, required=True, help='output path without suffix (.csv and .png)')
+    parser.add_argument('--title', default='', help='plot title (default: the runs directory name)')
+    parser.set_defaults(run=_run)

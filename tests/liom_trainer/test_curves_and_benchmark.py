@@ -1,0 +1,106 @@
+"""The result commands: curves over seeds, and the training-throughput benchmark."""
+
+from __future__ import annotations
+
+import csv
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from liom_trainer.cli import main
+from liom_trainer.curves import load_curves, t_quantile_975
+from liom_trainer.training import CSV_COLUMNS
+
+
+def _fake_run(root: Path, method: str, seed: int, returns: list[float]) -> None:
+    """A run directory's evaluation.csv with given returns (what `liom train` writes)."""
+    directory = root / method / f'seed{seed}'
+    directory.mkdir(parents=True)
+    with (directory / 'evaluation.csv').open('w', newline='') as stream:
+        writer = csv.writer(stream)
+        writer.writerow(CSV_COLUMNS)
+        for k, value in enumerate(returns):
+            row = dict.fromkeys(CSV_COLUMNS, '0')
+            row.update(step=str(1000 * k), eval_return_mean=str(value), wall_time_s=str(10.0 * k))
+            writer.writerow([row[c] for c in CSV_COLUMNS])
+
+
+def test_curves_average_seeds_with_a_student_t_interval(tmp_path, capsys):
+    returns = {0: [-30.0, -20.0], 1: [-28.0, -16.0], 2: [-26.0, -18.0]}
+    for seed, values in returns.items():
+        _fake_run(tmp_path / 'runs', 'liom', seed, values)
+        _fake_run(tmp_path / 'runs', 'nom', seed, [v - 5 for v in values])
+    out = tmp_path / 'results' / 'sl'
+    assert (
+        main(['curves', '--runs', str(tmp_path / 'runs'), '--method', 'liom', 'nom', '--out', str(out)]) == 0
+    )
+    assert out.with_suffix('.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    with out.with_suffix('.csv').open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    final = next(r for r in rows if r['method'] == 'liom' and r['step'] == '1000')
+    values = np.array([-20.0, -16.0, -18.0])
+    half = t_quantile_975(2) * values.std(ddof=1) / np.sqrt(3)
+    assert float(final['mean_return']) == pytest.approx(-18.0)
+    assert float(final['ci95_high']) - float(final['ci95_low']) == pytest.approx(2 * half, abs=1e-3)
+    assert '| liom | 3 | 1,000 | -18.00 +- ' in capsys.readouterr().out
+
+
+def test_curves_refuse_missing_methods_and_mismatched_schedules(tmp_path):
+    _fake_run(tmp_path, 'liom', 0, [-1.0, -2.0])
+    with pytest.raises(ValueError, match="no runs of 'fiom'"):
+        load_curves(tmp_path, ['fiom'])
+    directory = tmp_path / 'liom' / 'seed1'
+    directory.mkdir()
+    (directory / 'evaluation.csv').write_text(
+        (tmp_path / 'liom' / 'seed0' / 'evaluation.csv').read_text().replace('\n1000,', '\n1500,')
+    )
+    with pytest.raises(ValueError, match='other steps'):
+        load_curves(tmp_path, ['liom'])
+
+
+ROW = re.compile(r'^\| (\w+) \| (\w+) \| (batched|PettingZoo) \| ([\d,]+) \| ([\d,]+) \|$', re.MULTILINE)
+
+
+def test_benchmark_measures_each_method_and_the_pettingzoo_path_in_its_own_process(capsys):
+    code = main(
+        [
+            'benchmark',
+            '--env',
+            'speaker_listener',
+            '--method',
+            'liom',
+            'nom',
+            '--seconds',
+            '0.3',
+            '--no-target',
+        ]
+    )
+    out = capsys.readouterr().out
+    rows = ROW.findall(out)
+    assert [(env, m, source) for env, m, source, *_ in rows] == [
+        ('speaker_listener', 'liom', 'batched'),
+        ('speaker_listener', 'nom', 'batched'),
+        ('speaker_listener', 'liom', 'PettingZoo'),
+    ]
+    rates = {(m, source): float(rate.replace(',', '')) for _, m, source, rate, _ in rows}
+    assert all(rate > 0 for rate in rates.values())
+    assert all(int(memory.replace(',', '')) > 50 for *_, memory in rows)  # MiB: torch alone is more
+    ratio = rates[('liom', 'batched')] / rates[('liom', 'PettingZoo')]
+    reported = float(re.search(r'LIOM batched / PettingZoo = ([\d.]+)x', out).group(1))  # type: ignore[union-attr]
+    assert reported == pytest.approx(ratio, abs=0.06)
+    assert code == 0
+
+
+def test_benchmark_exits_1_naming_a_missed_target(capsys):
+    code = main(
+        ['benchmark', '--env', 'speaker_listener', '--method', 'liom', '--seconds', '0.2', '--no-pettingzoo']
+    )
+    out = capsys.readouterr().out
+    if 'below target' in out:
+        assert code == 1
+        assert 'below target: speaker_listener LIOM' in out
+    else:
+        assert code == 0
+        assert 'targets met' in out
