@@ -40,8 +40,8 @@ def test_curves_average_seeds_with_a_student_t_interval(tmp_path, capsys):
     with out.with_suffix('.csv').open(newline='') as stream:
         rows = list(csv.DictReader(stream))
     final = next(r for r in rows if r['method'] == 'liom' and r['step'] == '1000')
-    values = np.array([-20.0, -16.0, -18.0])
-    half = t_quantile_975(2) * values.std(ddof=1) / np.sqrt(3)
+    finals = np.array([-20.0, -16.0, -18.0])
+    half = t_quantile_975(2) * finals.std(ddof=1) / np.sqrt(3)
     assert float(final['mean_return']) == pytest.approx(-18.0)
     assert float(final['ci95_high']) - float(final['ci95_low']) == pytest.approx(2 * half, abs=1e-3)
     assert '| liom | 3 | 1,000 | -18.00 +- ' in capsys.readouterr().out

@@ -30,7 +30,7 @@ def test_encoder_state_and_previous_action_and_reward_reset_exactly_at_episode_s
     assert zero is not None
     starts_seen = continuing_seen = 0
     for _ in range(120):
-        start = actor.episode_start.copy()
+        start: np.ndarray = actor.episode_start.copy()
         encoder_input = actor.encoder_input()
         assert encoder_input is not None
         if start.any():
@@ -41,7 +41,7 @@ def test_encoder_state_and_previous_action_and_reward_reset_exactly_at_episode_s
         fresh = actor.acting.step(encoder_input, acted.observation, zero)
         assert fresh.hidden is not None
         assert acted.acting.hidden is not None
-        same = np.isclose(acted.acting.hidden, fresh.hidden, atol=1e-6).all(axis=1)
+        same: np.ndarray = np.isclose(acted.acting.hidden, fresh.hidden, atol=1e-6).all(axis=1)
         assert same[start].all()
         assert not same[~start].any()
         starts_seen += int(start.sum())
@@ -65,6 +65,7 @@ def test_the_update_recomputes_exactly_what_the_actor_computed(env, method_name)
 
     def recording_step():
         acted = original_step()
+        assert acted.acting.mean is not None
         acting_means.append(acted.acting.mean)
         return acted
 

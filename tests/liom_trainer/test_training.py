@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,8 +23,12 @@ from liom_trainer.cli import main
 from liom_trainer.config import TrainConfig
 from liom_trainer.training import CSV_COLUMNS, build_learner, train
 
+
 # Speaker-listener with 4 copies: 4 episodes per 100 steps, an evaluation every 1,000 steps.
-SMALL = {'num_envs': 4, 'eval_every_episodes': 40, 'eval_episodes': 8}
+def _small(**changes: Any) -> TrainConfig:
+    return TrainConfig(num_envs=4, eval_every_episodes=40, eval_episodes=8, **changes)
+
+
 TIMING_COLUMNS = ('wall_time_s', 'steps_per_second')
 
 
@@ -42,7 +47,7 @@ def _weights(path: Path) -> dict[str, np.ndarray]:
 
 
 def test_a_run_logs_the_evaluation_protocol_and_exports_the_agent(tmp_path):
-    config = TrainConfig(total_steps=3000, **SMALL)
+    config = _small(total_steps=3000)
     summary = train(config, tmp_path, progress_stream=None, log=lambda _: None)
     rows = _rows(tmp_path / 'evaluation.csv')
     assert tuple(rows[0]) == CSV_COLUMNS
@@ -64,7 +69,7 @@ def test_a_run_logs_the_evaluation_protocol_and_exports_the_agent(tmp_path):
 
 def test_fiom_has_no_execution_checkpoint(tmp_path):
     train(
-        TrainConfig(method='fiom', total_steps=1000, **SMALL),
+        _small(method='fiom', total_steps=1000),
         tmp_path,
         progress_stream=None,
         log=lambda _: None,
@@ -74,13 +79,13 @@ def test_fiom_has_no_execution_checkpoint(tmp_path):
 
 
 def test_training_checkpoint_round_trip_is_bit_identical(tmp_path):
-    config = TrainConfig(total_steps=1000, **SMALL)
+    config = _small(total_steps=1000)
     train(config, tmp_path / 'run', progress_stream=None, log=lambda _: None)
     spec = builtin_environment('speaker_listener')
     first = build_learner(config, spec, spec.spaces())
     progress = load_training_checkpoint(tmp_path / 'run' / 'checkpoint.npz', first)
     save_training_checkpoint(tmp_path / 'again.npz', config, first, progress)
-    second = build_learner(TrainConfig(seed=99, **SMALL), spec, spec.spaces())
+    second = build_learner(_small(seed=99), spec, spec.spaces())
     assert load_training_checkpoint(tmp_path / 'again.npz', second) == progress
     original, copy = _weights(tmp_path / 'run' / 'checkpoint.npz'), _weights(tmp_path / 'again.npz')
     assert original.keys() == copy.keys()
@@ -93,7 +98,7 @@ def test_training_checkpoint_round_trip_is_bit_identical(tmp_path):
 
 
 def test_a_checkpoint_of_another_environment_names_both_shapes(tmp_path):
-    config = TrainConfig(total_steps=1000, **SMALL)
+    config = _small(total_steps=1000)
     train(config, tmp_path, progress_stream=None, log=lambda _: None)
     spec = builtin_environment('double_speaker_listener')
     other = build_learner(TrainConfig(env='double_speaker_listener'), spec, spec.spaces())
@@ -104,7 +109,7 @@ def test_a_checkpoint_of_another_environment_names_both_shapes(tmp_path):
 
 
 def test_a_model_of_another_width_refuses_the_checkpoint(tmp_path):
-    train(TrainConfig(total_steps=1000, **SMALL), tmp_path, progress_stream=None, log=lambda _: None)
+    train(_small(total_steps=1000), tmp_path, progress_stream=None, log=lambda _: None)
     spec = builtin_environment('speaker_listener')
     narrower = build_learner(TrainConfig(hidden_size=64), spec, spec.spaces())
     with pytest.raises(
@@ -115,9 +120,9 @@ def test_a_model_of_another_width_refuses_the_checkpoint(tmp_path):
 
 def test_resuming_continues_exactly_like_an_uninterrupted_run(tmp_path):
     straight, resumed = tmp_path / 'straight', tmp_path / 'resumed'
-    train(TrainConfig(total_steps=4000, **SMALL), straight, progress_stream=None, log=lambda _: None)
-    train(TrainConfig(total_steps=2000, **SMALL), resumed, progress_stream=None, log=lambda _: None)
-    summary = train(TrainConfig(total_steps=4000, **SMALL), resumed, progress_stream=None, log=lambda _: None)
+    train(_small(total_steps=4000), straight, progress_stream=None, log=lambda _: None)
+    train(_small(total_steps=2000), resumed, progress_stream=None, log=lambda _: None)
+    summary = train(_small(total_steps=4000), resumed, progress_stream=None, log=lambda _: None)
     assert summary.resumed
     assert _without_timing(_rows(resumed / 'evaluation.csv')) == _without_timing(
         _rows(straight / 'evaluation.csv')
@@ -127,9 +132,9 @@ def test_resuming_continues_exactly_like_an_uninterrupted_run(tmp_path):
 
 
 def test_another_configuration_in_the_same_directory_is_refused(tmp_path):
-    train(TrainConfig(total_steps=1000, **SMALL), tmp_path, progress_stream=None, log=lambda _: None)
+    train(_small(total_steps=1000), tmp_path, progress_stream=None, log=lambda _: None)
     with pytest.raises(ValueError, match=r'entropy_coef: 0\.001 vs 0\.01'):
-        train(TrainConfig(total_steps=2000, entropy_coef=0.01, **SMALL), tmp_path, progress_stream=None)
+        train(_small(total_steps=2000, entropy_coef=0.01), tmp_path, progress_stream=None)
 
 
 def test_a_killed_run_resumes_from_its_checkpoint_and_continues_the_same_csv(tmp_path):

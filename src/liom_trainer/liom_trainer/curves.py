@@ -48,7 +48,8 @@ class MethodCurve:
     @property
     def mean(self) -> NDArray[np.float64]:
         """Mean over seeds at each step."""
-        return self.returns.mean(axis=0)
+        mean: NDArray[np.float64] = self.returns.mean(axis=0)
+        return mean
 
     @property
     def ci95(self) -> NDArray[np.float64]:
