@@ -41,7 +41,7 @@ def test_encoder_state_and_previous_action_and_reward_reset_exactly_at_episode_s
         fresh = actor.acting.step(encoder_input, acted.observation, zero)
         assert fresh.hidden is not None
         assert acted.acting.hidden is not None
-        same: np.ndarray = np.isclose(acted.acting.hidden, fresh.hidden, atol=1e-6).all(axis=1)
+        same = np.asarray(np.isclose(acted.acting.hidden, fresh.hidden, atol=1e-6).all(axis=1))
         assert same[start].all()
         assert not same[~start].any()
         starts_seen += int(start.sum())
