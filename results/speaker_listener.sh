@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Reproduce results/speaker_listener.{csv,png}: LIOM, FIOM and NOM on speaker-listener, 5 seeds,
+# the paper's hyperparameters (the `liom train` defaults), STEPS environment steps per run.
+# Resumable: rerunning continues every unfinished run from its last checkpoint. Two trainings run
+# at a time (one torch thread each, for a 2-core machine). Each run's evaluation.csv and
+# config.json are copied to results/speaker_listener/ so the curves can be redrawn from the repo.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+export STEPS=${STEPS:-2000000}
+export RUNS=${RUNS:-$root/runs/speaker_listener}
+export LIOM=$root/.venv/bin/liom
+mkdir -p "$RUNS"
+start=$(date +%s)
+for seed in 0 1 2 3 4; do for method in liom fiom nom; do echo "$method $seed"; done; done |
+    xargs -P 2 -L 1 bash -c '
+        "$LIOM" train --env speaker_listener --method "$0" --seed "$1" --steps "$STEPS" \
+            --run-dir "$RUNS/$0/seed$1" --no-progress >"$RUNS/$0-seed$1.log" 2>&1
+        tail -n 1 "$RUNS/$0-seed$1.log"'
+echo "all runs done in $(($(date +%s) - start)) s (this invocation)"
+for run in "$RUNS"/*/seed*; do
+    copy=$root/results/speaker_listener/${run#"$RUNS"/}
+    mkdir -p "$copy"
+    cp "$run/evaluation.csv" "$run/config.json" "$copy/"
+done
+"$LIOM" curves --runs "$root/results/speaker_listener" --method liom fiom nom \
+    --out "$root/results/speaker_listener" --title "speaker-listener, 5 seeds, $STEPS steps"
