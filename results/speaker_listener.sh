@@ -2,17 +2,18 @@
 # Reproduce results/speaker_listener.{csv,png}: LIOM, FIOM and NOM on speaker-listener, 5 seeds,
 # the paper's hyperparameters (the `liom train` defaults), STEPS environment steps per run.
 # Resumable: rerunning continues every unfinished run from its last checkpoint. Two trainings run
-# at a time (one torch thread each, for a 2-core machine). Each run's evaluation.csv and
+# at a time by default (JOBS=2; one torch thread each, for a 2-core machine). Each run's evaluation.csv and
 # config.json are copied to results/speaker_listener/ so the curves can be redrawn from the repo.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 export STEPS=${STEPS:-2000000}
 export RUNS=${RUNS:-$root/runs/speaker_listener}
 export LIOM=$root/.venv/bin/liom
+jobs=${JOBS:-2}
 mkdir -p "$RUNS"
 start=$(date +%s)
 for seed in 0 1 2 3 4; do for method in liom fiom nom; do echo "$method $seed"; done; done |
-    xargs -P 2 -L 1 bash -c '
+    xargs -P "$jobs" -L 1 bash -c '
         "$LIOM" train --env speaker_listener --method "$0" --seed "$1" --steps "$STEPS" \
             --run-dir "$RUNS/$0/seed$1" --no-progress >"$RUNS/$0-seed$1.log" 2>&1
         tail -n 1 "$RUNS/$0-seed$1.log"'
