@@ -37,6 +37,7 @@ class TrainConfig:
     a2c_learning_rate: float = _option(3e-4, 'Adam learning rate of the actor-critic')
     vae_learning_rate: float = _option(7e-4, 'Adam learning rate of encoder and decoder (VAE loss 9)')
     max_grad_norm: float = _option(0.5, 'gradient-norm clip, applied to actor-critic and VAE separately')
+    adam_eps: float = _option(1e-8, "Adam's epsilon (torch's default; the paper does not give one)")
     hidden_size: int = _option(128, 'width of every hidden layer')
     lstm_size: int = _option(128, 'width of the encoder LSTM')
     latent_dim: int = _option(0, "size of z; 0 = the paper's size for the environment (15, 20, 15; else 15)")
@@ -62,7 +63,7 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 msg = f'{name} must be at least 1, got {getattr(self, name)}'
                 raise ValueError(msg)
-        for name in ('a2c_learning_rate', 'vae_learning_rate', 'max_grad_norm'):
+        for name in ('a2c_learning_rate', 'vae_learning_rate', 'max_grad_norm', 'adam_eps'):
             if not getattr(self, name) > 0:
                 msg = f'{name} must be positive, got {getattr(self, name)}'
                 raise ValueError(msg)

@@ -84,7 +84,7 @@ class Learner:
         if model.encoder is not None and decoder is not None:
             vae_parameters = [*model.encoder.parameters(), *decoder.parameters()]
             groups.append(ParameterGroup(vae_parameters, config.vae_learning_rate, config.max_grad_norm))
-        self.optimizer = FlatAdam(groups)
+        self.optimizer = FlatAdam(groups, eps=config.adam_eps)
 
     def modules(self) -> dict[str, nn.Module]:
         """The trained modules by checkpoint prefix."""

@@ -31,7 +31,7 @@ class ParameterGroup:
 class FlatAdam:
     """Adam with per-group learning rate and gradient clip, one flat tensor per group."""
 
-    def __init__(self, groups: Sequence[ParameterGroup]) -> None:
+    def __init__(self, groups: Sequence[ParameterGroup], eps: float = 1e-8) -> None:
         parameters = [p for group in groups for p in group.parameters]
         if len({id(p) for p in parameters}) != len(parameters):
             msg = 'a parameter appears in more than one group'
@@ -54,6 +54,7 @@ class FlatAdam:
                 {'params': [flat], 'lr': group.learning_rate}
                 for flat, group in zip(self.flat, groups, strict=True)
             ],
+            eps=eps,
             fused=True,
         )
 
