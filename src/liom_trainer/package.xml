@@ -12,6 +12,8 @@
   <exec_depend>liom_env_node</exec_depend>
   <exec_depend>liom_agent_node</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>
