@@ -54,7 +54,7 @@ def measure_training(
     spec = load_environment(env)
     learner = build_learner(config, spec, spec.spaces())
     actor = ArenaActor(build_arena(config, spec, copies, 0), learner.model, method(method_name))
-    actor.reset(0)
+    actor.reset(0, stagger=config.stagger_steps)
     collector = RolloutCollector(actor, config.rollout_length)
     for _ in range(10):
         learner.update(collector.collect())

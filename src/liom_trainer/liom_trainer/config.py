@@ -29,6 +29,9 @@ class TrainConfig:
     total_steps: int = _option(10_000_000, 'environment steps to train for, summed over the parallel copies')
     num_envs: int = _option(10, 'parallel environment copies E')
     rollout_length: int = _option(5, 'steps per copy between updates (also the truncated-BPTT length)')
+    stagger_steps: int = _option(
+        25, "cut the copies' first episodes at spread lengths below this, so updates mix phases (0: off)"
+    )
     gamma: float = _option(0.99, 'discount factor')
     gae_lambda: float = _option(0.95, 'lambda of generalised advantage estimation')
     entropy_coef: float = _option(1e-3, 'entropy bonus beta in the A2C loss (8)')
@@ -71,7 +74,7 @@ class TrainConfig:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 msg = f'{name} must lie in [0, 1], got {getattr(self, name)}'
                 raise ValueError(msg)
-        for name in ('entropy_coef', 'mmd_weight', 'mmd_scale', 'latent_dim'):
+        for name in ('entropy_coef', 'mmd_weight', 'mmd_scale', 'latent_dim', 'stagger_steps'):
             if getattr(self, name) < 0:
                 msg = f'{name} must not be negative, got {getattr(self, name)}'
                 raise ValueError(msg)

@@ -56,6 +56,8 @@ class ActingStep:
     action: NDArray[np.int64]
     acting: ActingOutput
     arena: ArenaStep
+    done: NDArray[np.bool_]
+    """The episode of each copy ended with this step: it finished, or the actor cut it (stagger)."""
 
 
 class ArenaActor:
@@ -80,14 +82,20 @@ class ArenaActor:
         self.state = self.acting.initial_state(self.copies)
         self._noise = np.empty((0, self.copies, sum(self.action_sizes)), np.float32)
         self._noise_used = 0
+        self._cut_at = np.zeros(self.copies, np.int64)
+        self._first_steps = 0
 
-    def reset(self, seed: int) -> None:
+    def reset(self, seed: int, stagger: int = 0) -> None:
         """Start every copy afresh (new episodes, new opponents, zero encoder state).
 
         ``seed`` seeds the arena and the action sampling, so acting from here on depends on the
-        weights and ``seed`` only.
+        weights and ``seed`` only. With ``stagger`` > 0 the first episodes of copies 1..E-1 are cut
+        after evenly spaced numbers of steps below ``stagger``, so that copies of a fixed-horizon
+        environment do not all end their episodes in the same update (see :meth:`step`).
         """
         first = self.arena.reset(seed)
+        self._cut_at = (np.arange(self.copies) * stagger) // self.copies
+        self._first_steps = 0
         self.rng = np.random.default_rng([seed, 1])
         self._noise = self._noise[:0]
         self._noise_used = 0
@@ -133,6 +141,7 @@ class ArenaActor:
         """Encode, sample a1 ~ pi(o1, mu(z)), and step the arena."""
         encoder_input = self.encoder_input()
         observation, start = self._observation, self._episode_start
+        acted_opponent_observation = self._opponent_observation
         if self.state is not None and start.any():
             self.state[0][start] = 0.0
             self.state[1][start] = 0.0
@@ -143,11 +152,26 @@ class ArenaActor:
         arena_step = self.arena.step(action)
         result = arena_step.result
         done = result.done
-        acted = ActingStep(
-            encoder_input, observation, start, self._opponent_observation, action, out, arena_step
-        )
         self._observation = result.observation
         self._opponent_observation = result.opponent_observation
+        if self._cut_at.any():
+            # Synchronised copies of a fixed-horizon environment put every episode end into the
+            # same update; that update's large value errors are then clipped to the same norm as
+            # the other updates' small ones, which drags the value towards that of a never-ending
+            # episode (measured on speaker-listener: V -> r / (1 - gamma), then divergence once the
+            # agent moves). Cutting each copy's first episode at a different length mixes episode
+            # phases in every update.
+            self._first_steps += 1
+            cut = (self._cut_at == self._first_steps) & ~done
+            self._cut_at[done | cut] = 0
+            if cut.any():
+                restarted = self.arena.reset_copies(cut)
+                self._observation = restarted.observation
+                self._opponent_observation = restarted.opponent_observation
+                done = done | cut
+        acted = ActingStep(
+            encoder_input, observation, start, acted_opponent_observation, action, out, arena_step, done
+        )
         self._previous_action = one_hot_codes(action, self.action_sizes)
         self._previous_reward = result.reward[:, None].copy()
         if self.method.privileged:
@@ -208,7 +232,7 @@ class RolloutCollector:
             starts.append(acted.episode_start)
             actions.append(acted.action)
             rewards.append(result.reward)
-            dones.append(result.done)
+            dones.append(acted.done)
             opponent_observations.append(acted.opponent_observation)
             opponent_actions.append(acted.arena.opponent_action)
             if result.done.any():

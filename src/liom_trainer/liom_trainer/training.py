@@ -270,7 +270,7 @@ def train(
     recent: list[float] = []
     while step < config.total_steps:
         arena_seed, noise_seed, _ = segment_seeds(config.seed, segment)
-        actor.reset(arena_seed)
+        actor.reset(arena_seed, stagger=config.stagger_steps)
         learner.generator.manual_seed(noise_seed)
         next_evaluation = (episodes // config.eval_every_episodes + 1) * config.eval_every_episodes
         metrics = torch.zeros(len(METRICS))
