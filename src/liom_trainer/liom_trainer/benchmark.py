@@ -53,7 +53,8 @@ def measure_training(
     torch.set_num_threads(config.torch_threads)
     spec = load_environment(env)
     learner = build_learner(config, spec, spec.spaces())
-    actor = ArenaActor(build_arena(config, spec, copies, 0), learner.model, method(method_name))
+    arena = build_arena(config, spec, copies, 0)
+    actor = ArenaActor(arena, learner.model, method(method_name), config.bootstrap_truncated)
     actor.reset(0, stagger=config.stagger_steps)
     collector = RolloutCollector(actor, config.rollout_length)
     for _ in range(10):

@@ -33,6 +33,10 @@ class TrainConfig:
         25, "cut the copies' first episodes at spread lengths below this, so updates mix phases (0: off)"
     )
     gamma: float = _option(0.99, 'discount factor')
+    reward_scale: float = _option(1.0, 'the A2C loss sees rewards times this (returns are logged unscaled)')
+    bootstrap_truncated: bool = _option(
+        True, 'bootstrap time-limit truncations from V(last observation) instead of treating them as terminal'
+    )
     gae_lambda: float = _option(0.95, 'lambda of generalised advantage estimation')
     entropy_coef: float = _option(1e-3, 'entropy bonus beta in the A2C loss (8)')
     value_coef: float = _option(1.0, 'weight of the 1/2 squared value error in the A2C loss (8)')
@@ -66,7 +70,7 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 msg = f'{name} must be at least 1, got {getattr(self, name)}'
                 raise ValueError(msg)
-        for name in ('a2c_learning_rate', 'vae_learning_rate', 'max_grad_norm', 'adam_eps'):
+        for name in ('a2c_learning_rate', 'vae_learning_rate', 'max_grad_norm', 'adam_eps', 'reward_scale'):
             if not getattr(self, name) > 0:
                 msg = f'{name} must be positive, got {getattr(self, name)}'
                 raise ValueError(msg)

@@ -53,6 +53,8 @@ class Chunk:
     """r1,t, (T, E)."""
     done: Tensor
     """The episode ended with step t (terminated or truncated), (T, E) bool."""
+    truncation_value: Tensor
+    """V(final observation) where step t truncated the episode and it is bootstrapped, else 0; (T, E)."""
     opponent_observation: Tensor
     """o-1,t, the decoder's target and its action head's input, (T, E, opponent_observation_dim)."""
     opponent_action: Tensor
@@ -116,8 +118,10 @@ class Learner:
         logits, _ = logits.split([steps, 1])
         value, next_value = all_values.split([steps, 1])
         distribution = MultiCategorical(logits, self.model.config.action_sizes)
+        # A time-limit truncation is bootstrapped from the value of the episode's last observation.
+        reward = (chunk.reward * config.reward_scale + config.gamma * chunk.truncation_value).numpy()
         advantage = generalized_advantages(
-            chunk.reward.numpy(),
+            reward,
             value.detach().numpy(),
             next_value.detach().numpy()[0],
             chunk.done.numpy(),

@@ -19,6 +19,7 @@ from liom_agent_node.agent_model import AgentModel
 from liom_agent_node.encoder import EncoderState
 from liom_agent_node.inference import ActingOutput, NumpyActing, one_hot_codes, sample_actions
 from liom_env_node.arena import Arena, ArenaStep
+from liom_env_node.vector import BatchStep
 from liom_trainer.learner import Chunk
 from liom_trainer.methods import Method
 
@@ -58,15 +59,21 @@ class ActingStep:
     arena: ArenaStep
     done: NDArray[np.bool_]
     """The episode of each copy ended with this step: it finished, or the actor cut it (stagger)."""
+    truncation_value: Array
+    """V(final observation) where the episode was truncated (time limit or cut), else 0."""
 
 
 class ArenaActor:
     """Acts for the controlled agent in every copy of an arena."""
 
-    def __init__(self, arena: Arena, model: AgentModel, method: Method) -> None:
+    def __init__(
+        self, arena: Arena, model: AgentModel, method: Method, bootstrap_truncated: bool = False
+    ) -> None:
         self.arena = arena
         self.model = model
         self.method = method
+        self.bootstrap_truncated = bootstrap_truncated
+        """Compute V(final observation) of truncated episodes (the learner bootstraps from it)."""
         self.rng = np.random.default_rng()
         self.acting = NumpyActing(model)
         self.copies = arena.copies
@@ -109,16 +116,32 @@ class ArenaActor:
 
     def encoder_input(self) -> Array | None:
         """The method's encoder input for the current step."""
+        return self._encoder_input(
+            self._observation,
+            self._opponent_observation,
+            self._previous_action,
+            self._previous_reward,
+            self._previous_opponent_action,
+        )
+
+    def _encoder_input(
+        self,
+        observation: Array,
+        opponent_observation: Array,
+        previous_action: Array,
+        previous_reward: Array,
+        previous_opponent_action: Array,
+    ) -> Array | None:
         if self.method.privileged:
-            return np.concatenate([self._opponent_observation, self._previous_opponent_action], axis=1)
+            return np.concatenate([opponent_observation, previous_opponent_action], axis=1)
         inputs = self.method.local_inputs
         if inputs is None:
             return None
-        parts = [self._observation] if inputs.observation else []
+        parts = [observation] if inputs.observation else []
         if inputs.action:
-            parts.append(self._previous_action)
+            parts.append(previous_action)
         if inputs.reward:
-            parts.append(self._previous_reward)
+            parts.append(previous_reward)
         return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
     @property
@@ -169,8 +192,20 @@ class ArenaActor:
                 self._observation = restarted.observation
                 self._opponent_observation = restarted.opponent_observation
                 done = done | cut
+        truncation_value = np.zeros(self.copies, np.float32)
+        truncated = (result.truncated | (done & ~result.done)) if self.bootstrap_truncated else None
+        if truncated is not None and truncated.any():
+            truncation_value[truncated] = self._final_value(truncated, result, arena_step, action, out)
         acted = ActingStep(
-            encoder_input, observation, start, acted_opponent_observation, action, out, arena_step, done
+            encoder_input,
+            observation,
+            start,
+            acted_opponent_observation,
+            action,
+            out,
+            arena_step,
+            done,
+            truncation_value,
         )
         self._previous_action = one_hot_codes(action, self.action_sizes)
         self._previous_reward = result.reward[:, None].copy()
@@ -184,6 +219,26 @@ class ArenaActor:
             self._previous_opponent_action[done] = 0.0
         self._episode_start = done
         return acted
+
+    def _final_value(
+        self,
+        rows: NDArray[np.bool_],
+        result: BatchStep,
+        arena_step: ArenaStep,
+        action: NDArray[np.int64],
+        out: ActingOutput,
+    ) -> Array:
+        """V of the last observation of the episodes in ``rows``: one more encoder step on it."""
+        encoder_input = self._encoder_input(
+            result.final_observation[rows],
+            result.final_opponent_observation[rows],
+            one_hot_codes(action[rows], self.action_sizes),
+            result.reward[rows, None],
+            one_hot_codes(arena_step.opponent_action[rows], self.opponent_action_sizes),
+        )
+        state = None if out.hidden is None or out.cell is None else (out.hidden[rows], out.cell[rows])
+        value: Array = self.acting.step(encoder_input, result.final_observation[rows], state).value
+        return value
 
     def _next_noise(self) -> Array:
         if self._noise_used == len(self._noise):
@@ -220,6 +275,7 @@ class RolloutCollector:
         actions: list[NDArray[np.int64]] = []
         rewards: list[Array] = []
         dones: list[NDArray[np.bool_]] = []
+        truncation_values: list[Array] = []
         opponent_observations: list[Array] = []
         opponent_actions: list[NDArray[np.int64]] = []
         self.finished_returns = []
@@ -233,6 +289,7 @@ class RolloutCollector:
             actions.append(acted.action)
             rewards.append(result.reward)
             dones.append(acted.done)
+            truncation_values.append(acted.truncation_value)
             opponent_observations.append(acted.opponent_observation)
             opponent_actions.append(acted.arena.opponent_action)
             if result.done.any():
@@ -249,6 +306,7 @@ class RolloutCollector:
             action=torch.from_numpy(np.stack(actions)),
             reward=torch.from_numpy(np.stack(rewards)),
             done=torch.from_numpy(np.stack(dones)),
+            truncation_value=torch.from_numpy(np.stack(truncation_values)),
             opponent_observation=torch.from_numpy(np.stack(opponent_observations)),
             opponent_action=torch.from_numpy(np.stack(opponent_actions)),
             initial_state=initial_state,

@@ -224,7 +224,7 @@ def train(
     learner = build_learner(config, spec, spaces)
     arena = build_arena(config, spec, config.num_envs, config.seed)
     eval_arena = build_arena(config, spec, config.eval_episodes, config.seed)
-    actor = ArenaActor(arena, learner.model, chosen)
+    actor = ArenaActor(arena, learner.model, chosen, config.bootstrap_truncated)
     collector = RolloutCollector(actor, config.rollout_length)
     run_dir.mkdir(parents=True, exist_ok=True)
 
