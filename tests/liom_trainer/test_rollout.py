@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 import torch
@@ -83,3 +85,63 @@ def test_the_update_recomputes_exactly_what_the_actor_computed(env, method_name)
         np.testing.assert_allclose(embedding.mean.numpy(), np.stack(acting_means), atol=1e-5)
         boundaries_inside += int(chunk.episode_start[1:-1].any())
     assert boundaries_inside > 0
+
+
+def test_stagger_cuts_first_episodes_at_spread_lengths_and_counts_only_finished_ones():
+    config = TrainConfig(seed=5)
+    spec = builtin_environment('speaker_listener')
+    learner = build_learner(config, spec, spec.spaces())
+    actor = ArenaActor(build_arena(config, spec, 10, 5), learner.model, method('liom'))
+    actor.reset(5, stagger=25)
+    ends: list[list[int]] = [[] for _ in range(10)]
+    collector = RolloutCollector(actor, 5)
+    finished = 0
+    for chunk_index in range(12):
+        chunk = collector.collect()
+        finished += len(collector.finished_returns)
+        for t, copy in zip(*np.nonzero(chunk.done.numpy()), strict=True):
+            ends[copy].append(5 * chunk_index + int(t) + 1)
+    first_lengths = [e[0] for e in ends]
+    assert first_lengths == [25, 2, 5, 7, 10, 12, 15, 17, 20, 22]
+    for e in ends:  # after the cut every episode runs its full horizon
+        assert all(b - a == 25 for a, b in itertools.pairwise(e))
+    assert finished == sum(len(e) for e in ends) - 9  # the nine cut episodes are not counted
+
+
+@pytest.mark.parametrize('bootstrap', [True, False])
+def test_truncated_steps_carry_the_value_of_the_last_observation(bootstrap):
+    config = TrainConfig(seed=6)
+    spec = builtin_environment('speaker_listener')
+    learner = build_learner(config, spec, spec.spaces())
+    actor = ArenaActor(build_arena(config, spec, 3, 6), learner.model, method('liom'), bootstrap)
+    actor.reset(6)
+    truncations = 0
+    for _ in range(30):
+        acted = actor.step()
+        result = acted.arena.result
+        if not result.truncated.any():
+            assert not acted.truncation_value.any()
+            continue
+        truncations += 1
+        rows = result.truncated
+        if not bootstrap:
+            assert not acted.truncation_value.any()
+            continue
+        width = acted.action.shape[1]
+        assert width == 1
+        final_input = np.concatenate(
+            [
+                result.final_observation,
+                np.eye(5, dtype=np.float32)[acted.action[:, 0]],
+                result.reward[:, None],
+            ],
+            axis=1,
+        )
+        assert acted.acting.hidden is not None
+        assert acted.acting.cell is not None
+        expected = actor.acting.step(
+            final_input, result.final_observation, (acted.acting.hidden, acted.acting.cell)
+        ).value
+        np.testing.assert_allclose(acted.truncation_value[rows], expected[rows], rtol=1e-6)
+        assert not acted.truncation_value[~rows].any()
+    assert truncations == 1  # the 25-step horizon ends once in 30 steps

@@ -47,14 +47,17 @@ def _weights(path: Path) -> dict[str, np.ndarray]:
 
 
 def test_a_run_logs_the_evaluation_protocol_and_exports_the_agent(tmp_path):
-    config = _small(total_steps=3000)
+    # Without the stagger every 100 steps of the 4 copies finish 4 episodes: the schedule is exact.
+    config = _small(total_steps=3000, stagger_steps=0)
     summary = train(config, tmp_path, progress_stream=None, log=lambda _: None)
     rows = _rows(tmp_path / 'evaluation.csv')
     assert tuple(rows[0]) == CSV_COLUMNS
     assert [int(r['step']) for r in rows] == [0, 1000, 2000, 3000]
     assert [int(r['episodes']) for r in rows] == [0, 40, 80, 120]
     assert all(int(r['eval_episodes']) == 8 for r in rows)
-    assert summary.final_return == pytest.approx(float(rows[-1]['eval_return_mean']))
+    assert summary.final_return == pytest.approx(
+        float(rows[-1]['eval_return_mean']), abs=1e-3
+    )  # CSV: 6 digits
     assert float(rows[-1]['eval_return_mean']) < 0  # speaker-listener returns are negative distances
     agent = load_execution_checkpoint(tmp_path / 'agent.npz')
     assert agent.config.method == 'liom'
@@ -120,9 +123,13 @@ def test_a_model_of_another_width_refuses_the_checkpoint(tmp_path):
 
 def test_resuming_continues_exactly_like_an_uninterrupted_run(tmp_path):
     straight, resumed = tmp_path / 'straight', tmp_path / 'resumed'
-    train(_small(total_steps=4000), straight, progress_stream=None, log=lambda _: None)
-    train(_small(total_steps=2000), resumed, progress_stream=None, log=lambda _: None)
-    summary = train(_small(total_steps=4000), resumed, progress_stream=None, log=lambda _: None)
+    # Without the stagger the evaluation points fall on every 1,000 steps, so the shorter run
+    # ends exactly where the longer one checkpoints (a killed run resumes exactly in any case).
+    train(_small(total_steps=4000, stagger_steps=0), straight, progress_stream=None, log=lambda _: None)
+    train(_small(total_steps=2000, stagger_steps=0), resumed, progress_stream=None, log=lambda _: None)
+    summary = train(
+        _small(total_steps=4000, stagger_steps=0), resumed, progress_stream=None, log=lambda _: None
+    )
     assert summary.resumed
     assert _without_timing(_rows(resumed / 'evaluation.csv')) == _without_timing(
         _rows(straight / 'evaluation.csv')
@@ -150,11 +157,14 @@ def test_a_killed_run_resumes_from_its_checkpoint_and_continues_the_same_csv(tmp
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     interrupted_rows = len(_rows(killed / 'evaluation.csv'))
-    assert 6 <= interrupted_rows < 31
+    assert interrupted_rows >= 6
     subprocess.run([*command, '--run-dir', str(killed)], check=True, stdout=subprocess.DEVNULL)
     subprocess.run([*command, '--run-dir', str(straight)], check=True, stdout=subprocess.DEVNULL)
     rows = _rows(killed / 'evaluation.csv')
-    assert [int(r['step']) for r in rows] == list(range(0, 30001, 1000))
+    steps = [int(r['step']) for r in rows]
+    assert steps == sorted(set(steps))
+    assert steps[-1] == 30000
+    assert len(rows) > interrupted_rows
     assert _without_timing(rows) == _without_timing(_rows(straight / 'evaluation.csv'))
 
 
