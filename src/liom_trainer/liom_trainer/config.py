@@ -30,12 +30,12 @@ class TrainConfig:
     num_envs: int = _option(10, 'parallel environment copies E')
     rollout_length: int = _option(5, 'steps per copy between updates (also the truncated-BPTT length)')
     stagger_steps: int = _option(
-        25, "cut the copies' first episodes at spread lengths below this, so updates mix phases (0: off)"
+        0, "cut the copies' first episodes at spread lengths below this, so updates mix phases (0: off)"
     )
     gamma: float = _option(0.99, 'discount factor')
     reward_scale: float = _option(1.0, 'the A2C loss sees rewards times this (returns are logged unscaled)')
     bootstrap_truncated: bool = _option(
-        True, 'bootstrap time-limit truncations from V(last observation) instead of treating them as terminal'
+        False, 'bootstrap time-limit truncations from V(last observation) instead of treating them as terminal'
     )
     gae_lambda: float = _option(0.95, 'lambda of generalised advantage estimation')
     entropy_coef: float = _option(1e-3, 'entropy bonus beta in the A2C loss (8)')
