@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
+from liom_agent_node.agent_model import AgentModel, AgentModelConfig
+from liom_agent_node.inference import NumpyActing, sample_actions
 from liom_env_node.environments import builtin_environment
 from liom_trainer.config import TrainConfig
 from liom_trainer.learner import METRICS, Chunk, Learner
@@ -99,3 +102,51 @@ def test_learner_refuses_an_encoder_without_a_decoder():
     learner, _ = _learner_and_chunk('speaker_listener', 'liom')
     with pytest.raises(ValueError, match='both its encoder and its decoder'):
         Learner(learner.model, None, learner.config, torch.Generator())
+
+
+@pytest.mark.parametrize('episode_length', [1, 5])
+def test_learner_solves_a_contextual_bandit(episode_length):
+    # Reward 1 for action 0, -1 for action 1 when the first observation entry is positive, 0 else:
+    # the optimum (mean reward 1) needs the observation, the action and the episode ends right.
+    config = TrainConfig(method='nom')
+    model = AgentModel(AgentModelConfig('bandit', 'nom', 3, (5,), 0, 0))
+    learner = Learner(model, None, config, torch.Generator().manual_seed(0))
+    acting = NumpyActing(model)
+    rng = np.random.default_rng(0)
+    steps, copies = 5, 10
+    done = np.zeros((steps, copies), np.bool_)
+    done[episode_length - 1 :: episode_length] = True
+    start = np.concatenate([np.ones((1, copies), np.bool_), done])
+    mean_reward = []
+    for _ in range(800):
+        observation = rng.normal(size=(steps + 1, copies, 3)).astype(np.float32)
+        action = np.stack(
+            [
+                sample_actions(
+                    acting.step(None, observation[t], None).logits,
+                    rng.gumbel(size=(copies, 5)).astype(np.float32),
+                    (5,),
+                )
+                for t in range(steps)
+            ]
+        )
+        reward = (action[..., 0] == 0).astype(np.float32) - (
+            (observation[:steps, :, 0] > 0) & (action[..., 0] == 1)
+        )
+        mean_reward.append(reward.mean())
+        learner.update(
+            Chunk(
+                None,
+                torch.from_numpy(observation),
+                torch.from_numpy(start),
+                torch.from_numpy(action),
+                torch.from_numpy(reward.astype(np.float32)),
+                torch.from_numpy(done),
+                torch.zeros(steps, copies),
+                torch.zeros(steps, copies, 1),
+                torch.zeros(steps, copies, 1, dtype=torch.int64),
+                None,
+            )
+        )
+    assert np.mean(mean_reward[:20]) < 0.4  # near-uniform start: 1/5 - 1/10
+    assert np.mean(mean_reward[-50:]) > 0.95
