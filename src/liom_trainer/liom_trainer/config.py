@@ -35,7 +35,7 @@ class TrainConfig:
     gamma: float = _option(0.99, 'discount factor')
     reward_scale: float = _option(1.0, 'the A2C loss sees rewards times this (returns are logged unscaled)')
     bootstrap_truncated: bool = _option(
-        False, 'bootstrap time-limit truncations from V(last observation) instead of treating them as terminal'
+        False, 'bootstrap time-limit truncations from V(last observation) rather than ending the return there'
     )
     gae_lambda: float = _option(0.95, 'lambda of generalised advantage estimation')
     entropy_coef: float = _option(1e-3, 'entropy bonus beta in the A2C loss (8)')
