@@ -5,8 +5,8 @@ from __future__ import annotations
 import os
 
 # Acting multiplies 10-row matrices, where BLAS threads only add synchronisation: with the other
-# core busy they tripled the acting time (1.19 vs 0.47 ms per step, measured). This must be set
-# before NumPy loads its BLAS; an explicit setting in the environment wins.
+# core busy they made acting several times slower. This must be set before NumPy loads its BLAS;
+# an explicit setting in the environment wins.
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 import argparse
