@@ -1,0 +1,47 @@
+"""LIOM learns what NOM cannot on speaker-listener, within a CI budget.
+
+Fixed seed and budget, the paper's hyperparameters plus the three changes that keep training
+stable here (`--reward-scale 0.1 --bootstrap-truncated --mmd-weight 3`, see the trainer README).
+With them NOM's policy still collapses to a deterministic action early, while LIOM keeps
+exploring and improves. The comparison uses the mean of the last three evaluations (300 episodes
+each method), so that evaluation noise (about +-2.5 per evaluation) cannot decide it.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from liom_trainer.config import TrainConfig
+from liom_trainer.training import train
+
+BUDGET = 200_000
+MARGIN = 4.0
+"""Return LIOM must beat NOM by (speaker-listener returns are sums of -distance over 25 steps)."""
+
+
+def _final_return(run: Path) -> float:
+    with (run / 'evaluation.csv').open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    return float(np.mean([float(r['eval_return_mean']) for r in rows[-3:]]))
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_liom_beats_nom_on_speaker_listener(tmp_path):
+    returns = {}
+    for method in ('liom', 'nom'):
+        config = TrainConfig(
+            method=method,
+            seed=0,
+            total_steps=BUDGET,
+            reward_scale=0.1,
+            bootstrap_truncated=True,
+            mmd_weight=3.0,
+        )
+        train(config, tmp_path / method, progress_stream=None, log=lambda _: None)
+        returns[method] = _final_return(tmp_path / method)
+    assert returns['liom'] > returns['nom'] + MARGIN, returns
