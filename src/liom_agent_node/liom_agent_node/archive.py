@@ -59,18 +59,18 @@ def read_archive(path: Path, kind: str) -> tuple[dict[str, NDArray[Any]], dict[s
     if not path.is_file():
         msg = f'{path}: no such checkpoint file'
         raise ArchiveError(msg)
+    arrays: dict[str, NDArray[Any]] | None = None
     try:
         loaded = np.load(path, allow_pickle=False)
-        if not isinstance(loaded, np.lib.npyio.NpzFile):
-            msg = f'{path}: not a LIOM checkpoint (a single array, not an archive)'
-            raise ArchiveError(msg)
-        with loaded as archive:
-            arrays = {name: archive[name] for name in archive.files}
+        if isinstance(loaded, np.lib.npyio.NpzFile):
+            with loaded as archive:
+                arrays = {name: archive[name] for name in archive.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
-        if isinstance(error, ArchiveError):
-            raise
         msg = f'{path}: not a readable checkpoint ({error})'
         raise ArchiveError(msg) from error
+    if arrays is None:
+        msg = f'{path}: not a LIOM checkpoint (a single array, not an archive)'
+        raise ArchiveError(msg)
     try:
         header = json.loads(arrays.pop(_METADATA).tobytes().decode())
     except (KeyError, UnicodeDecodeError, json.JSONDecodeError) as error:
