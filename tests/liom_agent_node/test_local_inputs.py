@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
-import torch
 
 from liom_agent_node.local_inputs import LocalInputs
 
 OBSERVATION_DIM = 3
 ACTION_SIZES = (2, 3)
-OBSERVATION = torch.tensor([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
-PREVIOUS_ACTION = torch.tensor([[0.0, 1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 1.0, 0.0, 0.0]])
-PREVIOUS_REWARD = torch.tensor([7.0, -8.0])
+OBSERVATION = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], np.float32)
+PREVIOUS_ACTION = np.array([[0.0, 1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 1.0, 0.0, 0.0]], np.float32)
+PREVIOUS_REWARD = np.array([7.0, -8.0], np.float32)
 
 
 @pytest.mark.parametrize(
@@ -49,7 +49,8 @@ def test_dim_and_layout(inputs, dim, expected):
     assert inputs.dim(OBSERVATION_DIM, ACTION_SIZES) == dim
     built = inputs.build(OBSERVATION, PREVIOUS_ACTION, PREVIOUS_REWARD)
     assert built.shape == (2, dim)
-    assert torch.equal(built, torch.tensor(expected, dtype=torch.float32))
+    assert built.dtype == np.float32
+    assert np.array_equal(built, np.array(expected, np.float32))
 
 
 def test_default_reads_everything():
@@ -63,9 +64,11 @@ def test_dim_counts_every_action_component():
 
 
 def test_build_keeps_leading_dimensions():
-    built = LocalInputs().build(torch.zeros(4, 2, 3), torch.ones(4, 2, 5), torch.full((4, 2), 2.0))
+    built = LocalInputs().build(
+        np.zeros((4, 2, 3), np.float32), np.ones((4, 2, 5), np.float32), np.full((4, 2), 2.0, np.float32)
+    )
     assert built.shape == (4, 2, 9)
-    assert torch.equal(built[..., -1], torch.full((4, 2), 2.0))
+    assert np.array_equal(built[..., -1], np.full((4, 2), 2.0, np.float32))
 
 
 def test_reading_nothing_is_refused():

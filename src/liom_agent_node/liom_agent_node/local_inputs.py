@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-from torch import Tensor
+import numpy as np
+from numpy.typing import NDArray
 
 __all__ = ['LocalInputs']
 
@@ -34,13 +34,18 @@ class LocalInputs:
         """Width of the per-step encoder input."""
         return observation_dim * self.observation + sum(action_sizes) * self.action + int(self.reward)
 
-    def build(self, observation: Tensor, previous_action: Tensor, previous_reward: Tensor) -> Tensor:
-        """Concatenate the selected parts.
+    def build(
+        self,
+        observation: NDArray[np.float32],
+        previous_action: NDArray[np.float32],
+        previous_reward: NDArray[np.float32],
+    ) -> NDArray[np.float32]:
+        """Concatenate the selected parts along the last axis (any leading shape).
 
         Args:
-            observation: o1,t, (batch, observation_dim).
-            previous_action: one-hot a1,t-1, (batch, sum(action_sizes)); zeros at episode starts.
-            previous_reward: r1,t-1, (batch,); zero at episode starts.
+            observation: o1,t, (..., observation_dim).
+            previous_action: one-hot a1,t-1, (..., sum(action_sizes)); zeros at episode starts.
+            previous_reward: r1,t-1, (...); zero at episode starts.
         """
         parts = []
         if self.observation:
@@ -48,5 +53,6 @@ class LocalInputs:
         if self.action:
             parts.append(previous_action)
         if self.reward:
-            parts.append(previous_reward.unsqueeze(-1))
-        return parts[0] if len(parts) == 1 else torch.cat(parts, dim=-1)
+            parts.append(previous_reward[..., None])
+        built: NDArray[np.float32] = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=-1)
+        return built

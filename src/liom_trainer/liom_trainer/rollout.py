@@ -83,7 +83,7 @@ class ArenaActor:
         self._observation = np.zeros((self.copies, spaces.controlled_observation_dim), np.float32)
         self._opponent_observation = np.zeros((self.copies, spaces.opponent_observation_dim), np.float32)
         self._previous_action = np.zeros((self.copies, sum(self.action_sizes)), np.float32)
-        self._previous_reward = np.zeros((self.copies, 1), np.float32)
+        self._previous_reward = np.zeros(self.copies, np.float32)
         self._previous_opponent_action = np.zeros((self.copies, sum(self.opponent_action_sizes)), np.float32)
         self._episode_start = np.ones(self.copies, np.bool_)
         self.state = self.acting.initial_state(self.copies)
@@ -134,15 +134,9 @@ class ArenaActor:
     ) -> Array | None:
         if self.method.privileged:
             return np.concatenate([opponent_observation, previous_opponent_action], axis=1)
-        inputs = self.method.local_inputs
-        if inputs is None:
+        if self.method.local_inputs is None:
             return None
-        parts = [observation] if inputs.observation else []
-        if inputs.action:
-            parts.append(previous_action)
-        if inputs.reward:
-            parts.append(previous_reward)
-        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+        return self.method.local_inputs.build(observation, previous_action, previous_reward)
 
     @property
     def observation(self) -> Array:
@@ -153,12 +147,6 @@ class ArenaActor:
     def episode_start(self) -> NDArray[np.bool_]:
         """Whether the current step is the first of its episode, per copy."""
         return self._episode_start
-
-    def torch_state(self) -> EncoderState | None:
-        """The encoder state as torch tensors (sharing memory)."""
-        if self.state is None:
-            return None
-        return EncoderState(torch.from_numpy(self.state[0]), torch.from_numpy(self.state[1]))
 
     def step(self) -> ActingStep:
         """Encode, sample a1 ~ pi(o1, mu(z)), and step the arena."""
@@ -208,7 +196,7 @@ class ArenaActor:
             truncation_value,
         )
         self._previous_action = one_hot_codes(action, self.action_sizes)
-        self._previous_reward = result.reward[:, None].copy()
+        self._previous_reward = result.reward.copy()  # zeroed in place below
         if self.method.privileged:
             self._previous_opponent_action = one_hot_codes(
                 arena_step.opponent_action, self.opponent_action_sizes
@@ -233,7 +221,7 @@ class ArenaActor:
             result.final_observation[rows],
             result.final_opponent_observation[rows],
             one_hot_codes(action[rows], self.action_sizes),
-            result.reward[rows, None],
+            result.reward[rows],
             one_hot_codes(arena_step.opponent_action[rows], self.opponent_action_sizes),
         )
         state = None if out.hidden is None or out.cell is None else (out.hidden[rows], out.cell[rows])
