@@ -60,7 +60,7 @@ def test_one_update_moves_only_parameters_with_gradient_and_reports_every_metric
     before = {name: p.detach().clone() for name, p in learner.model.named_parameters()}
     metrics = learner.update(chunk)
     assert metrics.shape == (len(METRICS),)
-    assert torch.isfinite(metrics).all()
+    assert np.isfinite(metrics).all()
     changed = {name for name, p in learner.model.named_parameters() if not torch.equal(before[name], p)}
     assert any(name.startswith('policy.') for name in changed)
     assert any(name.startswith('encoder.') for name in changed)
@@ -75,7 +75,8 @@ def test_the_decoder_action_head_reads_the_opponents_observation_and_z():
         lambda _module, inputs, _output: seen.append(inputs[0].detach())
     )
     try:
-        learner.update(chunk)
+        # The autograd loss is the definition the update's hand gradient is held to (test_gradients).
+        learner.loss(chunk, learner.draw_noise(chunk.action.shape[0] * chunk.action.shape[1]))
     finally:
         handle.remove()
     assert len(seen) == 1
@@ -90,7 +91,7 @@ def test_nom_has_no_opponent_model_and_fiom_reads_the_opponent():
     assert nom.model.encoder is None
     assert nom.decoder is None
     assert nom_chunk.encoder_input is None
-    assert torch.isfinite(nom.update(nom_chunk)).all()
+    assert np.isfinite(nom.update(nom_chunk)).all()
     _, fiom_chunk = _learner_and_chunk('speaker_listener', 'fiom')
     assert fiom_chunk.encoder_input is not None
     # FIOM's encoder input is the speaker's observation plus its previous action (one-hot).

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
+from numpy.typing import NDArray
 from torch import Tensor, nn
 
 from liom_agent_node.agent_model import AgentModel
@@ -20,10 +22,13 @@ from liom_agent_node.distributions import MultiCategorical
 from liom_agent_node.encoder import EncoderOutput, EncoderState
 from liom_trainer.config import TrainConfig
 from liom_trainer.decoder import OpponentDecoder
+from liom_trainer.gradients import ChunkArrays, HandGradients, Noise
 from liom_trainer.losses import a2c_loss, generalized_advantages, vae_loss
 from liom_trainer.optimizer import FlatAdam, ParameterGroup
 
-__all__ = ['METRICS', 'Chunk', 'Learner']
+__all__ = ['METRICS', 'Chunk', 'Learner', 'chunk_arrays']
+
+Array = NDArray[np.float32]
 
 METRICS = (
     'policy_loss',
@@ -87,6 +92,7 @@ class Learner:
             vae_parameters = [*model.encoder.parameters(), *decoder.parameters()]
             groups.append(ParameterGroup(vae_parameters, config.vae_learning_rate, config.max_grad_norm))
         self.optimizer = FlatAdam(groups, eps=config.adam_eps)
+        self.gradients = HandGradients(model, decoder, config)
 
     def modules(self) -> dict[str, nn.Module]:
         """The trained modules by checkpoint prefix."""
@@ -106,50 +112,61 @@ class Learner:
         embedding, _ = encoder.sequence(chunk.encoder_input, chunk.episode_start, chunk.initial_state)
         return embedding
 
-    def update(self, chunk: Chunk) -> Tensor:
-        """One gradient step on (8) + (9); returns the :data:`METRICS` as one detached tensor."""
+    def draw_noise(self, rows: int) -> Noise | None:
+        """The VAE loss's random draws for ``rows`` steps (``None`` without an opponent model)."""
+        if self.model.encoder is None:
+            return None
+        shape = (rows, self.model.config.latent_dim)
+        epsilon = torch.randn(shape, generator=self.generator).numpy()
+        prior = torch.randn(shape, generator=self.generator).numpy()
+        return Noise(epsilon, prior)
+
+    def a2c_targets(self, chunk: Chunk, value: Array, next_value: Array) -> tuple[Array, Array]:
+        """GAE advantages and value targets (returns) of the chunk, given V of steps 0..T and T."""
+        config = self.config
+        # A time-limit truncation is bootstrapped from the value of the episode's last observation.
+        reward = (chunk.reward * config.reward_scale + config.gamma * chunk.truncation_value).numpy()
+        advantage = generalized_advantages(
+            reward, value, next_value, chunk.done.numpy(), config.gamma, config.gae_lambda
+        )
+        returns = advantage + value
+        if config.normalize_advantage:
+            advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+        return advantage, returns
+
+    def loss(self, chunk: Chunk, noise: Noise | None) -> tuple[Tensor, Tensor]:
+        """(8) + (9) with autograd, and the :data:`METRICS`: the definition the update follows.
+
+        :meth:`update` computes this loss's gradient by hand (:mod:`liom_trainer.gradients`);
+        this form states it with the modules themselves and is what the hand gradient is tested
+        against.
+        """
         config = self.config
         steps, copies = chunk.action.shape[:2]
         embedding = self.embed(chunk)
         logits, all_values = self.model.policy.logits_and_value(
             self.model.policy_input(chunk.observation, embedding)
         )
-        # One split per tensor (one backward node) rather than several slices.
         logits, _ = logits.split([steps, 1])
         value, next_value = all_values.split([steps, 1])
-        distribution = MultiCategorical(logits, self.model.config.action_sizes)
-        # A time-limit truncation is bootstrapped from the value of the episode's last observation.
-        reward = (chunk.reward * config.reward_scale + config.gamma * chunk.truncation_value).numpy()
-        advantage = generalized_advantages(
-            reward,
-            value.detach().numpy(),
-            next_value.detach().numpy()[0],
-            chunk.done.numpy(),
-            config.gamma,
-            config.gae_lambda,
-        )
-        returns = torch.from_numpy(advantage + value.detach().numpy())
-        if config.normalize_advantage:
-            advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+        advantage, returns = self.a2c_targets(chunk, value.detach().numpy(), next_value.detach().numpy()[0])
         rl = a2c_loss(
-            distribution,
+            MultiCategorical(logits, self.model.config.action_sizes),
             chunk.action,
             value,
             torch.from_numpy(advantage),
-            returns,
+            torch.from_numpy(returns),
             config.entropy_coef,
             config.value_coef,
         )
         total = rl.total
         zero = torch.zeros(())
         vae_terms = (zero, zero, zero, zero)
-        if embedding is not None and self.decoder is not None:
+        if embedding is not None and self.decoder is not None and noise is not None:
             rows = steps * copies
             mean = embedding.mean[:steps].reshape(rows, -1)
             log_variance = embedding.log_variance[:steps].reshape(rows, -1)
-            noise = torch.randn(mean.shape, generator=self.generator)
-            z = mean + torch.exp(0.5 * log_variance) * noise  # reparameterisation trick
-            prior = torch.randn(mean.shape, generator=self.generator)
+            z = mean + torch.exp(0.5 * log_variance) * torch.from_numpy(noise.epsilon)  # reparameterisation
             opponent_observation = chunk.opponent_observation.reshape(rows, -1)
             vae = vae_loss(
                 self.decoder.observation(z),
@@ -157,13 +174,35 @@ class Learner:
                 self.decoder.action(opponent_observation, z),
                 chunk.opponent_action.reshape(rows, -1),
                 z,
-                prior,
+                torch.from_numpy(noise.prior),
                 config.mmd_weight,
                 config.mmd_scale or None,
             )
             total = total + vae.total
             vae_terms = (vae.observation_reconstruction, vae.action_reconstruction, vae.mmd, vae.total)
-        self.optimizer.zero_grad()
-        total.backward()
+        return total, torch.stack([rl.policy_loss, rl.value_loss, rl.entropy, *vae_terms]).detach()
+
+    def update(self, chunk: Chunk) -> NDArray[np.float64]:
+        """One gradient step on (8) + (9); returns the :data:`METRICS`."""
+        steps, copies = chunk.action.shape[:2]
+        noise = self.draw_noise(steps * copies)
+        metrics = self.gradients.compute(
+            chunk_arrays(chunk), noise, lambda value, next_value: self.a2c_targets(chunk, value, next_value)
+        )
         self.optimizer.step()
-        return torch.stack([rl.policy_loss, rl.value_loss, rl.entropy, *vae_terms]).detach()
+        return metrics
+
+
+def chunk_arrays(chunk: Chunk) -> ChunkArrays:
+    """The chunk's tensors as NumPy arrays sharing their memory."""
+    return ChunkArrays(
+        encoder_input=None if chunk.encoder_input is None else chunk.encoder_input.numpy(),
+        observation=chunk.observation.numpy(),
+        episode_start=chunk.episode_start.numpy(),
+        action=chunk.action.numpy(),
+        opponent_observation=chunk.opponent_observation.numpy(),
+        opponent_action=chunk.opponent_action.numpy(),
+        initial_state=None
+        if chunk.initial_state is None
+        else (chunk.initial_state.hidden.numpy(), chunk.initial_state.cell.numpy()),
+    )

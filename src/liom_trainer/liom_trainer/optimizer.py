@@ -3,8 +3,8 @@
 The networks here are small (about 160k weights in ~30 tensors), and torch's Adam spends most of
 an update on per-tensor bookkeeping. Each group's parameters (and gradients) are therefore moved
 into views of one flat tensor per group; the optimiser, the clipping and the zeroing then see one
-tensor per group. Arithmetic stays torch's own: ``torch.optim.Adam(fused=True)`` and
-``clip_grad_norm_``.
+tensor per group. Arithmetic stays torch's own: ``torch.optim.Adam(fused=True)``, and
+``clip_grad_norm_``'s rule applied to the one tensor.
 """
 
 from __future__ import annotations
@@ -67,6 +67,10 @@ class FlatAdam:
     def step(self) -> None:
         """Clip each group's gradient norm, then take one Adam step."""
         for flat, group in zip(self.flat, self.groups, strict=True):
-            if group.max_grad_norm is not None:
-                nn.utils.clip_grad_norm_([flat], group.max_grad_norm)
+            if group.max_grad_norm is not None and flat.grad is not None:
+                # clip_grad_norm_'s rule (scale by max / (norm + 1e-6) when below 1) on one tensor;
+                # one norm and at most one multiply cost a fifth of its general form.
+                coefficient = group.max_grad_norm / (float(torch.linalg.vector_norm(flat.grad)) + 1e-6)
+                if coefficient < 1.0:
+                    flat.grad.mul_(coefficient)
         self.optimizer.step()

@@ -273,7 +273,7 @@ def train(
         actor.reset(arena_seed, stagger=config.stagger_steps)
         learner.generator.manual_seed(noise_seed)
         next_evaluation = (episodes // config.eval_every_episodes + 1) * config.eval_every_episodes
-        metrics = torch.zeros(len(METRICS))
+        metrics = np.zeros(len(METRICS))
         metrics_count = 0
         segment_returns: list[float] = []
         started, segment_start_step = time.perf_counter(), step

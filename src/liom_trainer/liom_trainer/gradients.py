@@ -1,0 +1,388 @@
+"""The gradient of the update's loss, (8) + (9), derived by hand and evaluated with NumPy.
+
+:meth:`liom_trainer.learner.Learner.loss` states the loss with torch modules and autograd; that is
+the definition. Training runs this module instead: on a 5 x 10 chunk the autograd version is about
+a thousand tiny torch operations whose dispatch costs several times their arithmetic, while the
+same forward and backward pass written out here is a few hundred NumPy operations on the same
+weights (views, nothing copied), with the gradients written straight into the optimiser's flat
+gradient buffers. A test holds the two equal to float rounding for every method and environment.
+
+Notation follows the paper: o1 / a1 / r1 the controlled agent's, o-1 / a-1 the opponent's, mu and
+log sigma^2 the encoder's Gaussian, z = mu + sigma * eps. Rows are the T * E steps of the chunk;
+the bootstrap step T enters the forward pass only (its value, and through it the advantages).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+from torch import Tensor, nn
+
+from liom_agent_node.agent_model import AgentModel
+from liom_trainer.config import TrainConfig
+from liom_trainer.decoder import OpponentDecoder
+
+__all__ = ['AdvantageFn', 'ChunkArrays', 'HandGradients', 'Noise']
+
+Array = NDArray[np.float32]
+
+AdvantageFn = Callable[[Array, Array], tuple[Array, Array]]
+"""(V of steps 0..T-1 (T, E), V of step T (E,)) -> (advantage, returns), each (T, E)."""
+
+
+class ChunkArrays(NamedTuple):
+    """A :class:`~liom_trainer.learner.Chunk` as NumPy arrays (same shapes, shared memory)."""
+
+    encoder_input: Array | None
+    observation: Array
+    episode_start: NDArray[np.bool_]
+    action: NDArray[np.int64]
+    opponent_observation: Array
+    opponent_action: NDArray[np.int64]
+    initial_state: tuple[Array, Array] | None
+
+
+class Noise(NamedTuple):
+    """The random draws of one VAE loss evaluation, (T * E, latent_dim) each."""
+
+    epsilon: Array
+    """eps of the reparameterisation z = mu + sigma * eps."""
+    prior: Array
+    """Samples of the prior N(0, I) for the MMD."""
+
+
+def _grad(parameter: Tensor) -> Array:
+    if parameter.grad is None:
+        msg = 'hand gradients need every parameter to hold its gradient buffer (FlatAdam sets it)'
+        raise ValueError(msg)
+    view: Array = parameter.grad.numpy()
+    return view
+
+
+class _Dense:
+    """y = x W^T + b on views of a torch Linear's weight, bias and their gradients."""
+
+    def __init__(self, layer: nn.Linear) -> None:
+        self.weight: Array = layer.weight.detach().numpy()
+        self.bias: Array = layer.bias.detach().numpy()
+        self.weight_grad = _grad(layer.weight)
+        self.bias_grad = _grad(layer.bias)
+
+    def forward(self, x: Array) -> Array:
+        y: Array = x @ self.weight.T
+        y += self.bias
+        return y
+
+    def backward(self, dy: Array, x: Array, input_grad: bool = True) -> Array | None:
+        """Write dL/dW and dL/db (each parameter is used once per loss); return dL/dx if asked."""
+        np.matmul(dy.T, x, out=self.weight_grad)
+        np.sum(dy, axis=0, out=self.bias_grad)
+        if not input_grad:
+            return None
+        dx: Array = dy @ self.weight
+        return dx
+
+
+class _ReluMlp:
+    """Linear layers with ReLU between them (the paper's feed-forward nets), with their backward."""
+
+    def __init__(self, layers: list[nn.Linear]) -> None:
+        self.layers = [_Dense(layer) for layer in layers]
+
+    def forward(self, x: Array) -> list[Array]:
+        """Every layer's input, then the output: [x, h1, ..., y]."""
+        activations = [x]
+        for k, layer in enumerate(self.layers):
+            y = layer.forward(activations[-1])
+            if k < len(self.layers) - 1:
+                np.maximum(y, np.float32(0.0), out=y)
+            activations.append(y)
+        return activations
+
+    def backward(self, dy: Array, activations: list[Array], input_grad: bool) -> Array | None:
+        """Backward from dL/dy through every layer; dL/dx if ``input_grad``."""
+        for k in range(len(self.layers) - 1, -1, -1):
+            dx = self.layers[k].backward(dy, activations[k], input_grad=k > 0 or input_grad)
+            if k == 0:
+                return dx
+            assert dx is not None
+            dy = dx * (activations[k] > 0)
+        return None
+
+
+def _mlp_layers(module: nn.Module) -> list[nn.Linear]:
+    return [layer for layer in module.modules() if isinstance(layer, nn.Linear)]
+
+
+class _Categoricals(NamedTuple):
+    log_probs: list[Array]
+    probs: list[Array]
+
+
+def _categoricals(logits: Array, sizes: tuple[int, ...]) -> _Categoricals:
+    log_probs, probs = [], []
+    offset = 0
+    for size in sizes:
+        part = logits[:, offset : offset + size]
+        shifted = part - part.max(axis=1, keepdims=True)
+        log_p = shifted - np.log(np.exp(shifted).sum(axis=1, keepdims=True))
+        log_probs.append(log_p)
+        probs.append(np.exp(log_p))
+        offset += size
+    return _Categoricals(log_probs, probs)
+
+
+def _chosen(log_probs: list[Array], action: NDArray[np.int64]) -> Array:
+    """Sum over components of log pi(a), (rows,)."""
+    rows = np.arange(action.shape[0])
+    total: Array = log_probs[0][rows, action[:, 0]]
+    for k in range(1, len(log_probs)):
+        total = total + log_probs[k][rows, action[:, k]]
+    return total
+
+
+def _minus_one_hot_plus_probs(probs: list[Array], action: NDArray[np.int64]) -> Array:
+    """d(-log pi(a))/d logits, (rows, sum(sizes)): p - onehot(a) per component."""
+    grad = np.concatenate(probs, axis=1) if len(probs) > 1 else probs[0].copy()
+    rows = np.arange(action.shape[0])
+    offset = 0
+    for k, p in enumerate(probs):
+        grad[rows, offset + action[:, k]] -= np.float32(1.0)
+        offset += p.shape[1]
+    return grad
+
+
+def _sigmoid(x: Array) -> Array:
+    # tanh form: no overflow for large negative inputs.
+    squashed: Array = np.float32(0.5) * (np.float32(1.0) + np.tanh(np.float32(0.5) * x))
+    return squashed
+
+
+class HandGradients:
+    """Forward and backward pass of (8) + (9) for one model, decoder and configuration."""
+
+    def __init__(self, model: AgentModel, decoder: OpponentDecoder | None, config: TrainConfig) -> None:
+        self.config = config
+        self.action_sizes = model.config.action_sizes
+        self.policy = _ReluMlp([*_mlp_layers(model.policy.trunk), model.policy.head])
+        self.encoder = model.encoder
+        self.decoder = decoder
+        if model.encoder is not None and decoder is not None:
+            self.lstm_size = model.encoder.lstm_size
+            self.latent_dim = model.encoder.latent_dim
+            w_ih, w_hh, b_ih, b_hh = model.encoder.lstm.all_weights[0]
+            self.w_ih: Array = w_ih.detach().numpy()
+            self.w_hh: Array = w_hh.detach().numpy()
+            self.b_ih: Array = b_ih.detach().numpy()
+            self.b_hh: Array = b_hh.detach().numpy()
+            self.w_ih_grad = _grad(w_ih)
+            self.w_hh_grad = _grad(w_hh)
+            self.b_ih_grad = _grad(b_ih)
+            self.b_hh_grad = _grad(b_hh)
+            self.hidden = _Dense(model.encoder.hidden)
+            self.gaussian = _Dense(model.encoder.gaussian)
+            self.observation_net = _ReluMlp(_mlp_layers(decoder.observation_net))
+            self.action_net = _ReluMlp(_mlp_layers(decoder.action_net))
+            self.opponent_action_sizes = decoder.opponent_action_sizes
+
+    def compute(
+        self, chunk: ChunkArrays, noise: Noise | None, advantages: AdvantageFn
+    ) -> NDArray[np.float64]:
+        """Write the loss's gradient into every parameter's gradient buffer; return the metrics.
+
+        Args:
+            chunk: The experience.
+            noise: The VAE loss's random draws (``None`` without an opponent model).
+            advantages: Maps (values of steps 0..T-1, value of step T) to (advantage, returns),
+                the A2C targets; shared with the autograd loss.
+
+        Returns:
+            :data:`~liom_trainer.learner.METRICS` as float64.
+        """
+        steps, copies = chunk.action.shape[:2]
+        rows = steps * copies
+        config = self.config
+        metrics = np.zeros(7)
+        mean: Array | None = None
+        if self.encoder is not None:
+            if chunk.encoder_input is None or chunk.initial_state is None or noise is None:
+                msg = 'the chunk has no encoder input or initial state for the opponent model'
+                raise ValueError(msg)
+            encoder = self._encoder_forward(chunk.encoder_input, chunk.episode_start, chunk.initial_state)
+            mean = encoder.gaussian[:, : self.latent_dim]
+            policy_input = np.concatenate([chunk.observation.reshape((steps + 1) * copies, -1), mean], axis=1)
+        else:
+            policy_input = chunk.observation.reshape((steps + 1) * copies, -1)
+
+        # A2C, eq. (8): -A log pi(a) + c/2 (R - V)^2 - beta H, averaged over the rows.
+        activations = self.policy.forward(policy_input)
+        out = activations[-1]
+        value = out[:, -1].reshape(steps + 1, copies)
+        advantage, returns = advantages(value[:steps], value[steps])
+        logits = out[:rows, :-1]
+        dist = _categoricals(logits, self.action_sizes)
+        action = chunk.action.reshape(rows, -1)
+        advantage_rows = advantage.reshape(rows).astype(np.float32)
+        entropy_rows = -sum(
+            (p * log_p).sum(axis=1) for p, log_p in zip(dist.probs, dist.log_probs, strict=True)
+        )
+        value_error = value[:steps].reshape(rows) - returns.reshape(rows).astype(np.float32)
+        metrics[0] = -float((advantage_rows * _chosen(dist.log_probs, action)).mean())
+        metrics[1] = 0.5 * float((value_error * value_error).mean())
+        metrics[2] = float(entropy_rows.mean())
+        d_out = np.zeros_like(out[:rows])
+        d_logits = _minus_one_hot_plus_probs(dist.probs, action) * advantage_rows[:, None]
+        # dH/dlogit_j = -p_j (log p_j + H), per component.
+        offset = 0
+        for p, log_p in zip(dist.probs, dist.log_probs, strict=True):
+            size = p.shape[1]
+            component_entropy = -(p * log_p).sum(axis=1, keepdims=True)
+            d_logits[:, offset : offset + size] += config.entropy_coef * p * (log_p + component_entropy)
+            offset += size
+        d_out[:, :-1] = d_logits
+        d_out[:, -1] = config.value_coef * value_error
+        d_out /= np.float32(rows)
+        self.policy.backward(d_out, [a[:rows] for a in activations], input_grad=False)
+
+        if self.encoder is not None and noise is not None:
+            metrics[3:] = self._vae(chunk, encoder, noise, rows)
+        return metrics
+
+    def _encoder_forward(
+        self, step_inputs: Array, episode_start: NDArray[np.bool_], state: tuple[Array, Array]
+    ) -> _EncoderPass:
+        size = self.lstm_size
+        steps_1, copies = episode_start.shape
+        keep = (~episode_start).astype(np.float32)[..., None]
+        input_gates = step_inputs.reshape(steps_1 * copies, -1) @ self.w_ih.T
+        input_gates += self.b_ih + self.b_hh
+        input_gates = input_gates.reshape(steps_1, copies, 4 * size)
+        hidden, cell = state
+        hiddens = np.empty((steps_1, copies, size), np.float32)
+        previous_hidden = np.empty_like(hiddens)
+        previous_cell = np.empty_like(hiddens)
+        gates = np.empty((steps_1, copies, 4 * size), np.float32)
+        cells = np.empty_like(hiddens)
+        for t in range(steps_1):
+            # The state is zeroed before each episode's first step: no history crosses an episode.
+            hidden = hidden * keep[t]
+            cell = cell * keep[t]
+            previous_hidden[t] = hidden
+            previous_cell[t] = cell
+            pre = input_gates[t] + hidden @ self.w_hh.T
+            act = _sigmoid(pre)  # input, forget, (unused), output
+            act[:, 2 * size : 3 * size] = np.tanh(pre[:, 2 * size : 3 * size])  # candidate g
+            cell = act[:, size : 2 * size] * cell + act[:, :size] * act[:, 2 * size : 3 * size]
+            hidden = act[:, 3 * size :] * np.tanh(cell)
+            gates[t] = act
+            cells[t] = cell
+            hiddens[t] = hidden
+        flat_hidden = hiddens.reshape(steps_1 * copies, size)
+        features = self.hidden.forward(flat_hidden)
+        np.maximum(features, np.float32(0.0), out=features)
+        gaussian = self.gaussian.forward(features)
+        return _EncoderPass(
+            step_inputs, keep, previous_hidden, previous_cell, gates, cells, flat_hidden, features, gaussian
+        )
+
+    def _vae(self, chunk: ChunkArrays, encoder: _EncoderPass, noise: Noise, rows: int) -> Array:
+        """VAE loss, eq. (9), and its gradient back through decoder and encoder."""
+        latent = self.latent_dim
+        mean = encoder.gaussian[:rows, :latent]
+        log_variance = encoder.gaussian[:rows, latent:]
+        sigma = np.exp(np.float32(0.5) * log_variance)
+        z = mean + sigma * noise.epsilon
+        opponent_observation = chunk.opponent_observation.reshape(rows, -1)
+        opponent_action = chunk.opponent_action.reshape(rows, -1)
+        inv_rows = np.float32(1.0 / rows)
+
+        # Observation term: 1/2 ||o_hat - o-1||^2 summed over dimensions, averaged over rows.
+        observation_pass = self.observation_net.forward(z)
+        error = observation_pass[-1] - opponent_observation
+        observation_term = 0.5 * float((error * error).sum()) * inv_rows
+        dz = self.observation_net.backward(error * inv_rows, observation_pass, input_grad=True)
+        assert dz is not None
+
+        # Action term: -log p(a-1 | o-1, z), the action net reading [o-1, z].
+        action_pass = self.action_net.forward(np.concatenate([opponent_observation, z], axis=1))
+        dist = _categoricals(action_pass[-1], self.opponent_action_sizes)
+        action_term = -float(_chosen(dist.log_probs, opponent_action).mean())
+        d_action_input = self.action_net.backward(
+            _minus_one_hot_plus_probs(dist.probs, opponent_action) * inv_rows, action_pass, input_grad=True
+        )
+        assert d_action_input is not None
+        dz += d_action_input[:, opponent_observation.shape[1] :]
+
+        mmd, d_mmd = self._mmd(z, noise.prior)
+        dz += np.float32(self.config.mmd_weight) * d_mmd
+
+        d_gaussian = np.zeros((encoder.gaussian.shape[0], 2 * latent), np.float32)
+        d_gaussian[:rows, :latent] = dz
+        d_gaussian[:rows, latent:] = dz * noise.epsilon * np.float32(0.5) * sigma
+        d_features = self.gaussian.backward(d_gaussian[:rows], encoder.features[:rows])
+        assert d_features is not None
+        d_features *= encoder.features[:rows] > 0
+        d_hidden = self.hidden.backward(d_features, encoder.flat_hidden[:rows])
+        assert d_hidden is not None
+        self._lstm_backward(encoder, d_hidden.reshape(-1, encoder.keep.shape[1], self.lstm_size))
+        total = observation_term + action_term + self.config.mmd_weight * mmd
+        return np.array([observation_term, action_term, mmd, total], np.float32)
+
+    def _mmd(self, z: Array, prior: Array) -> tuple[float, Array]:
+        """Biased MMD estimate with k(x, y) = exp(-||x - y||^2 / s) and its gradient in z."""
+        scale = np.float32(self.config.mmd_scale or z.shape[1])
+        n, m = z.shape[0], prior.shape[0]
+        both = np.concatenate([z, prior])
+        norms = (both * both).sum(axis=1)
+        squared = norms[:, None] + norms[None, :] - np.float32(2.0) * (both @ both.T)
+        np.maximum(squared, np.float32(0.0), out=squared)
+        kernel = np.exp(-squared / scale)
+        k_qq, k_pp, k_qp = kernel[:n, :n], kernel[n:, n:], kernel[:n, n:]
+        value = float(k_qq.mean() + k_pp.mean() - 2.0 * k_qp.mean())
+        # d/dz_a sum_b k(z_a, y_b) = -2/s sum_b k_ab (z_a - y_b); k_qq counts each pair twice.
+        weights = np.concatenate([k_qq * np.float32(2.0 / n**2), k_qp * np.float32(-2.0 / (n * m))], axis=1)
+        grad: Array = (z * weights.sum(axis=1, keepdims=True) - weights @ both) * np.float32(-2.0 / scale)
+        return value, grad
+
+    def _lstm_backward(self, encoder: _EncoderPass, d_hidden: Array) -> None:
+        """Backpropagation through time over steps 0..T-1; nothing flows into the initial state."""
+        size = self.lstm_size
+        steps, copies = d_hidden.shape[:2]
+        d_gates = np.empty((steps, copies, 4 * size), np.float32)
+        dh_next = np.zeros((copies, size), np.float32)
+        dc_next = np.zeros((copies, size), np.float32)
+        for t in range(steps - 1, -1, -1):
+            act = encoder.gates[t]
+            i, f = act[:, :size], act[:, size : 2 * size]
+            g, o = act[:, 2 * size : 3 * size], act[:, 3 * size :]
+            tanh_c = np.tanh(encoder.cells[t])
+            dh = d_hidden[t] + dh_next
+            dc = dc_next + dh * o * (np.float32(1.0) - tanh_c * tanh_c)
+            d = d_gates[t]
+            d[:, :size] = dc * g * i * (np.float32(1.0) - i)
+            d[:, size : 2 * size] = dc * encoder.previous_cell[t] * f * (np.float32(1.0) - f)
+            d[:, 2 * size : 3 * size] = dc * i * (np.float32(1.0) - g * g)
+            d[:, 3 * size :] = dh * tanh_c * o * (np.float32(1.0) - o)
+            # Through the reset at step t: a zeroed state passes no gradient back.
+            dh_next = (d @ self.w_hh) * encoder.keep[t]
+            dc_next = dc * f * encoder.keep[t]
+        flat = d_gates.reshape(steps * copies, 4 * size)
+        np.matmul(flat.T, encoder.step_inputs[:steps].reshape(steps * copies, -1), out=self.w_ih_grad)
+        np.matmul(flat.T, encoder.previous_hidden[:steps].reshape(steps * copies, size), out=self.w_hh_grad)
+        np.sum(flat, axis=0, out=self.b_ih_grad)
+        self.b_hh_grad[:] = self.b_ih_grad
+
+
+class _EncoderPass(NamedTuple):
+    step_inputs: Array
+    keep: Array
+    previous_hidden: Array
+    previous_cell: Array
+    gates: Array
+    cells: Array
+    flat_hidden: Array
+    features: Array
+    gaussian: Array

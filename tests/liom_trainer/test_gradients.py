@@ -1,0 +1,82 @@
+"""The update's hand-derived gradient equals autograd's gradient of the loss it is derived from."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from liom_env_node.environments import builtin_environment
+from liom_trainer.config import TrainConfig
+from liom_trainer.learner import Chunk, Learner, chunk_arrays
+from liom_trainer.methods import method
+from liom_trainer.rollout import ArenaActor, RolloutCollector
+from liom_trainer.training import build_arena, build_learner
+
+
+def _learner_and_chunk(env: str, method_name: str, **options: object) -> tuple[Learner, Chunk]:
+    config = TrainConfig(env=env, method=method_name, seed=3, **options)  # type: ignore[arg-type]
+    spec = builtin_environment(env)
+    learner = build_learner(config, spec, spec.spaces())
+    actor = ArenaActor(build_arena(config, spec, 6, 3), learner.model, method(method_name), True)
+    actor.reset(3)
+    collector = RolloutCollector(actor, config.rollout_length)
+    for _ in range(3):
+        learner.update(collector.collect())  # weights away from their initialisation
+    chunk = collector.collect()
+    # Episode starts and ends anywhere in the chunk, and a non-zero initial state: every path of
+    # the recurrence and of GAE is exercised (the gradient must match for any data).
+    rng = np.random.default_rng(0)
+    start = torch.from_numpy(rng.random(chunk.episode_start.shape) < 0.3)
+    done = torch.from_numpy(rng.random(chunk.done.shape) < 0.3)
+    truncation = torch.from_numpy(rng.normal(size=chunk.done.shape).astype(np.float32)) * done
+    return learner, replace(chunk, episode_start=start, done=done, truncation_value=truncation)
+
+
+def _gradients(learner: Learner) -> list[torch.Tensor]:
+    return [flat.grad.clone() for flat in learner.optimizer.flat if flat.grad is not None]
+
+
+@pytest.mark.parametrize('env', ['speaker_listener', 'double_speaker_listener', 'level_based_foraging'])
+@pytest.mark.parametrize('method_name', ['liom', 'fiom', 'nom', 'liom_act_rew'])
+def test_hand_gradient_equals_autograd(env, method_name):
+    learner, chunk = _learner_and_chunk(env, method_name)
+    noise = learner.draw_noise(chunk.action.shape[0] * chunk.action.shape[1])
+    learner.optimizer.zero_grad()
+    total, expected_metrics = learner.loss(chunk, noise)
+    total.backward()
+    expected = _gradients(learner)
+    learner.optimizer.zero_grad()
+    metrics = learner.gradients.compute(
+        chunk_arrays(chunk), noise, lambda value, next_value: learner.a2c_targets(chunk, value, next_value)
+    )
+    hand = _gradients(learner)
+    assert len(hand) == (1 if method_name == 'nom' else 2)
+    for want, got in zip(expected, hand, strict=True):
+        assert want.abs().max() > 0
+        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))
+    np.testing.assert_allclose(metrics, expected_metrics.numpy(), rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    'options',
+    [
+        {'normalize_advantage': True},
+        {'value_coef': 0.25, 'entropy_coef': 0.05},
+        {'mmd_weight': 3.0, 'mmd_scale': 2.0},
+    ],
+)
+def test_hand_gradient_follows_the_loss_options(options):
+    learner, chunk = _learner_and_chunk('double_speaker_listener', 'liom', **options)
+    noise = learner.draw_noise(chunk.action.shape[0] * chunk.action.shape[1])
+    learner.optimizer.zero_grad()
+    learner.loss(chunk, noise)[0].backward()
+    expected = _gradients(learner)
+    learner.optimizer.zero_grad()
+    learner.gradients.compute(
+        chunk_arrays(chunk), noise, lambda value, next_value: learner.a2c_targets(chunk, value, next_value)
+    )
+    for want, got in zip(expected, _gradients(learner), strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))
