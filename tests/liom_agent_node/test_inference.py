@@ -64,7 +64,8 @@ def torch_step(
 
 
 def assert_outputs_close(numpy_out: ActingOutput, torch_out: ActingOutput) -> None:
-    for name, left, right in zip(ActingOutput._fields, numpy_out, torch_out, strict=True):
+    for name in ActingOutput._fields[:-1]:  # all but the optional trace
+        left, right = getattr(numpy_out, name), getattr(torch_out, name)
         if right is None:
             assert left is None, name
         else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -10,22 +11,28 @@ import torch
 
 from liom_env_node.environments import builtin_environment
 from liom_trainer.config import TrainConfig
+from liom_trainer.gradients import ActingRecord
 from liom_trainer.learner import Chunk, Learner, chunk_arrays
 from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor, RolloutCollector
 from liom_trainer.training import build_arena, build_learner
 
 
-def _learner_and_chunk(env: str, method_name: str, **options: object) -> tuple[Learner, Chunk]:
+def _collector(env: str, method_name: str, **options: object) -> tuple[Learner, RolloutCollector]:
     config = TrainConfig(env=env, method=method_name, seed=3, **options)  # type: ignore[arg-type]
     spec = builtin_environment(env)
     learner = build_learner(config, spec, spec.spaces())
     actor = ArenaActor(build_arena(config, spec, 6, 3), learner.model, method(method_name), True)
-    actor.reset(3)
+    actor.reset(3, stagger=25)  # episode starts at several steps of a chunk
     collector = RolloutCollector(actor, config.rollout_length)
     for _ in range(3):
         learner.update(collector.collect())  # weights away from their initialisation
-    chunk = collector.collect()
+    return learner, collector
+
+
+def _learner_and_chunk(env: str, method_name: str, **options: object) -> tuple[Learner, Chunk]:
+    learner, collector = _collector(env, method_name, **options)
+    chunk = replace(collector.collect(), acting=None)
     # Episode starts and ends anywhere in the chunk, and a non-zero initial state: every path of
     # the recurrence and of GAE is exercised (the gradient must match for any data).
     rng = np.random.default_rng(0)
@@ -50,7 +57,10 @@ def test_hand_gradient_equals_autograd(env, method_name):
     expected = _gradients(learner)
     learner.optimizer.zero_grad()
     metrics = learner.gradients.compute(
-        chunk_arrays(chunk), noise, lambda value, next_value: learner.a2c_targets(chunk, value, next_value)
+        chunk_arrays(chunk),
+        None,
+        noise,
+        lambda value, next_value: learner.a2c_targets(chunk, value, next_value),
     )
     hand = _gradients(learner)
     assert len(hand) == (1 if method_name == 'nom' else 2)
@@ -76,7 +86,60 @@ def test_hand_gradient_follows_the_loss_options(options):
     expected = _gradients(learner)
     learner.optimizer.zero_grad()
     learner.gradients.compute(
-        chunk_arrays(chunk), noise, lambda value, next_value: learner.a2c_targets(chunk, value, next_value)
+        chunk_arrays(chunk),
+        None,
+        noise,
+        lambda value, next_value: learner.a2c_targets(chunk, value, next_value),
     )
     for want, got in zip(expected, _gradients(learner), strict=True):
         torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))
+
+
+def _gradients_from(learner: Learner, chunk: Chunk, record: ActingRecord | None) -> list[torch.Tensor]:
+    noise = learner.draw_noise(chunk.action.shape[0] * chunk.action.shape[1])
+    learner.optimizer.zero_grad()
+    learner.gradients.compute(
+        chunk_arrays(chunk),
+        record,
+        noise,
+        lambda value, next_value: learner.a2c_targets(chunk, value, next_value),
+    )
+    return _gradients(learner)
+
+
+@pytest.mark.parametrize('env', ['speaker_listener', 'double_speaker_listener'])
+@pytest.mark.parametrize('method_name', ['liom', 'fiom', 'nom'])
+def test_the_recorded_acting_pass_gives_the_recomputed_gradient(env, method_name):
+    learner, collector = _collector(env, method_name)
+    for _ in range(6):  # past the staggered episode ends
+        chunk = collector.collect()
+        assert chunk.acting is not None
+        assert chunk.acting.model_revision == learner.model.revision
+        generator_state = learner.generator.get_state()
+        recorded = _gradients_from(learner, chunk, chunk.acting)
+        learner.generator.set_state(generator_state)
+        replayed = _gradients_from(learner, chunk, None)
+        for want, got in zip(replayed, recorded, strict=True):
+            torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))
+        learner.update(chunk)
+
+
+def test_a_record_from_other_weights_is_not_used():
+    learner, collector = _collector('speaker_listener', 'liom')
+    chunk = collector.collect()
+    assert chunk.acting is not None
+    learner.update(collector.collect())  # the chunk's record is now one step stale
+    twin, _ = _collector('speaker_listener', 'liom')
+    twin.model.load_state_dict(learner.model.state_dict())
+    assert twin.decoder is not None
+    assert learner.decoder is not None
+    twin.decoder.load_state_dict(learner.decoder.state_dict())
+    # (A deep copy: the optimiser would otherwise share its moment tensors with the original.)
+    twin.optimizer.optimizer.load_state_dict(copy.deepcopy(learner.optimizer.optimizer.state_dict()))
+    twin.generator.set_state(learner.generator.get_state())
+    # A stale record that would give garbage if it were used.
+    garbage = chunk.acting._replace(policy_output=np.zeros_like(chunk.acting.policy_output))
+    learner.update(replace(chunk, acting=garbage))
+    twin.update(replace(chunk, acting=None))
+    for mine, theirs in zip(learner.model.parameters(), twin.model.parameters(), strict=True):
+        torch.testing.assert_close(mine, theirs, rtol=0, atol=0)

@@ -11,7 +11,7 @@ import torch
 from liom_env_node.environments import builtin_environment
 from liom_trainer.config import TrainConfig
 from liom_trainer.methods import method
-from liom_trainer.rollout import ArenaActor, RolloutCollector
+from liom_trainer.rollout import ActingStep, ArenaActor, RolloutCollector
 from liom_trainer.training import build_arena, build_learner
 
 
@@ -65,8 +65,8 @@ def test_the_update_recomputes_exactly_what_the_actor_computed(env, method_name)
     original_step = actor.step
     acting_means: list[np.ndarray] = []
 
-    def recording_step():
-        acted = original_step()
+    def recording_step(trace: bool = False) -> ActingStep:
+        acted = original_step(trace)
         assert acted.acting.mean is not None
         acting_means.append(acted.acting.mean)
         return acted

@@ -123,6 +123,16 @@ class AgentModel(nn.Module):
         self.policy = ActorCritic(
             config.observation_dim + config.latent_dim, config.action_sizes, config.hidden_size
         )
+        self.revision = 0
+        """Counts changes of the weights (see :meth:`weights_changed`)."""
+
+    def weights_changed(self) -> None:
+        """Record that the weights were changed in place.
+
+        :func:`load_weights` and the trainer's update call this, so that anything computed with
+        the previous weights (a trainer's recorded acting pass) can tell it is stale.
+        """
+        self.revision += 1
 
     def initial_state(self, batch: int) -> EncoderState | None:
         """Encoder state at an episode start."""
@@ -177,6 +187,8 @@ def load_weights(module: nn.Module, weights: Mapping[str, NDArray[Any]], source:
     with torch.no_grad():
         for name, tensor in expected.items():
             tensor.copy_(torch.from_numpy(np.asarray(weights[name], dtype=np.float32)))
+    if isinstance(module, AgentModel):
+        module.weights_changed()
 
 
 def save_execution_checkpoint(path: Path, model: AgentModel) -> None:

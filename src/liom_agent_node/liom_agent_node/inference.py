@@ -1,10 +1,12 @@
-"""The acting step of an :class:`AgentModel` evaluated with NumPy on the model's own weights.
+"""The acting step of an :class:`AgentModel` evaluated with NumPy.
 
 Acting is one small batch at a time (10 environment copies, or one agent node's observation),
 where torch spends far longer dispatching each of its ~40 operations than computing them. This
 module evaluates the same step (LSTM cell, linear+ReLU, Gaussian head, actor-critic) as ~25 NumPy
 operations on *views* of the torch parameters: an optimiser step on the model is seen at once,
-nothing is copied. Results equal the torch forward to float32 rounding (tested).
+nothing is copied. Results equal the torch forward to float32 rounding (tested). (It runs about
+twice as fast when the weight matrices are stored transposed, as the trainer's optimiser lays
+them out: OpenBLAS multiplies a 10-row batch faster by a row-major (in, out) matrix.)
 """
 
 from __future__ import annotations
@@ -13,12 +15,35 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
+from torch import Tensor, nn
 
 from liom_agent_node.agent_model import AgentModel
 
-__all__ = ['ActingOutput', 'NumpyActing', 'one_hot_codes', 'sample_actions']
+__all__ = ['ActingOutput', 'ActingTrace', 'NumpyActing', 'one_hot_codes', 'sample_actions']
 
 Array = NDArray[np.float32]
+
+
+class ActingTrace(NamedTuple):
+    """The intermediate values of one acting step, which a trainer's backward pass reuses.
+
+    With the encoder-related fields ``None`` for a model without an opponent model.
+    """
+
+    previous_hidden: Array | None
+    """LSTM hidden state the step started from (after any episode-start reset), (batch, lstm_size)."""
+    previous_cell: Array | None
+    """LSTM cell state the step started from."""
+    gates: Array | None
+    """LSTM gate activations sigmoid(i), sigmoid(f), tanh(g), sigmoid(o), (batch, 4 lstm_size)."""
+    features: Array | None
+    """The encoder's linear+ReLU layer, (batch, hidden_size)."""
+    gaussian: Array | None
+    """[mu, log sigma^2], (batch, 2 latent_dim)."""
+    policy_layers: tuple[Array, Array, Array]
+    """Input of each actor-critic layer: [o1, mu(z)] and the two hidden layers' outputs."""
+    policy_output: Array
+    """The actor-critic's last layer: logits then value, (batch, sum(action_sizes) + 1)."""
 
 
 class ActingOutput(NamedTuple):
@@ -36,11 +61,14 @@ class ActingOutput(NamedTuple):
     """Encoder LSTM hidden state after the step, (batch, lstm_size)."""
     cell: Array | None
     """Encoder LSTM cell state after the step."""
+    trace: ActingTrace | None = None
+    """Intermediate values, when asked for."""
 
 
-def _view(tensor: object) -> Array:
-    # detach().numpy() shares the parameter's storage: later optimiser steps show through.
-    return tensor.detach().numpy()  # type: ignore[attr-defined, no-any-return]
+def _view(tensor: Tensor) -> Array:
+    """The parameter's memory as an array, matrices as (in, out): later changes show through."""
+    array: Array = tensor.detach().numpy()
+    return array.T if array.ndim == 2 else array
 
 
 def _sigmoid(x: Array) -> Array:
@@ -54,27 +82,23 @@ class NumpyActing:
 
     def __init__(self, model: AgentModel) -> None:
         self.config = model.config
-        self.encoder: dict[str, Array] | None = None
-        if model.encoder is not None:
-            lstm = model.encoder.lstm
-            self.encoder = {
-                'w_ih': _view(lstm.weight_ih_l0).T,
-                'w_hh': _view(lstm.weight_hh_l0).T,
-                'b_ih': _view(lstm.bias_ih_l0),
-                'b_hh': _view(lstm.bias_hh_l0),
-                'w_hidden': _view(model.encoder.hidden.weight).T,
-                'b_hidden': _view(model.encoder.hidden.bias),
-                'w_gaussian': _view(model.encoder.gaussian.weight).T,
-                'b_gaussian': _view(model.encoder.gaussian.bias),
-            }
-        trunk = model.policy.trunk
-        self.policy = [
-            (_view(trunk[0].weight).T, _view(trunk[0].bias)),
-            (_view(trunk[2].weight).T, _view(trunk[2].bias)),
-            (_view(model.policy.head.weight).T, _view(model.policy.head.bias)),
-        ]
         self.lstm_size = model.config.lstm_size
         self.latent_dim = model.config.latent_dim
+        self.encoder: dict[str, Array] | None = None
+        if model.encoder is not None:
+            weight_ih, weight_hh, bias_ih, bias_hh = model.encoder.lstm.all_weights[0]
+            self.encoder = {
+                'w_ih': _view(weight_ih),
+                'w_hh': _view(weight_hh),
+                'b_ih': _view(bias_ih),
+                'b_hh': _view(bias_hh),
+                'w_hidden': _view(model.encoder.hidden.weight),
+                'b_hidden': _view(model.encoder.hidden.bias),
+                'w_gaussian': _view(model.encoder.gaussian.weight),
+                'b_gaussian': _view(model.encoder.gaussian.bias),
+            }
+        layers = [layer for layer in model.policy.modules() if isinstance(layer, nn.Linear)]
+        self.policy = [(_view(layer.weight), _view(layer.bias)) for layer in layers]
 
     def initial_state(self, batch: int) -> tuple[Array, Array] | None:
         """Zero LSTM state for ``batch`` rows, or ``None`` without an encoder."""
@@ -83,10 +107,23 @@ class NumpyActing:
         return np.zeros((batch, self.lstm_size), np.float32), np.zeros((batch, self.lstm_size), np.float32)
 
     def step(
-        self, encoder_input: Array | None, observation: Array, state: tuple[Array, Array] | None
+        self,
+        encoder_input: Array | None,
+        observation: Array,
+        state: tuple[Array, Array] | None,
+        trace: bool = False,
     ) -> ActingOutput:
-        """Encoder step (if any), then the actor-critic on [o1, mu(z)]."""
-        mean = log_variance = hidden = cell = None
+        """Encoder step (if any), then the actor-critic on [o1, mu(z)]; with ``trace``, its intermediates.
+
+        ``state`` is only read; with ``trace`` the caller must not modify it in place afterwards.
+        """
+        mean: Array | None = None
+        log_variance: Array | None = None
+        hidden: Array | None = None
+        cell: Array | None = None
+        squashed: Array | None = None
+        features: Array | None = None
+        gaussian: Array | None = None
         policy_input = observation
         if self.encoder is not None:
             if encoder_input is None or state is None:
@@ -94,20 +131,39 @@ class NumpyActing:
                 raise ValueError(msg)
             e = self.encoder
             size = self.lstm_size
-            gates = encoder_input @ e['w_ih'] + e['b_ih'] + state[0] @ e['w_hh'] + e['b_hh']
+            gates = encoder_input @ e['w_ih']
+            gates += state[0] @ e['w_hh']
+            gates += e['b_ih']
+            gates += e['b_hh']
             squashed = _sigmoid(gates)
-            candidate = np.tanh(gates[:, 2 * size : 3 * size])
+            # The g block holds tanh instead of sigmoid: squashed is then the gates' activations.
+            candidate = squashed[:, 2 * size : 3 * size]
+            np.tanh(gates[:, 2 * size : 3 * size], out=candidate)
             cell = squashed[:, size : 2 * size] * state[1] + squashed[:, :size] * candidate
             hidden = squashed[:, 3 * size :] * np.tanh(cell)
-            features = np.maximum(hidden @ e['w_hidden'] + e['b_hidden'], np.float32(0.0))
-            gaussian = features @ e['w_gaussian'] + e['b_gaussian']
+            features = hidden @ e['w_hidden']
+            features += e['b_hidden']
+            np.maximum(features, np.float32(0.0), out=features)
+            gaussian = features @ e['w_gaussian']
+            gaussian += e['b_gaussian']
             mean, log_variance = gaussian[:, : self.latent_dim], gaussian[:, self.latent_dim :]
             policy_input = np.concatenate([observation, mean], axis=1)
         (w1, b1), (w2, b2), (w3, b3) = self.policy
-        x = np.maximum(policy_input @ w1 + b1, np.float32(0.0))
-        x = np.maximum(x @ w2 + b2, np.float32(0.0))
-        out = x @ w3 + b3
-        return ActingOutput(out[:, :-1], out[:, -1], mean, log_variance, hidden, cell)
+        first: Array = policy_input @ w1
+        first += b1
+        np.maximum(first, np.float32(0.0), out=first)
+        second: Array = first @ w2
+        second += b2
+        np.maximum(second, np.float32(0.0), out=second)
+        out: Array = second @ w3
+        out += b3
+        recorded = None
+        if trace:
+            previous = (None, None) if state is None else state
+            recorded = ActingTrace(
+                previous[0], previous[1], squashed, features, gaussian, (policy_input, first, second), out
+            )
+        return ActingOutput(out[:, :-1], out[:, -1], mean, log_variance, hidden, cell, recorded)
 
 
 def one_hot_codes(action: NDArray[np.int64], sizes: tuple[int, ...]) -> Array:

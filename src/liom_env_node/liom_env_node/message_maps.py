@@ -118,9 +118,9 @@ class SpeakingNavigators(OpponentFamily):
         self.state_size = max(policy.state_size for policy in navigation)
         # Each distinct navigation object with the variants it serves, fixed at construction.
         distinct = {id(policy): policy for policy in self.navigation}.values()
+        # (A lookup table per navigator: np.isin costs more than a navigation step for 10 copies.)
         self._served = [
-            (policy, np.array([k for k, other in enumerate(self.navigation) if other is policy]))
-            for policy in distinct
+            (policy, np.array([other is policy for other in self.navigation])) for policy in distinct
         ]
 
     def act_as(
@@ -133,10 +133,15 @@ class SpeakingNavigators(OpponentFamily):
         """Return (movement, message) per copy and the navigators' next states."""
         movement = np.empty(observation.shape[0], dtype=np.int64)
         next_state = state.copy()
-        for navigator, members in self._served:
-            rows = np.flatnonzero(np.isin(variant, members))
+        for navigator, serves in self._served:
+            size = navigator.state_size
+            mask = serves[variant]
+            if mask.all():
+                chosen, next_state[:, :size] = navigator.act(observation, state[:, :size], rng)
+                movement[:] = chosen[:, 0]
+                continue
+            rows = np.flatnonzero(mask)
             if rows.size:
-                size = navigator.state_size
                 chosen, next_state[rows, :size] = navigator.act(observation[rows], state[rows, :size], rng)
                 movement[rows] = chosen[:, 0]
         return np.stack([movement, self.maps.messages(variant, observation)], axis=1), next_state

@@ -14,7 +14,7 @@ the bootstrap step T enters the forward pass only (its value, and through it the
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -22,10 +22,12 @@ from numpy.typing import NDArray
 from torch import Tensor, nn
 
 from liom_agent_node.agent_model import AgentModel
+from liom_agent_node.inference import ActingOutput, NumpyActing
 from liom_trainer.config import TrainConfig
 from liom_trainer.decoder import OpponentDecoder
+from liom_trainer.time_major import stack_steps
 
-__all__ = ['AdvantageFn', 'ChunkArrays', 'HandGradients', 'Noise']
+__all__ = ['ActingRecord', 'AdvantageFn', 'ChunkArrays', 'HandGradients', 'Noise', 'record_acting']
 
 Array = NDArray[np.float32]
 
@@ -78,7 +80,8 @@ class _Dense:
 
     def backward(self, dy: Array, x: Array, input_grad: bool = True) -> Array | None:
         """Write dL/dW and dL/db (each parameter is used once per loss); return dL/dx if asked."""
-        np.matmul(dy.T, x, out=self.weight_grad)
+        # Written as its transpose: the trainer stores weight matrices (in, out) row-major.
+        np.matmul(x.T, dy, out=self.weight_grad.T)
         np.sum(dy, axis=0, out=self.bias_grad)
         if not input_grad:
             return None
@@ -155,17 +158,13 @@ def _minus_one_hot_plus_probs(probs: list[Array], action: NDArray[np.int64]) -> 
     return grad
 
 
-def _sigmoid(x: Array) -> Array:
-    # tanh form: no overflow for large negative inputs.
-    squashed: Array = np.float32(0.5) * (np.float32(1.0) + np.tanh(np.float32(0.5) * x))
-    return squashed
-
-
 class HandGradients:
     """Forward and backward pass of (8) + (9) for one model, decoder and configuration."""
 
     def __init__(self, model: AgentModel, decoder: OpponentDecoder | None, config: TrainConfig) -> None:
         self.config = config
+        self.model = model
+        self.acting = NumpyActing(model)
         self.action_sizes = model.config.action_sizes
         self.policy = _ReluMlp([*_mlp_layers(model.policy.trunk), model.policy.head])
         self.encoder = model.encoder
@@ -174,10 +173,7 @@ class HandGradients:
             self.lstm_size = model.encoder.lstm_size
             self.latent_dim = model.encoder.latent_dim
             w_ih, w_hh, b_ih, b_hh = model.encoder.lstm.all_weights[0]
-            self.w_ih: Array = w_ih.detach().numpy()
             self.w_hh: Array = w_hh.detach().numpy()
-            self.b_ih: Array = b_ih.detach().numpy()
-            self.b_hh: Array = b_hh.detach().numpy()
             self.w_ih_grad = _grad(w_ih)
             self.w_hh_grad = _grad(w_hh)
             self.b_ih_grad = _grad(b_ih)
@@ -189,12 +185,18 @@ class HandGradients:
             self.opponent_action_sizes = decoder.opponent_action_sizes
 
     def compute(
-        self, chunk: ChunkArrays, noise: Noise | None, advantages: AdvantageFn
+        self,
+        chunk: ChunkArrays,
+        record: ActingRecord | None,
+        noise: Noise | None,
+        advantages: AdvantageFn,
     ) -> NDArray[np.float64]:
         """Write the loss's gradient into every parameter's gradient buffer; return the metrics.
 
         Args:
             chunk: The experience.
+            record: The forward pass of steps 0..T-1 as acting computed it, if it was recorded
+                with the current weights; ``None`` recomputes it.
             noise: The VAE loss's random draws (``None`` without an opponent model).
             advantages: Maps (values of steps 0..T-1, value of step T) to (advantage, returns),
                 the A2C targets; shared with the autograd loss.
@@ -206,34 +208,27 @@ class HandGradients:
         rows = steps * copies
         config = self.config
         metrics = np.zeros(7)
-        mean: Array | None = None
-        if self.encoder is not None:
-            if chunk.encoder_input is None or chunk.initial_state is None or noise is None:
-                msg = 'the chunk has no encoder input or initial state for the opponent model'
-                raise ValueError(msg)
-            encoder = self._encoder_forward(chunk.encoder_input, chunk.episode_start, chunk.initial_state)
-            mean = encoder.gaussian[:, : self.latent_dim]
-            policy_input = np.concatenate([chunk.observation.reshape((steps + 1) * copies, -1), mean], axis=1)
-        else:
-            policy_input = chunk.observation.reshape((steps + 1) * copies, -1)
+        if self.encoder is not None and (chunk.encoder_input is None or chunk.initial_state is None):
+            msg = 'the chunk has no encoder input or initial state for the opponent model'
+            raise ValueError(msg)
+        if record is None:
+            record = self.replay(chunk)
 
         # A2C, eq. (8): -A log pi(a) + c/2 (R - V)^2 - beta H, averaged over the rows.
-        activations = self.policy.forward(policy_input)
-        out = activations[-1]
-        value = out[:, -1].reshape(steps + 1, copies)
-        advantage, returns = advantages(value[:steps], value[steps])
-        logits = out[:rows, :-1]
-        dist = _categoricals(logits, self.action_sizes)
+        out = record.policy_output.reshape(rows, -1)
+        value = out[:, -1].reshape(steps, copies)
+        advantage, returns = advantages(value, self._bootstrap_value(chunk, record))
+        dist = _categoricals(out[:, :-1], self.action_sizes)
         action = chunk.action.reshape(rows, -1)
         advantage_rows = advantage.reshape(rows).astype(np.float32)
         entropy_rows = -sum(
             (p * log_p).sum(axis=1) for p, log_p in zip(dist.probs, dist.log_probs, strict=True)
         )
-        value_error = value[:steps].reshape(rows) - returns.reshape(rows).astype(np.float32)
+        value_error = out[:, -1] - returns.reshape(rows).astype(np.float32)
         metrics[0] = -float((advantage_rows * _chosen(dist.log_probs, action)).mean())
         metrics[1] = 0.5 * float((value_error * value_error).mean())
         metrics[2] = float(entropy_rows.mean())
-        d_out = np.zeros_like(out[:rows])
+        d_out = np.empty_like(out)
         d_logits = _minus_one_hot_plus_probs(dist.probs, action) * advantage_rows[:, None]
         # dH/dlogit_j = -p_j (log p_j + H), per component.
         offset = 0
@@ -245,54 +240,50 @@ class HandGradients:
         d_out[:, :-1] = d_logits
         d_out[:, -1] = config.value_coef * value_error
         d_out /= np.float32(rows)
-        self.policy.backward(d_out, [a[:rows] for a in activations], input_grad=False)
+        layers = [layer.reshape(rows, -1) for layer in record.policy_layers]
+        self.policy.backward(d_out, layers, input_grad=False)
 
         if self.encoder is not None and noise is not None:
-            metrics[3:] = self._vae(chunk, encoder, noise, rows)
+            metrics[3:] = self._vae(chunk, record, noise, rows)
         return metrics
 
-    def _encoder_forward(
-        self, step_inputs: Array, episode_start: NDArray[np.bool_], state: tuple[Array, Array]
-    ) -> _EncoderPass:
-        size = self.lstm_size
-        steps_1, copies = episode_start.shape
-        keep = (~episode_start).astype(np.float32)[..., None]
-        input_gates = step_inputs.reshape(steps_1 * copies, -1) @ self.w_ih.T
-        input_gates += self.b_ih + self.b_hh
-        input_gates = input_gates.reshape(steps_1, copies, 4 * size)
-        hidden, cell = state
-        hiddens = np.empty((steps_1, copies, size), np.float32)
-        previous_hidden = np.empty_like(hiddens)
-        previous_cell = np.empty_like(hiddens)
-        gates = np.empty((steps_1, copies, 4 * size), np.float32)
-        cells = np.empty_like(hiddens)
-        for t in range(steps_1):
-            # The state is zeroed before each episode's first step: no history crosses an episode.
-            hidden = hidden * keep[t]
-            cell = cell * keep[t]
-            previous_hidden[t] = hidden
-            previous_cell[t] = cell
-            pre = input_gates[t] + hidden @ self.w_hh.T
-            act = _sigmoid(pre)  # input, forget, (unused), output
-            act[:, 2 * size : 3 * size] = np.tanh(pre[:, 2 * size : 3 * size])  # candidate g
-            cell = act[:, size : 2 * size] * cell + act[:, :size] * act[:, 2 * size : 3 * size]
-            hidden = act[:, 3 * size :] * np.tanh(cell)
-            gates[t] = act
-            cells[t] = cell
-            hiddens[t] = hidden
-        flat_hidden = hiddens.reshape(steps_1 * copies, size)
-        features = self.hidden.forward(flat_hidden)
-        np.maximum(features, np.float32(0.0), out=features)
-        gaussian = self.gaussian.forward(features)
-        return _EncoderPass(
-            step_inputs, keep, previous_hidden, previous_cell, gates, cells, flat_hidden, features, gaussian
-        )
+    def replay(self, chunk: ChunkArrays) -> ActingRecord:
+        """Recompute the acting steps 0..T-1 of a chunk from its initial state."""
+        steps = chunk.action.shape[0]
+        state = chunk.initial_state
+        keep = ~chunk.episode_start[..., None]
+        outputs = []
+        for t in range(steps):
+            if state is not None:
+                # The state is zeroed before each episode's first step: no history crosses an episode.
+                state = (state[0] * keep[t], state[1] * keep[t])
+            step_input = None if chunk.encoder_input is None else chunk.encoder_input[t]
+            out = self.acting.step(step_input, chunk.observation[t], state, trace=True)
+            outputs.append(out)
+            if out.hidden is not None and out.cell is not None:
+                state = (out.hidden, out.cell)
+        return record_acting(outputs, self.model.revision)
 
-    def _vae(self, chunk: ChunkArrays, encoder: _EncoderPass, noise: Noise, rows: int) -> Array:
+    def _bootstrap_value(self, chunk: ChunkArrays, record: ActingRecord) -> Array:
+        """V(s_T) of the step after the chunk, with the current weights, (E,)."""
+        steps = chunk.action.shape[0]
+        state = None
+        if record.hidden is not None and record.cell is not None:
+            keep = ~chunk.episode_start[steps, :, None]
+            state = (record.hidden[-1] * keep, record.cell[-1] * keep)
+        step_input = None if chunk.encoder_input is None else chunk.encoder_input[steps]
+        value: Array = self.acting.step(step_input, chunk.observation[steps], state).value
+        return value
+
+    def _vae(self, chunk: ChunkArrays, record: ActingRecord, noise: Noise, rows: int) -> Array:
         """VAE loss, eq. (9), and its gradient back through decoder and encoder."""
+        assert record.gaussian is not None
+        assert record.features is not None
+        assert record.hidden is not None
         latent = self.latent_dim
-        mean = encoder.gaussian[:rows, :latent]
-        log_variance = encoder.gaussian[:rows, latent:]
+        gaussian = record.gaussian.reshape(rows, -1)
+        mean = gaussian[:, :latent]
+        log_variance = gaussian[:, latent:]
         sigma = np.exp(np.float32(0.5) * log_variance)
         z = mean + sigma * noise.epsilon
         opponent_observation = chunk.opponent_observation.reshape(rows, -1)
@@ -319,15 +310,16 @@ class HandGradients:
         mmd, d_mmd = self._mmd(z, noise.prior)
         dz += np.float32(self.config.mmd_weight) * d_mmd
 
-        d_gaussian = np.zeros((encoder.gaussian.shape[0], 2 * latent), np.float32)
-        d_gaussian[:rows, :latent] = dz
-        d_gaussian[:rows, latent:] = dz * noise.epsilon * np.float32(0.5) * sigma
-        d_features = self.gaussian.backward(d_gaussian[:rows], encoder.features[:rows])
+        d_gaussian = np.empty((rows, 2 * latent), np.float32)
+        d_gaussian[:, :latent] = dz
+        d_gaussian[:, latent:] = dz * noise.epsilon * np.float32(0.5) * sigma
+        features = record.features.reshape(rows, -1)
+        d_features = self.gaussian.backward(d_gaussian, features)
         assert d_features is not None
-        d_features *= encoder.features[:rows] > 0
-        d_hidden = self.hidden.backward(d_features, encoder.flat_hidden[:rows])
+        d_features *= features > 0
+        d_hidden = self.hidden.backward(d_features, record.hidden.reshape(rows, -1))
         assert d_hidden is not None
-        self._lstm_backward(encoder, d_hidden.reshape(-1, encoder.keep.shape[1], self.lstm_size))
+        self._lstm_backward(chunk, record, d_hidden.reshape(record.hidden.shape))
         total = observation_term + action_term + self.config.mmd_weight * mmd
         return np.array([observation_term, action_term, mmd, total], np.float32)
 
@@ -347,42 +339,88 @@ class HandGradients:
         grad: Array = (z * weights.sum(axis=1, keepdims=True) - weights @ both) * np.float32(-2.0 / scale)
         return value, grad
 
-    def _lstm_backward(self, encoder: _EncoderPass, d_hidden: Array) -> None:
+    def _lstm_backward(self, chunk: ChunkArrays, record: ActingRecord, d_hidden: Array) -> None:
         """Backpropagation through time over steps 0..T-1; nothing flows into the initial state."""
+        assert chunk.encoder_input is not None
+        assert record.gates is not None
+        assert record.cell is not None
+        assert record.previous_hidden is not None
+        assert record.previous_cell is not None
         size = self.lstm_size
         steps, copies = d_hidden.shape[:2]
+        keep = ~chunk.episode_start[..., None]
         d_gates = np.empty((steps, copies, 4 * size), np.float32)
         dh_next = np.zeros((copies, size), np.float32)
         dc_next = np.zeros((copies, size), np.float32)
+        # W_hh (4H, H) row-major for the T products d @ W_hh (its stored layout is (H, 4H)).
+        w_hh = np.ascontiguousarray(self.w_hh)
         for t in range(steps - 1, -1, -1):
-            act = encoder.gates[t]
+            act = record.gates[t]
             i, f = act[:, :size], act[:, size : 2 * size]
             g, o = act[:, 2 * size : 3 * size], act[:, 3 * size :]
-            tanh_c = np.tanh(encoder.cells[t])
+            tanh_c = np.tanh(record.cell[t])
             dh = d_hidden[t] + dh_next
             dc = dc_next + dh * o * (np.float32(1.0) - tanh_c * tanh_c)
             d = d_gates[t]
             d[:, :size] = dc * g * i * (np.float32(1.0) - i)
-            d[:, size : 2 * size] = dc * encoder.previous_cell[t] * f * (np.float32(1.0) - f)
+            d[:, size : 2 * size] = dc * record.previous_cell[t] * f * (np.float32(1.0) - f)
             d[:, 2 * size : 3 * size] = dc * i * (np.float32(1.0) - g * g)
             d[:, 3 * size :] = dh * tanh_c * o * (np.float32(1.0) - o)
             # Through the reset at step t: a zeroed state passes no gradient back.
-            dh_next = (d @ self.w_hh) * encoder.keep[t]
-            dc_next = dc * f * encoder.keep[t]
+            dh_next = (d @ w_hh) * keep[t]
+            dc_next = dc * f * keep[t]
         flat = d_gates.reshape(steps * copies, 4 * size)
-        np.matmul(flat.T, encoder.step_inputs[:steps].reshape(steps * copies, -1), out=self.w_ih_grad)
-        np.matmul(flat.T, encoder.previous_hidden[:steps].reshape(steps * copies, size), out=self.w_hh_grad)
+        np.matmul(chunk.encoder_input[:steps].reshape(steps * copies, -1).T, flat, out=self.w_ih_grad.T)
+        np.matmul(record.previous_hidden.reshape(steps * copies, size).T, flat, out=self.w_hh_grad.T)
         np.sum(flat, axis=0, out=self.b_ih_grad)
         self.b_hh_grad[:] = self.b_ih_grad
 
 
-class _EncoderPass(NamedTuple):
-    step_inputs: Array
-    keep: Array
-    previous_hidden: Array
-    previous_cell: Array
-    gates: Array
-    cells: Array
-    flat_hidden: Array
-    features: Array
-    gaussian: Array
+class ActingRecord(NamedTuple):
+    """The acting forward pass over a chunk's steps 0..T-1, time-major, as the update reuses it."""
+
+    model_revision: int
+    """:attr:`~liom_agent_node.agent_model.AgentModel.revision` of the weights that computed it."""
+    previous_hidden: Array | None
+    """(T, E, lstm_size), after the episode-start resets; ``None`` without an encoder (also below)."""
+    previous_cell: Array | None
+    gates: Array | None
+    """(T, E, 4 lstm_size) gate activations."""
+    cell: Array | None
+    """(T, E, lstm_size) cell state after each step."""
+    hidden: Array | None
+    """(T, E, lstm_size) LSTM output of each step."""
+    features: Array | None
+    gaussian: Array | None
+    """(T, E, 2 latent_dim): [mu, log sigma^2]."""
+    policy_layers: tuple[Array, Array, Array]
+    """(T, E, width) input of each actor-critic layer."""
+    policy_output: Array
+    """(T, E, sum(action_sizes) + 1): logits, then value."""
+
+
+def _stack(parts: list[Array | None]) -> Array | None:
+    present = [part for part in parts if part is not None]
+    return stack_steps(present) if present else None
+
+
+def record_acting(outputs: Sequence[ActingOutput], model_revision: int) -> ActingRecord:
+    """Stack traced acting steps (``NumpyActing.step(..., trace=True)``) into a record."""
+    traces = [out.trace for out in outputs]
+    if any(trace is None for trace in traces):
+        msg = 'every acting step must have been traced to be recorded'
+        raise ValueError(msg)
+    steps = [trace for trace in traces if trace is not None]
+    policy = tuple(stack_steps([trace.policy_layers[k] for trace in steps]) for k in range(3))
+    return ActingRecord(
+        model_revision,
+        _stack([trace.previous_hidden for trace in steps]),
+        _stack([trace.previous_cell for trace in steps]),
+        _stack([trace.gates for trace in steps]),
+        _stack([out.cell for out in outputs]),
+        _stack([out.hidden for out in outputs]),
+        _stack([trace.features for trace in steps]),
+        _stack([trace.gaussian for trace in steps]),
+        (policy[0], policy[1], policy[2]),
+        stack_steps([trace.policy_output for trace in steps]),
+    )

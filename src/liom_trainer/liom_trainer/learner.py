@@ -22,7 +22,7 @@ from liom_agent_node.distributions import MultiCategorical
 from liom_agent_node.encoder import EncoderOutput, EncoderState
 from liom_trainer.config import TrainConfig
 from liom_trainer.decoder import OpponentDecoder
-from liom_trainer.gradients import ChunkArrays, HandGradients, Noise
+from liom_trainer.gradients import ActingRecord, ChunkArrays, HandGradients, Noise
 from liom_trainer.losses import a2c_loss, generalized_advantages, vae_loss
 from liom_trainer.optimizer import FlatAdam, ParameterGroup
 
@@ -66,6 +66,9 @@ class Chunk:
     """a-1,t, the decoder's target, (T, E, opponent_components) int64."""
     initial_state: EncoderState | None
     """Encoder state before step 0 (no gradient flows into it)."""
+    acting: ActingRecord | None = None
+    """The acting forward pass of steps 0..T-1, if the data source recorded it (in-process rollouts);
+    the update reuses it when it was computed with the current weights."""
 
 
 class Learner:
@@ -186,10 +189,17 @@ class Learner:
         """One gradient step on (8) + (9); returns the :data:`METRICS`."""
         steps, copies = chunk.action.shape[:2]
         noise = self.draw_noise(steps * copies)
+        record = chunk.acting
+        if record is not None and record.model_revision != self.model.revision:
+            record = None  # computed with other weights
         metrics = self.gradients.compute(
-            chunk_arrays(chunk), noise, lambda value, next_value: self.a2c_targets(chunk, value, next_value)
+            chunk_arrays(chunk),
+            record,
+            noise,
+            lambda value, next_value: self.a2c_targets(chunk, value, next_value),
         )
         self.optimizer.step()
+        self.model.weights_changed()
         return metrics
 
 

@@ -5,6 +5,11 @@ an update on per-tensor bookkeeping. Each group's parameters (and gradients) are
 into views of one flat tensor per group; the optimiser, the clipping and the zeroing then see one
 tensor per group. Arithmetic stays torch's own: ``torch.optim.Adam(fused=True)``, and
 ``clip_grad_norm_``'s rule applied to the one tensor.
+
+Weight matrices are stored transposed: torch's (out, in) weight is a view of (in, out)
+row-major memory. Acting and the hand-derived backward pass multiply in NumPy, where x @ W^T on a
+10-row batch runs about twice as fast when W^T is row-major (OpenBLAS); torch reads either
+layout equally fast.
 """
 
 from __future__ import annotations
@@ -28,6 +33,19 @@ class ParameterGroup:
     """Clip the group's gradient to this L2 norm before the step; ``None`` leaves it."""
 
 
+def _stored(tensor: Tensor) -> Tensor:
+    """The tensor in its storage order: a weight matrix (out, in) as (in, out)."""
+    return tensor.t() if tensor.dim() == 2 else tensor
+
+
+def _view_as(segment: Tensor, parameter: Tensor) -> Tensor:
+    """A view of a flat segment with the parameter's shape, matrices stored transposed."""
+    if parameter.dim() == 2:
+        rows, columns = parameter.shape
+        return segment.view(columns, rows).t()
+    return segment.view_as(parameter)
+
+
 class FlatAdam:
     """Adam with per-group learning rate and gradient clip, one flat tensor per group."""
 
@@ -39,14 +57,14 @@ class FlatAdam:
         self.groups = list(groups)
         self.flat: list[Tensor] = []
         for group in groups:
-            flat = torch.cat([p.detach().flatten() for p in group.parameters]).requires_grad_()
+            flat = torch.cat([_stored(p.detach()).flatten() for p in group.parameters]).requires_grad_()
             flat.grad = torch.zeros_like(flat)
             offset = 0
             for p in group.parameters:
                 size = p.numel()
-                p.data = flat.data[offset : offset + size].view_as(p)
+                p.data = _view_as(flat.data[offset : offset + size], p)
                 # Autograd accumulates into an existing .grad in place: gradients land in flat.grad.
-                p.grad = flat.grad[offset : offset + size].view_as(p)
+                p.grad = _view_as(flat.grad[offset : offset + size], p)
                 offset += size
             self.flat.append(flat)
         self.optimizer = torch.optim.Adam(

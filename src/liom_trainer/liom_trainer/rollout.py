@@ -20,8 +20,10 @@ from liom_agent_node.encoder import EncoderState
 from liom_agent_node.inference import ActingOutput, NumpyActing, one_hot_codes, sample_actions
 from liom_env_node.arena import Arena, ArenaStep
 from liom_env_node.vector import BatchStep
+from liom_trainer.gradients import record_acting
 from liom_trainer.learner import Chunk
 from liom_trainer.methods import Method
+from liom_trainer.time_major import stack_steps
 
 __all__ = ['ActingStep', 'ArenaActor', 'RolloutCollector', 'encoder_input_dim']
 
@@ -148,15 +150,16 @@ class ArenaActor:
         """Whether the current step is the first of its episode, per copy."""
         return self._episode_start
 
-    def step(self) -> ActingStep:
-        """Encode, sample a1 ~ pi(o1, mu(z)), and step the arena."""
+    def step(self, trace: bool = False) -> ActingStep:
+        """Encode, sample a1 ~ pi(o1, mu(z)), and step the arena; ``trace`` keeps the intermediates."""
         encoder_input = self.encoder_input()
         observation, start = self._observation, self._episode_start
         acted_opponent_observation = self._opponent_observation
         if self.state is not None and start.any():
-            self.state[0][start] = 0.0
-            self.state[1][start] = 0.0
-        out = self.acting.step(encoder_input, observation, self.state)
+            # New arrays, not in place: the previous step's output (maybe traced) is this state.
+            keep = ~start[:, None]
+            self.state = (self.state[0] * keep, self.state[1] * keep)
+        out = self.acting.step(encoder_input, observation, self.state, trace)
         action = sample_actions(out.logits, self._next_noise(), self.action_sizes)
         if out.hidden is not None and out.cell is not None:
             self.state = (out.hidden, out.cell)
@@ -239,7 +242,11 @@ class ArenaActor:
 
 
 class RolloutCollector:
-    """Stacks ``steps`` acting steps of every copy into a chunk, plus finished-episode statistics."""
+    """Stacks ``steps`` acting steps of every copy into a chunk, plus finished-episode statistics.
+
+    The chunk also carries the acting forward pass (and the model revision that computed it),
+    which the update reuses instead of recomputing while the weights have not changed.
+    """
 
     def __init__(self, actor: ArenaActor, steps: int) -> None:
         self.actor = actor
@@ -267,8 +274,11 @@ class RolloutCollector:
         opponent_observations: list[Array] = []
         opponent_actions: list[NDArray[np.int64]] = []
         self.finished_returns = []
+        revision = actor.model.revision
+        acting: list[ActingOutput] = []
         for _ in range(self.steps):
-            acted = actor.step()
+            acted = actor.step(trace=True)
+            acting.append(acted.acting)
             result = acted.arena.result
             if acted.encoder_input is not None:
                 encoder_inputs.append(acted.encoder_input)
@@ -288,14 +298,15 @@ class RolloutCollector:
         observations.append(actor.observation)
         starts.append(actor.episode_start)
         return Chunk(
-            encoder_input=torch.from_numpy(np.stack(encoder_inputs)) if encoder_inputs else None,
-            observation=torch.from_numpy(np.stack(observations)),
-            episode_start=torch.from_numpy(np.stack(starts)),
-            action=torch.from_numpy(np.stack(actions)),
-            reward=torch.from_numpy(np.stack(rewards)),
-            done=torch.from_numpy(np.stack(dones)),
-            truncation_value=torch.from_numpy(np.stack(truncation_values)),
-            opponent_observation=torch.from_numpy(np.stack(opponent_observations)),
-            opponent_action=torch.from_numpy(np.stack(opponent_actions)),
+            encoder_input=torch.from_numpy(stack_steps(encoder_inputs)) if encoder_inputs else None,
+            observation=torch.from_numpy(stack_steps(observations)),
+            episode_start=torch.from_numpy(stack_steps(starts)),
+            action=torch.from_numpy(stack_steps(actions)),
+            reward=torch.from_numpy(stack_steps(rewards)),
+            done=torch.from_numpy(stack_steps(dones)),
+            truncation_value=torch.from_numpy(stack_steps(truncation_values)),
+            opponent_observation=torch.from_numpy(stack_steps(opponent_observations)),
+            opponent_action=torch.from_numpy(stack_steps(opponent_actions)),
             initial_state=initial_state,
+            acting=record_acting(acting, revision),
         )
