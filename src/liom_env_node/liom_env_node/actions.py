@@ -72,24 +72,23 @@ def check_actions(agent: str, actions: object, sizes: tuple[int, ...], copies: i
         ValueError: Wrong shape, a non-integer entry, or an entry outside its component's range.
     """
     array = np.asarray(actions)
-    space = describe_sizes(sizes)
     expected = (copies, len(sizes))
     if array.shape != expected:
         msg = (
-            f'{agent}: actions of shape {array.shape} do not fit {space} for {copies} copies: '
-            f'expected shape {expected}'
+            f'{agent}: actions of shape {array.shape} do not fit {describe_sizes(sizes)} for {copies} '
+            f'copies: expected shape {expected}'
         )
         raise ValueError(msg)
     if array.dtype.kind not in 'iu':
-        msg = f'{agent}: actions must be integers for {space}, got dtype {array.dtype}'
+        msg = f'{agent}: actions must be integers for {describe_sizes(sizes)}, got dtype {array.dtype}'
         raise ValueError(msg)
     result = array.astype(np.int64)
-    outside = (result < 0) | (result >= np.asarray(sizes, dtype=np.int64))
+    outside = (result < 0) | (result >= sizes)
     if outside.any():
         copy = int(np.flatnonzero(outside.any(axis=1))[0])
         value = result[copy].tolist()
         shown = value if len(sizes) > 1 else value[0]
-        msg = f'{agent}: action {shown} (copy {copy}) is outside the action space {space}'
+        msg = f'{agent}: action {shown} (copy {copy}) is outside the action space {describe_sizes(sizes)}'
         raise ValueError(msg)
     return result
 

@@ -34,6 +34,8 @@ class BatchedDoubleSpeakerListener(BatchedParticleEnv):
 
     def __init__(self, copies: int, seed: int | None = None) -> None:
         super().__init__(copies, DOUBLE_SPEAKER_LISTENER_SPACES, seed)
+        self._joint = np.zeros((copies, 2, 2), np.int64)
+        """(copies, agent, movement / message) joint action of the current step."""
 
     def _goals_from(self, draw: NDArray[np.int64]) -> NDArray[np.int64]:
         return np.stack([draw, self.rng.integers(LANDMARKS, size=draw.shape[0])], axis=1)
@@ -41,12 +43,13 @@ class BatchedDoubleSpeakerListener(BatchedParticleEnv):
     def _advance(
         self, action: NDArray[np.int64], opponent_action: NDArray[np.int64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
-        joint = np.stack([action, opponent_action], axis=1)
+        joint = self._joint
+        joint[:, _CONTROLLED] = action
+        joint[:, _OPPONENT] = opponent_action
         integrate(self._position, self._velocity, movement_force(joint[:, :, 0]))
         self._message[...] = one_hot(joint[:, :, 1], MESSAGE_SIZE)
         self._step += 1
-        distance = np.stack([self._distance_to_goal(_CONTROLLED), self._distance_to_goal(_OPPONENT)], axis=1)
-        reward = -distance.mean(axis=1)
+        reward = -self._distances_to_goals().mean(axis=1)
         terminated, truncated = self._time_limit()
         return reward, reward, terminated, truncated
 

@@ -31,6 +31,7 @@ class BatchedParticleEnv(BatchedEnv):
         self._goal = np.zeros((copies, agents), dtype=np.int64)
         self._step = np.zeros(copies, dtype=np.int64)
         self._horizon = HORIZON
+        self._rows = np.arange(copies)
 
     def get_state(self) -> ParticleState:
         """Return a copy of every copy's state."""
@@ -79,9 +80,16 @@ class BatchedParticleEnv(BatchedEnv):
 
     def _distance_to_goal(self, agent: int) -> NDArray[np.float64]:
         """Euclidean distance of ``agent`` to its goal landmark, per copy."""
-        goal = self._landmark[np.arange(self.copies), self._goal[:, agent]]
+        goal = self._landmark[self._rows, self._goal[:, agent]]
         delta = self._position[:, agent] - goal
         distance: NDArray[np.float64] = np.sqrt(np.sum(np.square(delta), axis=1))
+        return distance
+
+    def _distances_to_goals(self) -> NDArray[np.float64]:
+        """Euclidean distance of every agent to its goal landmark, (copies, agents)."""
+        goal = self._landmark[self._rows[:, None], self._goal]
+        delta = self._position - goal
+        distance: NDArray[np.float64] = np.sqrt(np.sum(np.square(delta), axis=2))
         return distance
 
     def _time_limit(self) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:

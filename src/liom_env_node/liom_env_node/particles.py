@@ -9,6 +9,7 @@ float64 like mpe2, so that the batched environments reproduce mpe2 to rounding.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,4 +81,12 @@ def integrate(
 
 def one_hot(index: NDArray[np.int64], size: int) -> NDArray[np.float64]:
     """Return one-hot rows for integer indices of any shape."""
-    return np.eye(size)[index]
+    return _identity(size)[index]
+
+
+@functools.cache
+def _identity(size: int) -> NDArray[np.float64]:
+    # Built once per size: np.eye costs more than the indexing on a 10-copy batch.
+    identity = np.eye(size)
+    identity.setflags(write=False)
+    return identity
