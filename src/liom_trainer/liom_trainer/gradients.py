@@ -348,27 +348,31 @@ class HandGradients:
         assert record.previous_cell is not None
         size = self.lstm_size
         steps, copies = d_hidden.shape[:2]
-        keep = ~chunk.episode_start[..., None]
-        d_gates = np.empty((steps, copies, 4 * size), np.float32)
-        dh_next = np.zeros((copies, size), np.float32)
-        dc_next = np.zeros((copies, size), np.float32)
+        keep = ~chunk.episode_start[:steps, :, None]
+        one = np.float32(1.0)
+        # The local derivatives need no recursion: all steps at once, before the loop.
+        gates = record.gates.reshape(steps, copies, 4, size)
+        i, f, g, o = gates[:, :, 0], gates[:, :, 1], gates[:, :, 2], gates[:, :, 3]
+        tanh_c = np.tanh(record.cell)
+        local = np.empty_like(gates)  # d(pre-activation) per unit of dc (i, f, g) or of dh (o)
+        local[:, :, 0] = g * i * (one - i)
+        local[:, :, 1] = record.previous_cell * f * (one - f)
+        local[:, :, 2] = i * (one - g * g)
+        local[:, :, 3] = tanh_c * o * (one - o)
+        cell_from_hidden = o * (one - tanh_c * tanh_c)  # dc/dh through h = o tanh(c)
+        carry = f * keep  # dc_{t-1}/dc_t, zero across an episode start
+        d_gates = np.empty_like(gates)
         # W_hh (4H, H) row-major for the T products d @ W_hh (its stored layout is (H, 4H)).
         w_hh = np.ascontiguousarray(self.w_hh)
+        dh = d_hidden[steps - 1]
+        dc = dh * cell_from_hidden[steps - 1]
         for t in range(steps - 1, -1, -1):
-            act = record.gates[t]
-            i, f = act[:, :size], act[:, size : 2 * size]
-            g, o = act[:, 2 * size : 3 * size], act[:, 3 * size :]
-            tanh_c = np.tanh(record.cell[t])
-            dh = d_hidden[t] + dh_next
-            dc = dc_next + dh * o * (np.float32(1.0) - tanh_c * tanh_c)
-            d = d_gates[t]
-            d[:, :size] = dc * g * i * (np.float32(1.0) - i)
-            d[:, size : 2 * size] = dc * record.previous_cell[t] * f * (np.float32(1.0) - f)
-            d[:, 2 * size : 3 * size] = dc * i * (np.float32(1.0) - g * g)
-            d[:, 3 * size :] = dh * tanh_c * o * (np.float32(1.0) - o)
-            # Through the reset at step t: a zeroed state passes no gradient back.
-            dh_next = (d @ w_hh) * keep[t]
-            dc_next = dc * f * keep[t]
+            if t < steps - 1:
+                # Through the reset at step t+1: a zeroed state passes no gradient back.
+                dh = d_hidden[t] + (d_gates[t + 1].reshape(copies, 4 * size) @ w_hh) * keep[t + 1]
+                dc = dc * carry[t + 1] + dh * cell_from_hidden[t]
+            np.multiply(local[t, :, :3], dc[:, None, :], out=d_gates[t, :, :3])
+            np.multiply(local[t, :, 3], dh, out=d_gates[t, :, 3])
         flat = d_gates.reshape(steps * copies, 4 * size)
         np.matmul(chunk.encoder_input[:steps].reshape(steps * copies, -1).T, flat, out=self.w_ih_grad.T)
         np.matmul(record.previous_hidden.reshape(steps * copies, size).T, flat, out=self.w_hh_grad.T)
