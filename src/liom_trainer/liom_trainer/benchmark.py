@@ -26,7 +26,7 @@ from liom_env_node.environments import BUILTIN_ENVIRONMENTS, load_environment
 from liom_trainer.config import TrainConfig
 from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor, RolloutCollector
-from liom_trainer.training import build_arena, build_learner
+from liom_trainer.training import build_arena, build_learner, configure_compute
 
 __all__ = ['TARGETS', 'Throughput', 'add_parser', 'measure_training']
 
@@ -50,7 +50,7 @@ def measure_training(
 ) -> Throughput:
     """Train for about ``seconds`` (after a warm-up) in this process and measure it."""
     config = TrainConfig(env=env, method=method_name, num_envs=copies, batched=batched)
-    torch.set_num_threads(config.torch_threads)
+    configure_compute(config)
     spec = load_environment(env)
     learner = build_learner(config, spec, spec.spaces())
     arena = build_arena(config, spec, copies, 0)

@@ -52,6 +52,7 @@ __all__ = [
     'RunSummary',
     'build_arena',
     'build_learner',
+    'configure_compute',
     'model_config',
     'segment_seeds',
     'train',
@@ -137,6 +138,18 @@ def model_config(config: TrainConfig, spec: EnvironmentSpec, spaces: Environment
     )
 
 
+def configure_compute(config: TrainConfig) -> None:
+    """Set this thread up for training: torch's thread count, and subnormal floats flushed to zero.
+
+    Adam's second-moment estimates of weights that rarely receive gradient decay into the
+    subnormal range (below 1.2e-38), where x86 arithmetic is many times slower: measured on this
+    trainer, one optimiser step took 3.5x as long with subnormals as with them flushed (FTZ/DAZ,
+    which also applies to NumPy in this thread). Values that small change nothing in training.
+    """
+    torch.set_num_threads(config.torch_threads)
+    torch.set_flush_denormal(True)
+
+
 def build_learner(config: TrainConfig, spec: EnvironmentSpec, spaces: EnvironmentSpaces) -> Learner:
     """Fresh networks (initialised from ``config.seed``) and their optimiser."""
     shapes = model_config(config, spec, spaces)
@@ -215,7 +228,7 @@ def train(
         ValueError: ``run_dir`` holds a run of another configuration, or its files disagree.
         ArchiveError: Its checkpoint is damaged or does not fit the model.
     """
-    torch.set_num_threads(config.torch_threads)
+    configure_compute(config)
     files = RunFiles(run_dir)
     resumed = _prepare_directory(config, files) is not None
     spec = load_environment(config.env)
