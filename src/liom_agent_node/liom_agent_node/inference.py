@@ -71,12 +71,6 @@ def _view(tensor: Tensor) -> Array:
     return array.T if array.ndim == 2 else array
 
 
-def _sigmoid(x: Array) -> Array:
-    # tanh form: no overflow for large negative inputs, unlike 1 / (1 + exp(-x)).
-    squashed: Array = np.float32(0.5) * (np.float32(1.0) + np.tanh(np.float32(0.5) * x))
-    return squashed
-
-
 class NumpyActing:
     """Evaluates :class:`AgentModel`'s acting step with NumPy, on views of its parameters."""
 
@@ -99,6 +93,9 @@ class NumpyActing:
             }
         layers = [layer for layer in model.policy.modules() if isinstance(layer, nn.Linear)]
         self.policy = [(_view(layer.weight), _view(layer.bias)) for layer in layers]
+        # Gate order i, f, g, o (torch's): 1/2 for the sigmoid gates, 1 for the tanh candidate.
+        self._gate_scale = np.repeat(np.array([0.5, 0.5, 1.0, 0.5], np.float32), self.lstm_size)
+        self._gate_offset = np.repeat(np.array([0.5, 0.5, 0.0, 0.5], np.float32), self.lstm_size)
 
     def initial_state(self, batch: int) -> tuple[Array, Array] | None:
         """Zero LSTM state for ``batch`` rows, or ``None`` without an encoder."""
@@ -135,10 +132,14 @@ class NumpyActing:
             gates += state[0] @ e['w_hh']
             gates += e['b_ih']
             gates += e['b_hh']
-            squashed = _sigmoid(gates)
-            # The g block holds tanh instead of sigmoid: squashed is then the gates' activations.
+            # sigmoid(x) = 1/2 + 1/2 tanh(x / 2) for i, f, o and tanh for g, in place on all gates
+            # at once; the tanh form cannot overflow.
+            gates *= self._gate_scale
+            np.tanh(gates, out=gates)
+            gates *= self._gate_scale
+            gates += self._gate_offset
+            squashed = gates
             candidate = squashed[:, 2 * size : 3 * size]
-            np.tanh(gates[:, 2 * size : 3 * size], out=candidate)
             cell = squashed[:, size : 2 * size] * state[1] + squashed[:, :size] * candidate
             hidden = squashed[:, 3 * size :] * np.tanh(cell)
             features = hidden @ e['w_hidden']

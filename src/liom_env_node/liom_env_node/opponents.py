@@ -215,17 +215,24 @@ class OpponentSet:
         next_state = state.copy()
         for group in self._group(ids):
             rows, size = group.rows, group.state_size
+            # One call serving every copy (a family of all members) needs no row selection.
+            select: slice | NDArray[np.int64] = slice(None) if rows.shape[0] == ids.shape[0] else rows
             if group.family is not None:
                 chosen, group_state = group.family.act_as(
-                    group.variant, observation[rows], state[rows, :size], rng
+                    group.variant, observation[select], state[select, :size], rng
                 )
             else:
                 assert group.policy is not None
-                chosen, group_state = group.policy.act(observation[rows], state[rows, :size], rng)
+                chosen, group_state = group.policy.act(observation[select], state[select, :size], rng)
             if actions is None:
-                actions = np.zeros((ids.shape[0], chosen.shape[1]), dtype=np.int64)
-            actions[rows] = chosen
-            next_state[rows, :size] = group_state
+                if isinstance(select, slice):
+                    actions = chosen.astype(np.int64, copy=False)
+                else:
+                    actions = np.zeros((ids.shape[0], chosen.shape[1]), dtype=np.int64)
+                    actions[rows] = chosen
+            else:
+                actions[select] = chosen
+            next_state[select, :size] = group_state
         if actions is None:
             msg = 'no copies to act for'
             raise ValueError(msg)
