@@ -142,9 +142,8 @@ def configure_compute(config: TrainConfig) -> None:
     """Set this thread up for training: torch's thread count, and subnormal floats flushed to zero.
 
     Adam's second-moment estimates of weights that rarely receive gradient decay into the
-    subnormal range (below 1.2e-38), where x86 arithmetic is many times slower: measured on this
-    trainer, one optimiser step took 3.5x as long with subnormals as with them flushed (FTZ/DAZ,
-    which also applies to NumPy in this thread). Values that small change nothing in training.
+    subnormal range (below 1.2e-38), where x86 arithmetic is several times slower (FTZ/DAZ; it
+    applies to NumPy in this thread too). Values that small change nothing in training.
     """
     torch.set_num_threads(config.torch_threads)
     torch.set_flush_denormal(True)
