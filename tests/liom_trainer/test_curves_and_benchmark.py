@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from liom_trainer.cli import main
-from liom_trainer.curves import load_curves, t_quantile_975
+from liom_trainer.curves import load_curves
+from liom_trainer.statistics import t_quantile_975
 from liom_trainer.training import CSV_COLUMNS
 
 

@@ -10,26 +10,15 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['MethodCurve', 'add_parser', 'load_curves', 't_quantile_975', 'write_curves']
+from liom_trainer.statistics import confidence_interval
 
-_T_975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-          2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
-          2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)  # fmt: skip
-"""Two-sided 95% quantiles of Student's t for 1..30 degrees of freedom."""
-
-
-def t_quantile_975(dof: int) -> float:
-    """The 0.975 quantile of Student's t with ``dof`` degrees of freedom (normal beyond 30)."""
-    if dof < 1:
-        return math.nan
-    return _T_975[dof - 1] if dof <= len(_T_975) else 1.96
+__all__ = ['MethodCurve', 'add_parser', 'load_curves', 'write_curves']
 
 
 @dataclass(frozen=True)
@@ -54,11 +43,7 @@ class MethodCurve:
     @property
     def ci95(self) -> NDArray[np.float64]:
         """Half-width of the 95% CI of that mean."""
-        count = self.returns.shape[0]
-        if count < 2:
-            return np.full(self.returns.shape[1], np.nan)
-        spread: NDArray[np.float64] = self.returns.std(axis=0, ddof=1) / math.sqrt(count)
-        return t_quantile_975(count - 1) * spread
+        return confidence_interval(self.returns, axis=0)
 
 
 def _read(path: Path) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:

@@ -6,7 +6,6 @@ actions sampled from the stochastic policy, no learning.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,15 +15,9 @@ from liom_agent_node.agent_model import AgentModel
 from liom_env_node.arena import Arena
 from liom_trainer.methods import Method
 from liom_trainer.rollout import ArenaActor
+from liom_trainer.statistics import confidence_interval
 
-__all__ = ['Evaluation', 'confidence_interval', 'evaluate']
-
-
-def confidence_interval(values: NDArray[np.float64]) -> float:
-    """Half-width of the normal-approximation 95% confidence interval of the mean."""
-    if len(values) < 2:
-        return math.nan
-    return float(1.96 * values.std(ddof=1) / math.sqrt(len(values)))
+__all__ = ['Evaluation', 'evaluate']
 
 
 @dataclass(frozen=True)
@@ -42,7 +35,7 @@ class Evaluation:
     @property
     def ci95(self) -> float:
         """Half-width of its 95% confidence interval."""
-        return confidence_interval(self.returns)
+        return float(confidence_interval(self.returns))
 
 
 def evaluate(arena: Arena, model: AgentModel, method: Method, seed: int) -> Evaluation:
