@@ -7,7 +7,7 @@
 # config.json are copied to results/speaker_listener/ so the curves can be redrawn from the repo.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-export STEPS=${STEPS:-1000000}
+export STEPS=${STEPS:-5000000}
 export OPTIONS=${OPTIONS---reward-scale 0.1 --bootstrap-truncated --mmd-weight 3}
 export RUNS=${RUNS:-$root/runs/speaker_listener}
 export LIOM=$root/.venv/bin/liom
