@@ -19,7 +19,7 @@ from torch import Tensor, nn
 
 from liom_agent_node.agent_model import AgentModel
 
-__all__ = ['ActingOutput', 'ActingTrace', 'NumpyActing', 'one_hot_codes', 'sample_actions']
+__all__ = ['ActingOutput', 'ActingTrace', 'NumpyActing', 'one_hot_codes', 'reset_rows', 'sample_actions']
 
 Array = NDArray[np.float32]
 
@@ -165,6 +165,14 @@ class NumpyActing:
                 previous[0], previous[1], squashed, features, gaussian, (policy_input, first, second), out
             )
         return ActingOutput(out[:, :-1], out[:, -1], mean, log_variance, hidden, cell, recorded)
+
+
+def reset_rows(state: tuple[Array, Array], keep: NDArray[np.bool_]) -> tuple[Array, Array]:
+    """Zero the LSTM state of rows where ``keep`` (batch, 1) is False: they start an episode.
+
+    Returns new arrays; the given ones (maybe a traced step's output) are left as they are.
+    """
+    return state[0] * keep, state[1] * keep
 
 
 def one_hot_codes(action: NDArray[np.int64], sizes: tuple[int, ...]) -> Array:

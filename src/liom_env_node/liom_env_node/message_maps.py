@@ -31,7 +31,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from liom_env_node.opponents import OpponentFamily, OpponentMember, OpponentPolicy
+from liom_env_node.opponents import OpponentFamily, OpponentMember, OpponentPolicy, row_selection
 from liom_env_node.particles import MOVEMENTS
 
 __all__ = [
@@ -135,15 +135,13 @@ class SpeakingNavigators(OpponentFamily):
         next_state = state.copy()
         for navigator, serves in self._served:
             size = navigator.state_size
-            mask = serves[variant]
-            if mask.all():
-                chosen, next_state[:, :size] = navigator.act(observation, state[:, :size], rng)
-                movement[:] = chosen[:, 0]
-                continue
-            rows = np.flatnonzero(mask)
+            rows = np.flatnonzero(serves[variant])
             if rows.size:
-                chosen, next_state[rows, :size] = navigator.act(observation[rows], state[rows, :size], rng)
-                movement[rows] = chosen[:, 0]
+                select = row_selection(rows, variant.shape[0])
+                chosen, next_state[select, :size] = navigator.act(
+                    observation[select], state[select, :size], rng
+                )
+                movement[select] = chosen[:, 0]
         return np.stack([movement, self.maps.messages(variant, observation)], axis=1), next_state
 
 

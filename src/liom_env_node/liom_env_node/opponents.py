@@ -27,7 +27,16 @@ __all__ = [
     'OpponentPolicy',
     'OpponentSet',
     'PendingOpponent',
+    'row_selection',
 ]
+
+
+def row_selection(rows: NDArray[np.int64], copies: int) -> slice | NDArray[np.int64]:
+    """Index for the copies in ``rows`` (sorted, distinct): a plain slice when they are all copies.
+
+    One call that serves every copy then works on the arrays themselves, not on gathered copies.
+    """
+    return slice(None) if rows.shape[0] == copies else rows
 
 
 class OpponentPolicy(ABC):
@@ -215,8 +224,7 @@ class OpponentSet:
         next_state = state.copy()
         for group in self._group(ids):
             rows, size = group.rows, group.state_size
-            # One call serving every copy (a family of all members) needs no row selection.
-            select: slice | NDArray[np.int64] = slice(None) if rows.shape[0] == ids.shape[0] else rows
+            select = row_selection(rows, ids.shape[0])
             if group.family is not None:
                 chosen, group_state = group.family.act_as(
                     group.variant, observation[select], state[select, :size], rng

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from torch import Tensor, nn
 
 from liom_agent_node.agent_model import AgentModel
-from liom_agent_node.inference import ActingOutput, NumpyActing
+from liom_agent_node.inference import ActingOutput, NumpyActing, reset_rows
 from liom_trainer.config import TrainConfig
 from liom_trainer.decoder import OpponentDecoder
 from liom_trainer.time_major import stack_steps
@@ -168,7 +168,6 @@ class HandGradients:
         self.action_sizes = model.config.action_sizes
         self.policy = _ReluMlp([*_mlp_layers(model.policy.trunk), model.policy.head])
         self.encoder = model.encoder
-        self.decoder = decoder
         if model.encoder is not None and decoder is not None:
             self.lstm_size = model.encoder.lstm_size
             self.latent_dim = model.encoder.latent_dim
@@ -221,21 +220,22 @@ class HandGradients:
         dist = _categoricals(out[:, :-1], self.action_sizes)
         action = chunk.action.reshape(rows, -1)
         advantage_rows = advantage.reshape(rows).astype(np.float32)
-        entropy_rows = -sum(
-            (p * log_p).sum(axis=1) for p, log_p in zip(dist.probs, dist.log_probs, strict=True)
-        )
+        # H of each action component, (rows, 1) each; the entropy is their sum.
+        entropies = [
+            -(p * log_p).sum(axis=1, keepdims=True)
+            for p, log_p in zip(dist.probs, dist.log_probs, strict=True)
+        ]
         value_error = out[:, -1] - returns.reshape(rows).astype(np.float32)
         metrics[0] = -float((advantage_rows * _chosen(dist.log_probs, action)).mean())
         metrics[1] = 0.5 * float((value_error * value_error).mean())
-        metrics[2] = float(entropy_rows.mean())
+        metrics[2] = float(sum(entropies).mean())
         d_out = np.empty_like(out)
         d_logits = _minus_one_hot_plus_probs(dist.probs, action) * advantage_rows[:, None]
         # dH/dlogit_j = -p_j (log p_j + H), per component.
         offset = 0
-        for p, log_p in zip(dist.probs, dist.log_probs, strict=True):
+        for p, log_p, entropy in zip(dist.probs, dist.log_probs, entropies, strict=True):
             size = p.shape[1]
-            component_entropy = -(p * log_p).sum(axis=1, keepdims=True)
-            d_logits[:, offset : offset + size] += config.entropy_coef * p * (log_p + component_entropy)
+            d_logits[:, offset : offset + size] += config.entropy_coef * p * (log_p + entropy)
             offset += size
         d_out[:, :-1] = d_logits
         d_out[:, -1] = config.value_coef * value_error
@@ -256,7 +256,7 @@ class HandGradients:
         for t in range(steps):
             if state is not None:
                 # The state is zeroed before each episode's first step: no history crosses an episode.
-                state = (state[0] * keep[t], state[1] * keep[t])
+                state = reset_rows(state, keep[t])
             step_input = None if chunk.encoder_input is None else chunk.encoder_input[t]
             out = self.acting.step(step_input, chunk.observation[t], state, trace=True)
             outputs.append(out)
@@ -270,7 +270,7 @@ class HandGradients:
         state = None
         if record.hidden is not None and record.cell is not None:
             keep = ~chunk.episode_start[steps, :, None]
-            state = (record.hidden[-1] * keep, record.cell[-1] * keep)
+            state = reset_rows((record.hidden[-1], record.cell[-1]), keep)
         step_input = None if chunk.encoder_input is None else chunk.encoder_input[steps]
         value: Array = self.acting.step(step_input, chunk.observation[steps], state).value
         return value

@@ -125,7 +125,7 @@ class Learner:
         return Noise(epsilon, prior)
 
     def a2c_targets(self, chunk: Chunk, value: Array, next_value: Array) -> tuple[Array, Array]:
-        """GAE advantages and value targets (returns) of the chunk, given V of steps 0..T and T."""
+        """GAE advantages and value targets (returns) of the chunk, given V of steps 0..T-1 and of T."""
         config = self.config
         # A time-limit truncation is bootstrapped from the value of the episode's last observation.
         reward = (chunk.reward * config.reward_scale + config.gamma * chunk.truncation_value).numpy()

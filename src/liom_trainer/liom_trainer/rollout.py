@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from liom_agent_node.agent_model import AgentModel
 from liom_agent_node.encoder import EncoderState
-from liom_agent_node.inference import ActingOutput, NumpyActing, one_hot_codes, sample_actions
+from liom_agent_node.inference import ActingOutput, NumpyActing, one_hot_codes, reset_rows, sample_actions
 from liom_env_node.arena import Arena, ArenaStep
 from liom_env_node.vector import BatchStep
 from liom_trainer.gradients import record_acting
@@ -157,8 +157,7 @@ class ArenaActor:
         acted_opponent_observation = self._opponent_observation
         if self.state is not None and start.any():
             # New arrays, not in place: the previous step's output (maybe traced) is this state.
-            keep = ~start[:, None]
-            self.state = (self.state[0] * keep, self.state[1] * keep)
+            self.state = reset_rows(self.state, ~start[:, None])
         out = self.acting.step(encoder_input, observation, self.state, trace)
         action = sample_actions(out.logits, self._next_noise(), self.action_sizes)
         if out.hidden is not None and out.cell is not None:
