@@ -4,9 +4,10 @@ Acting is one small batch at a time (10 environment copies, or one agent node's 
 where torch spends far longer dispatching each of its ~40 operations than computing them. This
 module evaluates the same step (LSTM cell, linear+ReLU, Gaussian head, actor-critic) as ~25 NumPy
 operations on *views* of the torch parameters: an optimiser step on the model is seen at once,
-nothing is copied. Results equal the torch forward to float32 rounding (tested). (It runs about
-twice as fast when the weight matrices are stored transposed, as the trainer's optimiser lays
-them out: OpenBLAS multiplies a 10-row batch faster by a row-major (in, out) matrix.)
+nothing is copied. Results equal the torch forward to float32 rounding (tested). (Its products
+ran about twice as fast in an ad hoc timing when the weight matrices are stored transposed, as the
+trainer's optimiser lays them out: OpenBLAS multiplies a 10-row batch faster by a row-major
+(in, out) matrix.)
 """
 
 from __future__ import annotations

@@ -1,11 +1,12 @@
 """The gradient of the update's loss, (8) + (9), derived by hand and evaluated with NumPy.
 
 :meth:`liom_trainer.learner.Learner.loss` states the loss with torch modules and autograd; that is
-the definition. Training runs this module instead: on a 5 x 10 chunk the autograd version is about
-a thousand tiny torch operations whose dispatch costs several times their arithmetic, while the
-same forward and backward pass written out here is a few hundred NumPy operations on the same
-weights (views, nothing copied), with the gradients written straight into the optimiser's flat
-gradient buffers. A test holds the two equal to float rounding for every method and environment.
+the definition. Training runs this module instead: on a 5 x 10 chunk the autograd version is of
+the order of a thousand tiny torch operations (an ad hoc profile) whose dispatch costs several
+times their arithmetic, while the same forward and backward pass written out here is a few
+hundred NumPy operations on the same weights (views, nothing copied), with the gradients written
+straight into the optimiser's flat gradient buffers. A test holds the two equal to float
+rounding for every method and environment.
 
 Notation follows the paper: o1 / a1 / r1 the controlled agent's, o-1 / a-1 the opponent's, mu and
 log sigma^2 the encoder's Gaussian, z = mu + sigma * eps. Rows are the T * E steps of the chunk;

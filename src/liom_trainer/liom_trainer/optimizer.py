@@ -8,8 +8,8 @@ tensor per group. Arithmetic stays torch's own: ``torch.optim.Adam(fused=True)``
 
 Weight matrices are stored transposed: torch's (out, in) weight is a view of (in, out)
 row-major memory. Acting and the hand-derived backward pass multiply in NumPy, where x @ W^T on a
-10-row batch runs about twice as fast when W^T is row-major (OpenBLAS); torch reads either
-layout equally fast.
+10-row batch ran about twice as fast in an ad hoc timing when W^T is row-major (OpenBLAS); torch
+reads either layout equally fast.
 """
 
 from __future__ import annotations
