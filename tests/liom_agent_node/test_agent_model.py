@@ -20,9 +20,9 @@ from liom_agent_node.agent_model import (
     model_weights,
     save_execution_checkpoint,
 )
-from liom_agent_node.archive import ArchiveError, read_archive, write_archive
 from liom_agent_node.encoder import OpponentEncoder
 from liom_agent_node.local_inputs import LocalInputs
+from liom_msgs_py.archive import ArchiveError, read_archive, write_archive
 
 
 def liom_config(

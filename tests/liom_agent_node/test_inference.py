@@ -9,8 +9,9 @@ from numpy.typing import NDArray
 
 from liom_agent_node.agent_model import AgentModel, AgentModelConfig, load_weights, model_weights
 from liom_agent_node.distributions import MultiCategorical
-from liom_agent_node.inference import ActingOutput, NumpyActing, one_hot_codes, sample_actions
+from liom_agent_node.inference import ActingOutput, NumpyActing, one_hot_codes
 from liom_agent_node.local_inputs import LocalInputs
+from liom_msgs_py.actions import sample_actions
 
 Array = NDArray[np.float32]
 
@@ -180,40 +181,6 @@ def test_numpy_acting_without_encoder_has_no_state():
     assert state[0].dtype == np.float32
     assert not state[0].any()
     assert not state[1].any()
-
-
-def softmax(x: Array) -> Array:
-    e = np.exp(x - x.max())
-    return e / e.sum()  # type: ignore[no-any-return]
-
-
-def test_sample_actions_follow_the_softmax_of_each_component():
-    sizes = (3, 4)
-    row = np.array([0.5, -1.0, 1.5, 0.2, 2.0, -0.5, 0.0], np.float32)
-    draws = 20000
-    logits = np.broadcast_to(row, (draws, row.size))
-    noise = np.random.default_rng(0).gumbel(size=logits.shape).astype(np.float32)
-    actions = sample_actions(logits, noise, sizes)
-    assert actions.shape == (draws, 2)
-    assert actions.dtype == np.int64
-    offset = 0
-    for k, size in enumerate(sizes):
-        frequencies = np.bincount(actions[:, k], minlength=size) / draws
-        assert frequencies.shape == (size,), k
-        np.testing.assert_allclose(
-            frequencies, softmax(row[offset : offset + size]), atol=0.02, err_msg=str(k)
-        )
-        offset += size
-
-
-def test_sample_actions_of_a_single_component():
-    row = np.array([0.0, 1.0, -1.0, 0.5, 0.0], np.float32)
-    draws = 20000
-    logits = np.broadcast_to(row, (draws, 5))
-    noise = np.random.default_rng(1).gumbel(size=logits.shape).astype(np.float32)
-    actions = sample_actions(logits, noise, (5,))
-    assert actions.shape == (draws, 1)
-    np.testing.assert_allclose(np.bincount(actions[:, 0], minlength=5) / draws, softmax(row), atol=0.02)
 
 
 @pytest.mark.parametrize('sizes', [(5,), (3, 4), (5, 5), (2, 3, 4)])

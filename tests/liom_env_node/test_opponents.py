@@ -11,13 +11,13 @@ from liom_env_node.environments import builtin_environment
 from liom_env_node.message_maps import (
     MESSAGE_MAPS,
     MessageMaps,
-    RandomNavigation,
     SpeakingNavigators,
     double_speaker_listener_opponents,
     speaker_listener_opponents,
 )
-from liom_env_node.opponents import FamilyMember, OpponentMember, OpponentPolicy, OpponentSet, PendingOpponent
+from liom_env_node.opponents import FamilyMember, OpponentFamily, OpponentMember, OpponentPolicy, OpponentSet
 from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
+from liom_env_node.trained_policies import TrainedPolicies
 
 # The design document's table, rows 1..10 (message index for red, green, blue).
 DESIGN_TABLE = '0 1 2 · 1 2 3 · 1 0 3 · 3 0 4 · 0 2 4 · 4 3 2 · 3 2 1 · 2 4 0 · 3 4 1 · 2 1 0'
@@ -188,7 +188,6 @@ def test_arena_must_be_reset_before_stepping():
         ([], 'select at least one opponent id'),
         ([10], r'opponent id 10 does not exist: ids are 0..9'),
         ([-1], r'opponent id -1 does not exist'),
-        ([0, 6], r'opponent 6 \(rl-2\) is not available: its trained weights are not shipped yet'),
     ],
 )
 def test_bad_opponent_selections_are_explained(ids, match):
@@ -202,30 +201,33 @@ def test_registry_names_ten_opponents_per_environment():
         opponents = builtin_environment(name).make_opponents()
         assert [m.id for m in opponents.members] == list(range(10))
         assert len({m.name for m in opponents.members}) == 10
+        assert opponents.ids == tuple(range(10))
     foraging = builtin_environment('level_based_foraging').make_opponents()
-    assert foraging.available_ids == (0, 1, 2, 3)
-    assert all(isinstance(m.policy, PendingOpponent) for m in foraging.members[4:])
+    trained = [m.policy for m in foraging.members[4:]]
+    assert all(isinstance(p, FamilyMember) and isinstance(p.family, TrainedPolicies) for p in trained)
     navigator = double_speaker_listener_opponents()[0].policy
     assert isinstance(navigator, FamilyMember)
     assert isinstance(navigator.family, SpeakingNavigators)
-    assert all(isinstance(policy, RandomNavigation) for policy in navigator.family.navigation)
+    assert isinstance(navigator.family.navigation, TrainedPolicies)
+
+
+class MemberMovement(OpponentFamily):
+    """Member k always moves k % 5."""
+
+    def act_as(self, variant, observation, state, rng):
+        """Move k % 5."""
+        return (variant % 5)[:, None], state
 
 
 def test_speaking_navigators_route_rows_to_each_members_navigation():
     maps = MessageMaps(colour=slice(8, 11))
-    navigation = [ConstantPolicy(k % 5) for k in range(10)]
-    family = SpeakingNavigators(maps, navigation)
+    family = SpeakingNavigators(maps, MemberMovement())
     observation = np.zeros((4, 16), dtype=np.float32)
     observation[:, 8:11] = np.eye(3, dtype=np.float32)[[0, 1, 2, 0]]
     variant = np.array([3, 7, 3, 9])
     actions, _ = family.act_as(variant, observation, family.initial_state(4), np.random.default_rng())
     np.testing.assert_array_equal(actions[:, 0], [3, 2, 3, 4])
     np.testing.assert_array_equal(actions[:, 1], MESSAGE_MAPS[variant, [0, 1, 2, 0]])
-
-
-def test_speaking_navigators_need_one_navigation_per_map():
-    with pytest.raises(ValueError, match='10 message maps need as many navigation policies, got 2'):
-        SpeakingNavigators(MessageMaps(), [RandomNavigation(), RandomNavigation()])
 
 
 def test_opponent_set_ids_must_count_from_zero():

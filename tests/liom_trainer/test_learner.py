@@ -7,8 +7,9 @@ import pytest
 import torch
 
 from liom_agent_node.agent_model import AgentModel, AgentModelConfig
-from liom_agent_node.inference import NumpyActing, sample_actions
+from liom_agent_node.inference import NumpyActing
 from liom_env_node.environments import builtin_environment
+from liom_msgs_py.actions import sample_actions
 from liom_trainer.config import TrainConfig
 from liom_trainer.learner import METRICS, Chunk, Learner
 from liom_trainer.methods import method

@@ -16,8 +16,8 @@ import pytest
 import torch
 
 from liom_agent_node.agent_model import load_execution_checkpoint
-from liom_agent_node.archive import ArchiveError
 from liom_env_node.environments import builtin_environment
+from liom_msgs_py.archive import ArchiveError
 from liom_trainer.checkpoint import load_training_checkpoint, save_training_checkpoint
 from liom_trainer.cli import main
 from liom_trainer.config import TrainConfig

@@ -18,11 +18,11 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor, nn
 
-from liom_agent_node.archive import ArchiveError, read_archive, write_archive
 from liom_agent_node.distributions import MultiCategorical
 from liom_agent_node.encoder import EncoderOutput, EncoderState, OpponentEncoder
 from liom_agent_node.local_inputs import LocalInputs
 from liom_agent_node.policy import ActorCritic
+from liom_msgs_py.archive import ArchiveError, read_archive, write_archive
 
 __all__ = [
     'EXECUTION_CHECKPOINT',

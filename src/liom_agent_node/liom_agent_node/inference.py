@@ -20,7 +20,7 @@ from torch import Tensor, nn
 
 from liom_agent_node.agent_model import AgentModel
 
-__all__ = ['ActingOutput', 'ActingTrace', 'NumpyActing', 'one_hot_codes', 'reset_rows', 'sample_actions']
+__all__ = ['ActingOutput', 'ActingTrace', 'NumpyActing', 'one_hot_codes', 'reset_rows']
 
 Array = NDArray[np.float32]
 
@@ -184,18 +184,3 @@ def one_hot_codes(action: NDArray[np.int64], sizes: tuple[int, ...]) -> Array:
         code[np.arange(action.shape[0]), offset + action[:, k]] = 1.0
         offset += size
     return code
-
-
-def sample_actions(logits: Array, noise: Array, sizes: tuple[int, ...]) -> NDArray[np.int64]:
-    """Gumbel-max draws from softmax(logits) per component, given standard Gumbel ``noise``."""
-    scores = logits + noise
-    out: NDArray[np.int64]
-    if len(sizes) == 1:
-        out = scores.argmax(axis=1)[:, None]
-        return out
-    out = np.empty((logits.shape[0], len(sizes)), np.int64)
-    offset = 0
-    for k, size in enumerate(sizes):
-        out[:, k] = scores[:, offset : offset + size].argmax(axis=1)
-        offset += size
-    return out

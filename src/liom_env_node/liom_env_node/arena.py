@@ -47,7 +47,7 @@ class Arena:
         self.env = env
         self.opponents = opponents
         self.opponent_ids = np.asarray(
-            opponents.check_ids(opponents.available_ids if opponent_ids is None else opponent_ids),
+            opponents.check_ids(opponents.ids if opponent_ids is None else opponent_ids),
             dtype=np.int64,
         )
         self.rng = np.random.default_rng(seed)

@@ -29,8 +29,10 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from liom_env_node.actions import action_sizes
-from liom_env_node.opponents import OpponentMember, OpponentSet, PendingOpponent
+from liom_env_node.opponents import OpponentMember, OpponentSet
+from liom_env_node.trained_policies import TrainedPolicies, load_policy_weights, shipped_weights
 from liom_env_node.vector import BatchedEnv, EnvironmentSpaces
+from liom_msgs_py.archive import ArchiveError
 
 __all__ = [
     'BUILTIN_ENVIRONMENTS',
@@ -43,6 +45,9 @@ BUILTIN_ENVIRONMENTS = ('speaker_listener', 'double_speaker_listener', 'level_ba
 """Names of the paper's three environments."""
 
 OPPONENTS_PER_ENVIRONMENT = 10
+
+FORAGING_POLICY_WEIGHTS = 'level_based_foraging_policies.npz'
+"""Shipped weights of the six RL-trained foraging opponents (ids 4..9)."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +68,10 @@ class EnvironmentSpec:
     """Optional fast path: ``(copies, seed) -> BatchedEnv`` equal to the reference."""
     description: str = ''
     """One line for listings."""
+    opponent_layout: tuple[int, ...] | None = None
+    """Columns of the controlled agent's observation that form an observation in the opponent's
+    layout, when the two agents are alike (then a policy for either seat can be trained in
+    self-play and deployed as an opponent); ``None`` when they are not."""
 
     def spaces(self) -> EnvironmentSpaces:
         """Read and check the two agents' spaces from a fresh reference environment.
@@ -134,27 +143,35 @@ def _double_speaker_listener() -> EnvironmentSpec:
         opponent_agent=DoubleSpeakerListener.opponent_agent,
         make_opponents=lambda: OpponentSet(double_speaker_listener_opponents()),
         make_batched=BatchedDoubleSpeakerListener,
-        description='both speak and listen; ten fixed message maps, random navigation until trained',
+        description='both speak and listen; ten fixed message maps, navigation trained in five pairs',
+        # agent_0's observation without the other agent's offset (indices 8, 9) is agent_1's.
+        opponent_layout=(*range(8), *range(10, 18)),
     )
 
 
 def _level_based_foraging() -> EnvironmentSpec:
-    from liom_env_node.foraging import LevelBasedForaging
+    from liom_env_node.foraging import ACTIONS, OBSERVATION_DIM, LevelBasedForaging
     from liom_env_node.foraging_batched import BatchedLevelBasedForaging
     from liom_env_node.foraging_heuristics import heuristic_opponents
 
     def opponents() -> OpponentSet:
         heuristics = heuristic_opponents()
-        pending = tuple(
+        weights = load_policy_weights(shipped_weights(FORAGING_POLICY_WEIGHTS), OBSERVATION_DIM, (ACTIONS,))
+        trained = OPPONENTS_PER_ENVIRONMENT - len(heuristics)
+        if weights.members != trained:
+            msg = f'{FORAGING_POLICY_WEIGHTS}: {weights.members} policies, expected {trained}'
+            raise ArchiveError(msg)
+        family = TrainedPolicies(weights)
+        learned = tuple(
             OpponentMember(
-                id=k,
-                name=f'rl-{k - len(heuristics)}',
-                description='RL-trained stochastic policy',
-                policy=PendingOpponent('its trained weights are not shipped yet'),
+                id=len(heuristics) + k,
+                name=weights.names[k],
+                description=f'A2C-trained stochastic policy, pair {k // 2} (seed in the file provenance)',
+                policy=family.member(k),
             )
-            for k in range(len(heuristics), OPPONENTS_PER_ENVIRONMENT)
+            for k in range(trained)
         )
-        return OpponentSet(heuristics + pending)
+        return OpponentSet(heuristics + learned)
 
     return EnvironmentSpec(
         name='level_based_foraging',
@@ -163,7 +180,8 @@ def _level_based_foraging() -> EnvironmentSpec:
         opponent_agent=LevelBasedForaging.opponent_agent,
         make_opponents=opponents,
         make_batched=BatchedLevelBasedForaging,
-        description='20x20 grid, 2 agents, 4 foods, sight 4; heuristics H1-H4 (RL members pending)',
+        description='20x20 grid, 2 agents, 4 foods, sight 4; heuristics H1-H4 and six RL policies',
+        opponent_layout=tuple(range(18)),  # each agent sees itself first: the layouts are the same
     )
 
 

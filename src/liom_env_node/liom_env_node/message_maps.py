@@ -20,22 +20,26 @@ id     red  green  blue
 =====  ===  =====  ====
 
 In double speaker-listener an opponent also navigates. Its navigation part is a separate policy
-on the same observation (:class:`SpeakingNavigators` holds one per member); until trained
-navigators ship, :class:`RandomNavigation` fills that place.
+on the same observation: member k of a navigation family (:class:`SpeakingNavigators`). The
+shipped navigators were trained in five pairs (2k, 2k+1), each agent learning to reach its goal
+from its partner's messages (``liom train-opponents``, see the package README);
+:class:`RandomNavigation` is the baseline they are tested against.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 from numpy.typing import NDArray
 
-from liom_env_node.opponents import OpponentFamily, OpponentMember, OpponentPolicy, row_selection
+from liom_env_node.opponents import OpponentFamily, OpponentMember
 from liom_env_node.particles import MOVEMENTS
+from liom_env_node.trained_policies import TrainedPolicies, load_policy_weights, shipped_weights
+from liom_msgs_py.archive import ArchiveError
 
 __all__ = [
     'MESSAGE_MAPS',
+    'NAVIGATOR_WEIGHTS',
+    'OPPONENT_COLOUR',
     'MessageMaps',
     'RandomNavigation',
     'SpeakingNavigators',
@@ -60,8 +64,13 @@ MESSAGE_MAPS = np.array(
 )
 MESSAGE_MAPS.setflags(write=False)
 
-_COLOUR_SLICE = slice(8, 11)
+OPPONENT_COLOUR = slice(8, 11)
 """Where the one-hot goal colour sits in the double speaker-listener opponent's observation."""
+
+NAVIGATOR_WEIGHTS = 'double_speaker_listener_navigators.npz'
+"""Shipped weights of the ten trained navigators (member k navigates for opponent k)."""
+
+NAVIGATOR_OBSERVATION_DIM = 16
 
 
 class MessageMaps(OpponentFamily):
@@ -92,36 +101,31 @@ class MessageMaps(OpponentFamily):
         return self.messages(variant, observation)[:, None], state
 
 
-class RandomNavigation(OpponentPolicy):
-    """Moves uniformly at random: the navigation part of an opponent that has no trained navigator."""
+class RandomNavigation(OpponentFamily):
+    """Moves uniformly at random, whichever member it serves: the baseline a trained navigator beats."""
 
-    def act(
-        self, observation: NDArray[np.float32], state: NDArray[np.float32], rng: np.random.Generator
+    def act_as(
+        self,
+        variant: NDArray[np.int64],
+        observation: NDArray[np.float32],
+        state: NDArray[np.float32],
+        rng: np.random.Generator,
     ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
         """Return (movement,) per copy."""
         return rng.integers(len(MOVEMENTS), size=(observation.shape[0], 1)), state
 
 
 class SpeakingNavigators(OpponentFamily):
-    """Double speaker-listener opponents: member k speaks with map k and moves with ``navigation[k]``.
+    """Double speaker-listener opponents: member k speaks with map k and moves as member k of ``navigation``.
 
-    The action is (movement, message). Each navigation policy sees the member's whole observation
-    and may be recurrent; members that share one navigation object are served by one call.
+    The action is (movement, message). The navigation family sees the member's whole observation
+    and acts for every copy in one call.
     """
 
-    def __init__(self, maps: MessageMaps, navigation: Sequence[OpponentPolicy]) -> None:
-        if len(navigation) != len(maps.maps):
-            msg = f'{len(maps.maps)} message maps need as many navigation policies, got {len(navigation)}'
-            raise ValueError(msg)
+    def __init__(self, maps: MessageMaps, navigation: OpponentFamily) -> None:
         self.maps = maps
-        self.navigation = tuple(navigation)
-        self.state_size = max(policy.state_size for policy in navigation)
-        # Each distinct navigation object with the variants it serves, fixed at construction.
-        distinct = {id(policy): policy for policy in self.navigation}.values()
-        # (A lookup table per navigator: np.isin costs more than a navigation step for 10 copies.)
-        self._served = [
-            (policy, np.array([other is policy for other in self.navigation])) for policy in distinct
-        ]
+        self.navigation = navigation
+        self.state_size = navigation.state_size
 
     def act_as(
         self,
@@ -131,18 +135,8 @@ class SpeakingNavigators(OpponentFamily):
         rng: np.random.Generator,
     ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
         """Return (movement, message) per copy and the navigators' next states."""
-        movement = np.empty(observation.shape[0], dtype=np.int64)
-        next_state = state.copy()
-        for navigator, serves in self._served:
-            size = navigator.state_size
-            rows = np.flatnonzero(serves[variant])
-            if rows.size:
-                select = row_selection(rows, variant.shape[0])
-                chosen, next_state[select, :size] = navigator.act(
-                    observation[select], state[select, :size], rng
-                )
-                movement[select] = chosen[:, 0]
-        return np.stack([movement, self.maps.messages(variant, observation)], axis=1), next_state
+        movement, next_state = self.navigation.act_as(variant, observation, state, rng)
+        return np.stack([movement[:, 0], self.maps.messages(variant, observation)], axis=1), next_state
 
 
 def speaker_listener_opponents() -> tuple[OpponentMember, ...]:
@@ -159,16 +153,32 @@ def speaker_listener_opponents() -> tuple[OpponentMember, ...]:
     )
 
 
-def double_speaker_listener_opponents() -> tuple[OpponentMember, ...]:
-    """Return the ten double speaker-listener opponents, ids 0..9 (navigation: random for now)."""
-    navigators = SpeakingNavigators(
-        MessageMaps(colour=_COLOUR_SLICE), [RandomNavigation()] * len(MESSAGE_MAPS)
-    )
+def double_speaker_listener_opponents(navigation: OpponentFamily | None = None) -> tuple[OpponentMember, ...]:
+    """Return the ten double speaker-listener opponents, ids 0..9.
+
+    Args:
+        navigation: Member k's navigation is member k of this family; by default the trained
+            navigators shipped with the package (:data:`NAVIGATOR_WEIGHTS`).
+
+    Raises:
+        ArchiveError: The shipped weights are missing or damaged.
+    """
+    trained = navigation is None
+    if navigation is None:
+        weights = load_policy_weights(
+            shipped_weights(NAVIGATOR_WEIGHTS), NAVIGATOR_OBSERVATION_DIM, (len(MOVEMENTS),)
+        )
+        if weights.members != len(MESSAGE_MAPS):
+            msg = f'{NAVIGATOR_WEIGHTS}: {weights.members} navigators, expected {len(MESSAGE_MAPS)}'
+            raise ArchiveError(msg)
+        navigation = TrainedPolicies(weights)
+    navigators = SpeakingNavigators(MessageMaps(colour=OPPONENT_COLOUR), navigation)
+    moves = 'navigates as trained with its partner' if trained else 'navigates as given'
     return tuple(
         OpponentMember(
             id=k,
-            name=f'message-map-{k}+random-navigation',
-            description=f'says {row[0]}/{row[1]}/{row[2]} for red/green/blue, moves uniformly at random',
+            name=f'message-map-{k}+{"trained" if trained else "given"}-navigation',
+            description=f'says {row[0]}/{row[1]}/{row[2]} for red/green/blue, {moves} (pair {k // 2})',
             policy=navigators.member(k),
         )
         for k, row in enumerate(MESSAGE_MAPS)

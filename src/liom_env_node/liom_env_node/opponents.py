@@ -3,8 +3,7 @@
 An opponent maps its own observation o_-1 (and its own recurrent state, if it has one) to an
 action a_-1, for a batch of environment copies at once. It never sees the controlled agent's
 observation. An :class:`OpponentSet` holds the ten members of an environment, identified by ids
-0..9; a member whose policy is not shipped yet is a :class:`PendingOpponent`, which names what is
-missing instead of acting.
+0..9.
 
 Members that share one rule and differ only in parameters (the ten message maps, the four
 foraging heuristics) can be written as one :class:`OpponentFamily`; the set then makes one call
@@ -26,7 +25,6 @@ __all__ = [
     'OpponentMember',
     'OpponentPolicy',
     'OpponentSet',
-    'PendingOpponent',
     'row_selection',
 ]
 
@@ -128,14 +126,6 @@ class _Group:
 
 
 @dataclass(frozen=True)
-class PendingOpponent:
-    """A member of an opponent set whose policy is not available in this release."""
-
-    reason: str
-    """Why it cannot act yet, e.g. which trained weights it waits for."""
-
-
-@dataclass(frozen=True)
 class OpponentMember:
     """One of the opponents of an environment."""
 
@@ -145,8 +135,8 @@ class OpponentMember:
     """Short name, e.g. ``message-map-3`` or ``H2``."""
     description: str
     """What the policy does, in one line."""
-    policy: OpponentPolicy | PendingOpponent
-    """The policy, or what it waits for."""
+    policy: OpponentPolicy
+    """The policy."""
 
 
 class OpponentSet:
@@ -162,8 +152,7 @@ class OpponentSet:
             msg = f'opponent ids must be 0..{len(members) - 1} in order, got {ids}'
             raise ValueError(msg)
         self.members = tuple(members)
-        sizes = {member.policy.state_size for member in members if isinstance(member.policy, OpponentPolicy)}
-        self.state_size = max(sizes, default=0)
+        self.state_size = max((member.policy.state_size for member in members), default=0)
         # Ids only change at episode starts, so the grouping of copies by member is reused.
         self._grouped_ids: NDArray[np.int64] | None = None
         self._groups: list[_Group] = []
@@ -172,15 +161,15 @@ class OpponentSet:
         return len(self.members)
 
     @property
-    def available_ids(self) -> tuple[int, ...]:
-        """Ids of the members that can act."""
-        return tuple(member.id for member in self.members if isinstance(member.policy, OpponentPolicy))
+    def ids(self) -> tuple[int, ...]:
+        """Ids of every member."""
+        return tuple(member.id for member in self.members)
 
     def check_ids(self, ids: Sequence[int]) -> tuple[int, ...]:
         """Validate a selection of member ids and return it as a tuple.
 
         Raises:
-            ValueError: The selection is empty, names an unknown id, or a member that cannot act yet.
+            ValueError: The selection is empty or names an unknown id.
         """
         selected = tuple(int(i) for i in ids)
         if not selected:
@@ -189,12 +178,6 @@ class OpponentSet:
         for member_id in selected:
             if not 0 <= member_id < len(self.members):
                 msg = f'opponent id {member_id} does not exist: ids are 0..{len(self.members) - 1}'
-                raise ValueError(msg)
-            policy = self.members[member_id].policy
-            if isinstance(policy, PendingOpponent):
-                msg = (
-                    f'opponent {member_id} ({self.members[member_id].name}) is not available: {policy.reason}'
-                )
                 raise ValueError(msg)
         return selected
 
@@ -259,7 +242,6 @@ class OpponentSet:
             if isinstance(policy, FamilyMember):
                 families.setdefault(id(policy.family), []).append(member_id)
             else:
-                assert isinstance(policy, OpponentPolicy)
                 groups.append(
                     _Group(np.flatnonzero(ids == member_id), policy, None, ids[:0], policy.state_size)
                 )

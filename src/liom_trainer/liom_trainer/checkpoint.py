@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from liom_agent_node.agent_model import load_weights, model_weights
-from liom_agent_node.archive import ArchiveError, read_archive, write_archive
+from liom_msgs_py.archive import ArchiveError, read_archive, write_archive
 from liom_trainer.config import TrainConfig
 from liom_trainer.learner import Learner
 

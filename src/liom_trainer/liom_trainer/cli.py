@@ -1,4 +1,4 @@
-"""The ``liom`` command line: ``liom train``, ``liom benchmark``, ``liom curves``."""
+"""The ``liom`` command line: ``liom train``, ``benchmark``, ``curves`` and ``train-opponents``."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from liom_agent_node.archive import ArchiveError
-from liom_trainer import benchmark, curves
+from liom_msgs_py.archive import ArchiveError
+from liom_trainer import benchmark, curves, opponent_training
 from liom_trainer.config import TrainConfig, field_help
 
 __all__ = ['config_from_arguments', 'main', 'train_parser']
@@ -87,6 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     train_command.set_defaults(run=_train)
     benchmark.add_parser(commands)
     curves.add_parser(commands)
+    opponent_training.add_parser(commands)
     arguments = parser.parse_args(argv)
     try:
         return int(arguments.run(arguments))

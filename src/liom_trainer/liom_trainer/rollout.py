@@ -17,9 +17,10 @@ from numpy.typing import NDArray
 
 from liom_agent_node.agent_model import AgentModel
 from liom_agent_node.encoder import EncoderState
-from liom_agent_node.inference import ActingOutput, NumpyActing, one_hot_codes, reset_rows, sample_actions
+from liom_agent_node.inference import ActingOutput, NumpyActing, one_hot_codes, reset_rows
 from liom_env_node.arena import Arena, ArenaStep
 from liom_env_node.vector import BatchStep
+from liom_msgs_py.actions import sample_actions
 from liom_trainer.gradients import record_acting
 from liom_trainer.learner import Chunk
 from liom_trainer.methods import Method

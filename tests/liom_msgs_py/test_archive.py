@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from liom_agent_node.archive import ArchiveError, read_archive, write_archive
+from liom_msgs_py.archive import ArchiveError, read_archive, write_archive
 
 
 def sample_arrays() -> dict[str, np.ndarray[Any, Any]]:

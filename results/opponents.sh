@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Retrain the RL opponents exactly (seeded) and ship them into liom_env_node: the five navigating
+# pairs of double speaker-listener and the three foraging pairs of LBF, two pairs at a time, with
+# the settings of liom_trainer.opponent_training.RECOMMENDED. Logs and per-pair evaluation CSVs go
+# to results/opponents/<env>/; the per-pair weights to runs/opponents/<env>/ (a pair already
+# trained with the same settings there is not retrained).
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+for env in ${ENVS:-double_speaker_listener level_based_foraging}; do
+    mkdir -p "results/opponents/$env"
+    start=$(date +%s)
+    .venv/bin/liom train-opponents --env "$env" --jobs "${JOBS:-2}" --ship 2>&1 |
+        tee "results/opponents/$env/train.log"
+    echo "$env: $(($(date +%s) - start)) s" | tee -a "results/opponents/$env/train.log"
+    cp runs/opponents/"$env"/pair*.csv "results/opponents/$env/"
+done
