@@ -72,3 +72,20 @@ def test_colcon_built_node_runs_from_the_workspace_install(workspace):
     assert all(m.startswith(str(install)) for m in modules), modules
     assert result.returncode == 2, result.stdout + result.stderr
     assert "parameter 'copies' must be an integer >= 1" in result.stdout
+
+
+def test_colcon_installs_the_trained_opponent_weights(workspace):
+    install = workspace / 'install'
+    script = (
+        f'source {install}/setup.bash && {VENV}/bin/python -c "'
+        'from liom_env_node.environments import builtin_environment; '
+        'from liom_env_node.trained_policies import shipped_weights; '
+        "print(shipped_weights('level_based_foraging_policies.npz')); "
+        "print(len(builtin_environment('level_based_foraging').make_opponents())); "
+        "print(len(builtin_environment('double_speaker_listener').make_opponents()))\""
+    )
+    result = subprocess.run(['bash', '-c', script], capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stdout + result.stderr
+    path, foraging, navigators = result.stdout.splitlines()
+    assert path.startswith(str(install)), path
+    assert (foraging, navigators) == ('10', '10')

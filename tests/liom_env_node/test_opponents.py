@@ -11,6 +11,7 @@ from liom_env_node.environments import builtin_environment
 from liom_env_node.message_maps import (
     MESSAGE_MAPS,
     MessageMaps,
+    RandomNavigation,
     SpeakingNavigators,
     double_speaker_listener_opponents,
     speaker_listener_opponents,
@@ -49,9 +50,9 @@ def test_listener_hears_the_speakers_map_one_step_later():
     np.testing.assert_array_equal(step.opponent_action[:, 0], heard)
 
 
-def test_double_speaker_listener_opponent_speaks_its_map_and_navigates_at_random():
+def test_double_speaker_listener_opponent_speaks_its_map_and_navigates_as_given():
     env = BatchedDoubleSpeakerListener(500, seed=0)
-    arena = Arena(env, OpponentSet(double_speaker_listener_opponents()), seed=0)
+    arena = Arena(env, OpponentSet(double_speaker_listener_opponents(RandomNavigation())), seed=0)
     start = arena.reset(seed=3)
     colour = np.argmax(start.opponent_observation[:, 8:11], axis=1)
     step = arena.step(np.zeros((500, 2), dtype=np.int64))

@@ -26,6 +26,8 @@ class Evaluation:
 
     returns: NDArray[np.float64]
     opponent_ids: NDArray[np.int64]
+    opponent_returns: NDArray[np.float64]
+    """The opponent's own return in the same episodes (the paper's Table 1 reports it)."""
 
     @property
     def mean(self) -> float:
@@ -49,6 +51,7 @@ def evaluate(arena: Arena, model: AgentModel, method: Method, seed: int) -> Eval
     copies = arena.copies
     returns = np.zeros(copies)
     opponent_ids = np.zeros(copies, np.int64)
+    opponent_returns = np.zeros(copies)
     finished = np.zeros(copies, np.bool_)
     while not finished.all():
         acted = actor.step()
@@ -56,5 +59,6 @@ def evaluate(arena: Arena, model: AgentModel, method: Method, seed: int) -> Eval
         first = result.done & ~finished
         returns[first] = result.episode_return[first]
         opponent_ids[first] = acted.arena.opponent_id[first]
+        opponent_returns[first] = result.opponent_episode_return[first]
         finished |= result.done
-    return Evaluation(returns, opponent_ids)
+    return Evaluation(returns, opponent_ids, opponent_returns)

@@ -188,7 +188,7 @@ RECOMMENDED: dict[str, dict[str, Any]] = {
     # paper's range keeps both navigators exploring until they read each other's messages.
     'double_speaker_listener': {
         'total_steps': 3_000_000,
-        'a2c_learning_rate': 5e-4,
+        'a2c_learning_rate': 3e-4,
         'entropy_coef': 0.01,
         'reward_scale': 0.1,
     },
@@ -479,10 +479,14 @@ def train_opponents(
     out.mkdir(parents=True, exist_ok=True)
     if todo:
         report(f'training {config.env} pairs {todo} ({config.total_steps:,} steps each, {jobs} at a time)')
-        # Spawned workers: each its own interpreter with one BLAS and one torch thread.
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context('spawn')) as pool:
-            for path in pool.map(_train_job, [config] * len(todo), todo, [out] * len(todo)):
-                report(f'wrote {path}')
+        if jobs == 1:
+            for pair in todo:
+                report(f'wrote {_train_job(config, pair, out)}')
+        else:
+            # Spawned workers: each its own interpreter with one BLAS and one torch thread.
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context('spawn')) as pool:
+                for path in pool.map(_train_job, [config] * len(todo), todo, [out] * len(todo)):
+                    report(f'wrote {path}')
     paths = [out / f'pair{pair}.npz' for pair in range(len(plan.pairs))]
     if not all(_finished(path, config) for path in paths):
         return None

@@ -1,0 +1,160 @@
+"""Tests of liom_trainer.opponent_training and opponent_report, and of the shipped RL opponents."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from liom_env_node.environments import FORAGING_POLICY_WEIGHTS, builtin_environment
+from liom_env_node.message_maps import NAVIGATOR_WEIGHTS
+from liom_env_node.pairs import UniformRandomPolicy, play_pair
+from liom_env_node.trained_policies import TrainedPolicies, load_policy_weights, shipped_weights
+from liom_trainer.opponent_report import action_distances, member_comparisons
+from liom_trainer.opponent_training import (
+    PAIR_PLANS,
+    OpponentTrainingConfig,
+    deployed_family,
+    evaluate_pair,
+    export_policies,
+    train_opponents,
+    train_pair,
+)
+
+
+def tiny(env: str, **changes) -> OpponentTrainingConfig:
+    small = {'total_steps': 1000, 'eval_every_steps': 500, 'eval_episodes': 4, 'hidden_size': 16}
+    return OpponentTrainingConfig.recommended(env, **{**small, **changes})
+
+
+@pytest.mark.parametrize('env', list(PAIR_PLANS))
+def test_retraining_a_pair_gives_the_same_weights(tmp_path: Path, env: str) -> None:
+    first = train_pair(tiny(env), 1, tmp_path / 'a.csv', report=lambda line: None)
+    second = train_pair(tiny(env), 1, tmp_path / 'b.csv', report=lambda line: None)
+    other_seed = train_pair(tiny(env, seed=1), 1, tmp_path / 'c.csv', report=lambda line: None)
+    for (w, b), (w2, b2), (w3, _) in zip(first.layers, second.layers, other_seed.layers, strict=True):
+        np.testing.assert_array_equal(w, w2)
+        np.testing.assert_array_equal(b, b2)
+        assert not np.array_equal(w, w3)
+
+    def logged(name: str) -> list[list[str]]:  # the evaluations, without the wall time
+        return [line.split(',')[:3] for line in (tmp_path / name).read_text().splitlines()]
+
+    assert logged('a.csv') == logged('b.csv')
+    assert first.names == tuple(
+        f'navigator-{m}' if env == 'double_speaker_listener' else f'rl-{m - 4}'
+        for m in PAIR_PLANS[env].pairs[1]
+    )
+
+
+def test_the_exported_policy_is_the_learners_actor(tmp_path: Path) -> None:
+    from liom_trainer.opponent_training import _new_learner
+
+    config = tiny('level_based_foraging')
+    spec = builtin_environment(config.env)
+    learners = [_new_learner(config, spec, seed) for seed in (3, 4)]
+    weights = export_policies(learners, ['a', 'b'], {})
+    observation = torch.randn(9, 18)
+    family = TrainedPolicies(weights)
+    for member, learner in enumerate(learners):
+        logits, _ = learner.model.policy.logits_and_value(observation)
+        ours = family.logits(np.full(9, member), observation.numpy())
+        np.testing.assert_allclose(ours, logits.detach().numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_pairs_already_trained_with_the_same_settings_are_kept(tmp_path: Path) -> None:
+    config = tiny('level_based_foraging', total_steps=500)
+    assert train_opponents(config, tmp_path, pairs=[0], report=lambda line: None) is None
+    first = (tmp_path / 'pair0.npz').stat().st_mtime_ns
+    merged = train_opponents(config, tmp_path, report=lambda line: None)
+    assert merged is not None
+    assert (tmp_path / 'pair0.npz').stat().st_mtime_ns == first
+    assert merged.names == ('rl-0', 'rl-1', 'rl-2', 'rl-3', 'rl-4', 'rl-5')
+    changed = tiny('level_based_foraging', total_steps=500, seed=5)
+    assert train_opponents(changed, tmp_path, pairs=[0], report=lambda line: None) is None
+    assert (tmp_path / 'pair0.npz').stat().st_mtime_ns != first
+
+
+@pytest.mark.parametrize(
+    ('changes', 'match'),
+    [
+        ({'env': 'speaker_listener'}, 'env must be one of double_speaker_listener, level_based_foraging'),
+        ({'env': 'level_based_foraging', 'total_steps': 0}, 'total_steps must be at least 1, got 0'),
+    ],
+)
+def test_bad_opponent_training_settings_are_refused(changes, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        OpponentTrainingConfig(**changes)
+
+
+def test_pairs_that_do_not_exist_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r'level_based_foraging has pairs 0..2, got 3'):
+        train_pair(tiny('level_based_foraging'), 3, tmp_path / 'log.csv')
+
+
+def test_the_command_refuses_an_environment_without_trained_opponents() -> None:
+    done = subprocess.run(
+        [sys.executable, '-m', 'liom_trainer.cli', 'train-opponents', '--env', 'speaker_listener'],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 2
+    assert "invalid choice: 'speaker_listener'" in done.stderr
+
+
+# --- the shipped weights ----------------------------------------------------------------------
+
+
+def test_every_shipped_navigator_beats_random_navigation_with_its_partner() -> None:
+    weights = load_policy_weights(shipped_weights(NAVIGATOR_WEIGHTS))
+    comparisons = member_comparisons('double_speaker_listener', weights, episodes=300, seed=11)
+    assert [c.member for c in comparisons] == list(range(10))
+    for comparison in comparisons:
+        assert comparison.separated, comparison.member
+        assert comparison.margin > 2.0, (comparison.member, comparison.margin)
+
+
+def test_every_shipped_foraging_policy_loads_far_more_food_than_random_play() -> None:
+    weights = load_policy_weights(shipped_weights(FORAGING_POLICY_WEIGHTS))
+    comparisons = member_comparisons('level_based_foraging', weights, episodes=300, seed=12)
+    assert [c.member for c in comparisons] == list(range(4, 10))
+    random = UniformRandomPolicy((6,))
+    random_play = play_pair(builtin_environment('level_based_foraging'), random, random, 600, seed=12)
+    for comparison in comparisons:
+        # Better than with itself replaced by random actions (its partner still trained) ...
+        assert comparison.separated, comparison.member
+        # ... and far better than random play by both.
+        assert comparison.trained.mean() > 4.0 * random_play.team_return.mean(), comparison.member
+
+
+def test_shipped_foraging_policies_differ_from_each_other_and_from_the_heuristics() -> None:
+    weights = load_policy_weights(shipped_weights(FORAGING_POLICY_WEIGHTS))
+    spec = builtin_environment('level_based_foraging')
+    family = deployed_family('level_based_foraging', weights, PAIR_PLANS['level_based_foraging'].members)
+    observations = evaluate_pair(spec, family.member(0), family.member(1), 100, seed=13).observations
+    distance = action_distances(weights, observations)
+    assert distance.shape == (10, 10)
+    np.testing.assert_allclose(np.diag(distance), 0.0, atol=1e-12)
+    trained = distance[4:, 4:][~np.eye(6, dtype=bool)]
+    assert trained.min() > 0.1
+    assert distance[4:, :4].min() > 0.1
+
+
+def test_shipped_foraging_policies_are_stochastic() -> None:
+    opponents = builtin_environment('level_based_foraging').make_opponents()
+    observations = evaluate_pair(
+        builtin_environment('level_based_foraging'),
+        opponents.members[4].policy,
+        opponents.members[5].policy,
+        50,
+        seed=14,
+    ).observations[:500]
+    for member in opponents.members[4:]:
+        state = member.policy.initial_state(len(observations))
+        draws = [member.policy.act(observations, state, np.random.default_rng(k))[0] for k in range(2)]
+        assert (draws[0] != draws[1]).mean() > 0.05, member.name
