@@ -20,6 +20,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'agent_node = liom_agent_node.agent_node:main',
             'smoke_agent_node = liom_agent_node.smoke_agent_node:main',
         ],
     },

@@ -9,6 +9,7 @@ import re
 import numpy as np
 import pytest
 import torch
+from tests.model_configs import liom_config
 
 from liom_agent_node.agent_model import (
     EXECUTION_CHECKPOINT,
@@ -23,24 +24,6 @@ from liom_agent_node.agent_model import (
 from liom_agent_node.encoder import OpponentEncoder
 from liom_agent_node.local_inputs import LocalInputs
 from liom_msgs_py.archive import ArchiveError, read_archive, write_archive
-
-
-def liom_config(
-    observation_dim: int = 13,
-    action_sizes: tuple[int, ...] = (5,),
-    local_inputs: LocalInputs | None = None,
-    environment: str = 'speaker_listener',
-) -> AgentModelConfig:
-    local = LocalInputs() if local_inputs is None else local_inputs
-    return AgentModelConfig(
-        environment=environment,
-        method='liom',
-        observation_dim=observation_dim,
-        action_sizes=action_sizes,
-        latent_dim=8,
-        encoder_input_dim=local.dim(observation_dim, action_sizes),
-        local_inputs=local,
-    )
 
 
 def nom_config(observation_dim: int = 13, action_sizes: tuple[int, ...] = (5, 5)) -> AgentModelConfig:

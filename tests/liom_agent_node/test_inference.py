@@ -6,27 +6,14 @@ import numpy as np
 import pytest
 import torch
 from numpy.typing import NDArray
+from tests.model_configs import liom_config
 
 from liom_agent_node.agent_model import AgentModel, AgentModelConfig, load_weights, model_weights
 from liom_agent_node.distributions import MultiCategorical
 from liom_agent_node.inference import ActingOutput, NumpyActing, one_hot_codes
-from liom_agent_node.local_inputs import LocalInputs
 from liom_msgs_py.actions import sample_actions
 
 Array = NDArray[np.float32]
-
-
-def liom_config(observation_dim: int, action_sizes: tuple[int, ...]) -> AgentModelConfig:
-    local = LocalInputs()
-    return AgentModelConfig(
-        environment='speaker_listener',
-        method='liom',
-        observation_dim=observation_dim,
-        action_sizes=action_sizes,
-        latent_dim=8,
-        encoder_input_dim=local.dim(observation_dim, action_sizes),
-        local_inputs=local,
-    )
 
 
 CONFIGS = {

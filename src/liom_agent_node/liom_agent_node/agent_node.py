@@ -1,0 +1,183 @@
+"""The agent node: the trained agent deployed on its own local topics.
+
+Subscribes to exactly ``agent/observation`` (relative: the arena's) and ``/liom/model``;
+publishes ``agent/action`` and, with an opponent model, ``agent/embedding``. It loads an execution
+checkpoint (``liom train`` writes ``agent.npz``), runs the encoder and the policy for every live
+row of each tick (:class:`~liom_agent_node.local_agent.LocalAgent`), and replaces its model with
+an update from the transient-local model topic once the update's checksum (codec), version,
+kind and shapes have been checked; a bad update is rejected with the reason logged and the
+current model kept. A malformed observation is dropped with the reason logged and counted.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+
+from liom_agent_node.agent_model import load_execution_checkpoint
+from liom_agent_node.local_agent import LocalAgent, apply_update, check_update
+from liom_msgs.msg import AgentAction, AgentEmbedding, AgentObservation, ModelUpdate
+from liom_msgs_py import (
+    AgentActionBatch,
+    AgentEmbeddingBatch,
+    MessageError,
+    StepKeys,
+    decode_agent_observation,
+    decode_model_update,
+    encode_agent_action,
+    encode_agent_embedding,
+    run_node,
+    topics,
+)
+from liom_msgs_py.archive import ArchiveError
+
+__all__ = ['AgentNode', 'main']
+
+
+class AgentNode(Node):
+    """Answers each tick of its arena with actions (and embeddings) from local information only."""
+
+    def __init__(self) -> None:
+        """Declare the parameters, load the checkpoint, create the endpoints."""
+        super().__init__('agent_node')
+        checkpoint = str(
+            self.declare_parameter(
+                'checkpoint', '', ParameterDescriptor(description='execution checkpoint (agent.npz) to load')
+            ).value
+        )
+        seed = self.declare_parameter(
+            'seed', 0, ParameterDescriptor(description='seed of the action sampling')
+        ).value
+        if not checkpoint:
+            msg = "parameter 'checkpoint' must name an execution checkpoint file (agent.npz)"
+            raise ValueError(msg)
+        if not isinstance(seed, int) or seed < 0:
+            msg = f"parameter 'seed' must be an integer >= 0, got {seed!r}"
+            raise ValueError(msg)
+        try:
+            model = load_execution_checkpoint(Path(checkpoint))
+        except ArchiveError as error:
+            msg = f"parameter 'checkpoint': {error}"
+            raise ValueError(msg) from error
+        self._agent = LocalAgent(model, seed)
+        self._version = 0
+        self._answered = 0
+        self._dropped: dict[str, int] = defaultdict(int)
+        self._rejected: list[str] = []
+        self._action_pub: Publisher = self.create_publisher(
+            AgentAction, topics.AGENT_ACTION, topics.answer_qos()
+        )
+        self._embedding_pub: Publisher | None = None
+        if model.config.has_encoder:
+            self._embedding_pub = self.create_publisher(
+                AgentEmbedding, topics.AGENT_EMBEDDING, topics.answer_qos()
+            )
+        self.create_subscription(
+            AgentObservation, topics.AGENT_OBSERVATION, self._on_observation, topics.stream_qos()
+        )
+        self.create_subscription(ModelUpdate, topics.MODEL, self._on_model, topics.model_qos())
+        config = model.config
+        self.get_logger().info(f'loaded {config.method} for {config.environment} from {checkpoint}')
+
+    def _on_model(self, msg: ModelUpdate) -> None:
+        try:
+            update = decode_model_update(msg)
+        except MessageError as error:
+            self._reject(str(error))
+            return
+        reason = check_update(self._agent.model, self._version, update)
+        if reason is not None:
+            self._reject(reason)
+            return
+        apply_update(self._agent.model, update)
+        self._version = update.version
+        self.get_logger().info(f'applied model version {update.version}')
+
+    def _reject(self, reason: str) -> None:
+        self._rejected.append(reason)
+        self.get_logger().warning(f'rejected model update, keeping version {self._version}: {reason}')
+
+    def _on_observation(self, msg: AgentObservation) -> None:
+        try:
+            batch = decode_agent_observation(msg)
+        except MessageError as error:
+            self._drop('malformed', str(error))
+            return
+        expected = self._agent.model.config.observation_dim
+        if batch.observation.shape[1] != expected:
+            self._drop(
+                'wrong observation size', f'{batch.observation.shape[1]} values per row, expected {expected}'
+            )
+            return
+        live = ~(batch.terminated | batch.truncated)
+        if not live.any():
+            return
+        keys = StepKeys(
+            copy=batch.keys.copy[live], episode=batch.keys.episode[live], step=batch.keys.step[live]
+        )
+        answer = self._agent.act(
+            keys.copy.astype(np.int64),
+            keys.episode.astype(np.int64),
+            keys.step.astype(np.int64),
+            batch.observation[live],
+            batch.reward[live],
+        )
+        stamp = self.get_clock().now().nanoseconds
+        self._action_pub.publish(
+            encode_agent_action(
+                AgentActionBatch(
+                    arena=batch.arena,
+                    keys=keys,
+                    action=answer.action.astype(np.int32),
+                    model_version=self._version,
+                ),
+                stamp,
+            )
+        )
+        if self._embedding_pub is not None and answer.mean is not None and answer.log_variance is not None:
+            self._embedding_pub.publish(
+                encode_agent_embedding(
+                    AgentEmbeddingBatch(
+                        arena=batch.arena,
+                        keys=keys,
+                        mean=answer.mean,
+                        log_var=answer.log_variance,
+                        model_version=self._version,
+                    ),
+                    stamp,
+                )
+            )
+        self._answered += 1
+
+    def _drop(self, kind: str, reason: str) -> None:
+        self._dropped[kind] += 1
+        self.get_logger().warning(f'dropped AgentObservation ({kind}): {reason}')
+
+    def summary(self) -> dict[str, object]:
+        """What the node did, for the ``LIOM_AGENT`` line."""
+        return {
+            'ticks_answered': self._answered,
+            'model_version': self._version,
+            'dropped': dict(self._dropped),
+            'rejected_models': self._rejected,
+        }
+
+
+def main(args: list[str] | None = None) -> int:
+    """Spin until SIGINT or SIGTERM, then print one ``LIOM_AGENT`` JSON line."""
+
+    def report(node: AgentNode, stopped: bool) -> int:
+        print('LIOM_AGENT ' + json.dumps(node.summary(), sort_keys=True), flush=True)
+        return 0
+
+    return run_node('agent_node', AgentNode, args, exit_code=report)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

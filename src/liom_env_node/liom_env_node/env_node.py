@@ -1,0 +1,330 @@
+"""The env node: copies of an environment with an opponent set, stepped in lockstep with the agent.
+
+Topics (relative, so the node's namespace is its arena, e.g. ``/arena_0``):
+
+* publishes ``agent/observation`` (the controlled agent's local view, one tick for all copies,
+  and the final observations of episodes that end);
+* publishes ``opponent/observation``, ``opponent/action`` and ``opponent/episode`` (privileged:
+  for the trainer and the recorder) unless ``publish_privileged`` is false, in which case those
+  publishers are not even created;
+* subscribes ``agent/action``.
+
+Each tick waits at most ``action_timeout_s`` for every copy's answer; then it warns, truncates
+every copy's episode (:meth:`Lockstep.truncate`) and goes on. Without an agent on the graph it
+holds the next tick until one appears. A malformed or mismatched answer is dropped with a logged
+reason and counted. The node stops after ``episodes`` finished episodes (0: never) and prints one
+``LIOM_ENV`` JSON line: returns per opponent, timeouts, drops.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import defaultdict
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.task import Future
+
+from liom_env_node.arena import Arena
+from liom_env_node.environments import load_environment
+from liom_env_node.lockstep import Lockstep, Tick
+from liom_env_node.pettingzoo_vector import make_vector_env
+from liom_msgs.msg import AgentAction, AgentObservation, OpponentAction, OpponentEpisode, OpponentObservation
+from liom_msgs_py import (
+    AgentObservationBatch,
+    MessageError,
+    OpponentActionBatch,
+    OpponentEpisodeBatch,
+    OpponentObservationBatch,
+    StepKeys,
+    decode_agent_action,
+    encode_agent_observation,
+    encode_opponent_action,
+    encode_opponent_episode,
+    encode_opponent_observation,
+    run_node,
+    topics,
+)
+
+__all__ = ['EnvNode', 'main']
+
+
+class EnvNode(Node):
+    """Hosts one arena: ``copies`` copies of ``environment`` against the selected opponents."""
+
+    def __init__(self) -> None:
+        """Declare and validate the parameters, build the arena and the endpoints."""
+        super().__init__('env_node')
+        environment = self._string(
+            'environment', 'speaker_listener', 'built-in name or package.module:attribute'
+        )
+        copies = self._integer('copies', 1, 'environment copies in this arena (>= 1)')
+        seed = self._integer('seed', 0, 'seed of the environments and the opponent draws (>= 0)')
+        opponent_ids = self._integers(
+            'opponent_ids', [-1], 'opponent ids drawn uniformly per episode; [-1]: all'
+        )
+        self._timeout_s = self._number(
+            'action_timeout_s', 1.0, 'longest wait for the answers to a tick (> 0)'
+        )
+        self._episodes = self._integer('episodes', 0, 'stop after this many finished episodes (0: never)')
+        self._privileged = self._boolean(
+            'publish_privileged', True, "publish the opponent's topics (off: the agent's topics only)"
+        )
+        _require(copies >= 1, 'copies', 'an integer >= 1', copies)
+        _require(seed >= 0, 'seed', 'an integer >= 0', seed)
+        _require(self._timeout_s > 0, 'action_timeout_s', 'a number > 0', self._timeout_s)
+        _require(self._episodes >= 0, 'episodes', 'an integer >= 0', self._episodes)
+        try:
+            spec = load_environment(environment)
+            opponents = spec.make_opponents()
+            ids = None if list(opponent_ids) == [-1] else [int(i) for i in opponent_ids]
+            arena = Arena(make_vector_env(spec, copies, seed), opponents, ids, seed)
+        except ValueError as error:
+            msg = f'parameter {"opponent_ids" if "opponent" in str(error) else "environment"!r}: {error}'
+            raise ValueError(msg) from error
+        self._spec = spec
+        self._lockstep = Lockstep(arena, seed)
+        self._arena_name = self.get_namespace()
+
+        self._obs_pub = self.create_publisher(AgentObservation, topics.AGENT_OBSERVATION, topics.stream_qos())
+        self._opp_pubs = None
+        if self._privileged:
+            self._opp_pubs = (
+                self.create_publisher(OpponentObservation, topics.OPPONENT_OBSERVATION, topics.stream_qos()),
+                self.create_publisher(OpponentAction, topics.OPPONENT_ACTION, topics.stream_qos()),
+                self.create_publisher(OpponentEpisode, topics.OPPONENT_EPISODE, topics.stream_qos()),
+            )
+        self._action_sub = self.create_subscription(
+            AgentAction, topics.AGENT_ACTION, self._on_action, topics.answer_qos(depth=10)
+        )
+        self.done: Future = Future()
+        self._waiting_for_agent = True
+        self._sent_ns = 0
+        self._ticks = 0
+        self._timeouts = 0
+        self._dropped: dict[str, int] = defaultdict(int)
+        self._returns: dict[int, list[float]] = defaultdict(list)
+        self._episode_return = np.zeros(copies)
+        self._opponent_of = np.zeros(copies, dtype=np.int64)
+        self._finished = 0
+        self._latencies_ms: list[float] = []
+        self._pending_tick: Tick | None = self._lockstep.reset()
+        self._timer = self.create_timer(0.005, self._poll)
+        self.get_logger().info(
+            f'{spec.name}: {copies} copies, opponents {arena.opponent_ids.tolist()}, '
+            f'privileged topics {"on" if self._privileged else "off"}'
+        )
+
+    def _declare(self, name: str, default: object, description: str) -> object:
+        # The default fixes the parameter's type: rclpy refuses a value of another type.
+        return self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+    def _string(self, name: str, default: str, description: str) -> str:
+        return str(self._declare(name, default, description))
+
+    def _integer(self, name: str, default: int, description: str) -> int:
+        value = self._declare(name, default, description)
+        assert isinstance(value, int)
+        return value
+
+    def _integers(self, name: str, default: list[int], description: str) -> list[int]:
+        return [int(v) for v in self._declare(name, default, description)]  # type: ignore[attr-defined]
+
+    def _number(self, name: str, default: float, description: str) -> float:
+        return float(self._declare(name, default, description))  # type: ignore[arg-type]
+
+    def _boolean(self, name: str, default: bool, description: str) -> bool:
+        return bool(self._declare(name, default, description))
+
+    # --- lockstep ---------------------------------------------------------------------------
+
+    def _agent_present(self) -> bool:
+        return self._action_sub.get_publisher_count() >= 1 and self._obs_pub.get_subscription_count() >= 1
+
+    def _poll(self) -> None:
+        if self._pending_tick is not None:
+            if self._agent_present():
+                tick, self._pending_tick = self._pending_tick, None
+                self._publish(tick)
+            return
+        if time.monotonic_ns() - self._sent_ns > self._timeout_s * 1e9:
+            self._timeouts += 1
+            tick = self._lockstep.tick
+            self.get_logger().warning(
+                f'{self._lockstep.answered} of {self._lockstep.copies} copies answered step '
+                f'{int(tick.step.max())} within {self._timeout_s} s; truncating their episodes'
+            )
+            self._advance(self._lockstep.truncate())
+
+    def _on_action(self, msg: AgentAction) -> None:
+        try:
+            batch = decode_agent_action(msg)
+        except MessageError as error:
+            self._drop('malformed', str(error))
+            return
+        if batch.arena != self._arena_name:
+            self._drop('other arena', f'{batch.arena!r} is not {self._arena_name!r}')
+            return
+        if self._pending_tick is not None:
+            self._drop('stale', 'no tick is waiting for answers')
+            return
+        refused = self._lockstep.answer(
+            batch.keys.copy.astype(np.int64),
+            batch.keys.episode.astype(np.int64),
+            batch.keys.step.astype(np.int64),
+            batch.action.astype(np.int64),
+        )
+        for reason, count in refused.items():
+            self._drop(reason, f'{count} of {len(batch.keys.copy)} rows', count)
+        if self._lockstep.complete:
+            self._latencies_ms.append((time.monotonic_ns() - self._sent_ns) / 1e6)
+            self._advance(self._lockstep.step())
+
+    def _advance(self, tick: Tick) -> None:
+        self._ticks += 1
+        self._account(tick)
+        if self._episodes and self._finished >= self._episodes:
+            self._finish()
+            return
+        if self._agent_present():
+            self._publish(tick)
+        else:
+            self._pending_tick = tick  # held until an agent is back
+
+    def _drop(self, kind: str, reason: str, count: int = 1) -> None:
+        self._dropped[kind] += count
+        self.get_logger().warning(f'dropped AgentAction ({kind}): {reason}')
+
+    def _account(self, tick: Tick) -> None:
+        if tick.finals is not None and tick.acted is None:  # a timeout: cut episodes are not returns
+            self._episode_return[:] = 0.0
+        elif tick.finals is not None:
+            final = tick.finals
+            self._episode_return[final.copy] += final.reward
+            for copy in final.copy.tolist():
+                self._returns[int(self._opponent_of[copy])].append(float(self._episode_return[copy]))
+            self._finished += len(final.copy)
+            self._episode_return[final.copy] = 0.0
+        live = tick.step > 0
+        self._episode_return[live] += tick.reward[live]
+        if tick.started is not None:
+            self._opponent_of[tick.started[0]] = tick.started[2]
+
+    # --- publishing -------------------------------------------------------------------------
+
+    def _publish(self, tick: Tick) -> None:
+        stamp = self.get_clock().now().nanoseconds
+        arena = self._arena_name
+        if tick.finals is not None:
+            final = tick.finals
+            self._obs_pub.publish(
+                encode_agent_observation(
+                    AgentObservationBatch(
+                        arena=arena,
+                        keys=_keys(final.copy, final.episode, final.step),
+                        observation=final.observation,
+                        reward=final.reward,
+                        terminated=final.terminated,
+                        truncated=final.truncated,
+                    ),
+                    stamp,
+                )
+            )
+        copies = np.arange(self._lockstep.copies)
+        keys = _keys(copies, tick.episode, tick.step)
+        if self._opp_pubs is not None:
+            observation_pub, action_pub, episode_pub = self._opp_pubs
+            if tick.acted is not None:
+                copy, episode, step, action = tick.acted
+                action_pub.publish(
+                    encode_opponent_action(
+                        OpponentActionBatch(
+                            arena=arena, keys=_keys(copy, episode, step), action=action.astype(np.int32)
+                        ),
+                        stamp,
+                    )
+                )
+            if tick.started is not None:
+                copy, episode, opponent = tick.started
+                episode_pub.publish(
+                    encode_opponent_episode(
+                        OpponentEpisodeBatch(
+                            arena=arena,
+                            copy=copy.astype(np.uint32),
+                            episode=episode.astype(np.uint64),
+                            opponent_set=self._spec.name,
+                            opponent_id=opponent.astype(np.uint32),
+                        ),
+                        stamp,
+                    )
+                )
+            observation_pub.publish(
+                encode_opponent_observation(
+                    OpponentObservationBatch(arena=arena, keys=keys, observation=tick.opponent_observation),
+                    stamp,
+                )
+            )
+        self._sent_ns = time.monotonic_ns()
+        self._obs_pub.publish(
+            encode_agent_observation(
+                AgentObservationBatch(
+                    arena=arena,
+                    keys=keys,
+                    observation=tick.observation,
+                    reward=tick.reward,
+                    terminated=np.zeros(len(copies), np.bool_),
+                    truncated=np.zeros(len(copies), np.bool_),
+                ),
+                stamp,
+            )
+        )
+
+    def summary(self) -> dict[str, object]:
+        """What the node did: returns per opponent, ticks, timeouts, drops, round trips."""
+        returns = [value for values in self._returns.values() for value in values]
+        latencies = np.asarray(self._latencies_ms or [np.nan])
+        return {
+            'arena': self._arena_name,
+            'environment': self._spec.name,
+            'episodes': len(returns),
+            'return_mean': float(np.mean(returns)) if returns else None,
+            'return_by_opponent': {str(k): float(np.mean(v)) for k, v in sorted(self._returns.items())},
+            'ticks': self._ticks,
+            'timeouts': self._timeouts,
+            'dropped': dict(self._dropped),
+            'round_trip_ms_p50': round(float(np.percentile(latencies, 50)), 3),
+            'round_trip_ms_p99': round(float(np.percentile(latencies, 99)), 3),
+        }
+
+    def _finish(self) -> None:
+        self._timer.cancel()
+        if not self.done.done():
+            self.done.set_result(True)
+
+
+def _keys(copy: np.ndarray, episode: np.ndarray, step: np.ndarray) -> StepKeys:
+    return StepKeys(
+        copy=copy.astype(np.uint32), episode=episode.astype(np.uint64), step=step.astype(np.uint32)
+    )
+
+
+def _require(ok: bool, name: str, expected: str, value: object) -> None:
+    if not ok:
+        msg = f'parameter {name!r} must be {expected}, got {value!r}'
+        raise ValueError(msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the env node; print one ``LIOM_ENV`` JSON line when it stops."""
+
+    def report(node: EnvNode, stopped: bool) -> int:
+        print('LIOM_ENV ' + json.dumps(node.summary(), sort_keys=True), flush=True)
+        return 0
+
+    return run_node('env_node', EnvNode, args, done=lambda node: node.done, exit_code=report)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,282 @@
+"""The env node and the agent node as real processes over DDS (issue: the ROS graph)."""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from tests.model_configs import liom_config
+
+from liom_agent_node.agent_model import AgentModel, save_execution_checkpoint
+from liom_agent_node.local_agent import model_update
+from liom_msgs.msg import AgentAction, AgentObservation, ModelUpdate
+from liom_msgs_py import (
+    AgentActionBatch,
+    AgentObservationBatch,
+    StepKeys,
+    decode_agent_action,
+    decode_agent_observation,
+    encode_agent_action,
+    encode_agent_observation,
+    encode_model_update,
+    topics,
+)
+from liom_trainer.processes import node_command
+from liom_trainer.smoke import summary_line
+
+pytestmark = pytest.mark.ros
+
+ARENA = '/arena_0'
+
+
+def ros_args(**parameters: object) -> list[str]:
+    args = ['-r', f'__ns:={ARENA}']
+    for name, value in parameters.items():
+        text = str(value).lower() if isinstance(value, bool) else str(value)
+        args += ['-p', f'{name}:={text}']
+    return args
+
+
+def checkpoint(tmp_path: Path, seed: int = 0) -> Path:
+    torch.manual_seed(seed)
+    path = tmp_path / f'agent{seed}.npz'
+    save_execution_checkpoint(path, AgentModel(liom_config()))
+    return path
+
+
+def published_by(probe, node: str) -> set[str]:
+    """Topics ``node`` of the arena publishes, empty while the graph does not know it fully yet."""
+    try:
+        return probe.topics_of(node, ARENA)[1]
+    except _rclpy.NodeNameNonExistentError:
+        return set()
+
+
+@pytest.fixture
+def subscribe(probe):
+    """Subscribe the probe for one test; the subscriptions are removed when it ends."""
+    made = []
+
+    def create(message_type, topic, qos):
+        received = []
+        made.append(probe.node.create_subscription(message_type, topic, received.append, qos))
+        return received
+
+    yield create
+    for subscription in made:
+        probe.node.destroy_subscription(subscription)
+
+
+@pytest.fixture
+def publish(probe):
+    """Publishers of the probe for one test (a transient-local sample must not outlive its test)."""
+    made = []
+
+    def create(message_type, topic, qos):
+        made.append(probe.node.create_publisher(message_type, topic, qos))
+        return made[-1]
+
+    yield create
+    for publisher in made:
+        probe.node.destroy_publisher(publisher)
+
+
+def run_pair(nodes, probe, tmp_path: Path, name: str, **env_parameters: object) -> dict:
+    """Run env + agent until the env has finished its episodes; return the env's summary."""
+    agent = nodes.start(
+        f'agent-{name}',
+        node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path), seed=3)),
+    )
+    env = nodes.start(f'env-{name}', node_command('liom_env_node', 'env_node', ros_args(**env_parameters)))
+    probe.spin_until(lambda: probe.has_node('agent_node', ARENA), 30, 'the agent node')
+    probe.spin_until(lambda: env.returncode() is not None, 120, 'the env node to finish its episodes')
+    assert env.returncode() == 0, env.output()
+    summary = summary_line(env.output(), 'LIOM_ENV')
+    assert summary is not None, env.output()
+    subscribed, published = probe.topics_of('agent_node', ARENA)
+    nodes.stop([agent.name])
+    return {'summary': summary, 'agent_subscribed': subscribed, 'agent_published': published}
+
+
+def test_execution_uses_local_topics_only_and_privileged_topics_change_nothing(nodes, probe, tmp_path):
+    common = {'copies': 3, 'seed': 4, 'episodes': 30, 'environment': 'speaker_listener'}
+    on = run_pair(nodes, probe, tmp_path, 'on', publish_privileged=True, **common)
+    assert on['agent_subscribed'] == {f'{ARENA}/agent/observation', topics.MODEL}
+    assert on['agent_published'] >= {f'{ARENA}/agent/action', f'{ARENA}/agent/embedding'}
+    assert not any('opponent' in topic for topic in on['agent_subscribed'] | on['agent_published'])
+    off = run_pair(nodes, probe, tmp_path, 'off', publish_privileged=False, **common)
+    assert on['summary']['episodes'] == off['summary']['episodes'] == 30
+    assert on['summary']['return_by_opponent'] == off['summary']['return_by_opponent']
+    assert on['summary']['timeouts'] == off['summary']['timeouts'] == 0
+
+
+def test_without_privileged_topics_the_env_publishes_none(nodes, probe, tmp_path):
+    env = nodes.start(
+        'env', node_command('liom_env_node', 'env_node', ros_args(copies=2, publish_privileged=False))
+    )
+    probe.spin_until(
+        lambda: f'{ARENA}/agent/observation' in published_by(probe, 'env_node'),
+        30,
+        "the env node's topics",
+    )
+    time.sleep(0.5)  # every publisher is created in the constructor: give the graph time to show them all
+    published = published_by(probe, 'env_node')
+    assert f'{ARENA}/agent/observation' in published
+    assert not any('opponent' in topic for topic in published)
+    nodes.stop([env.name])
+
+
+def test_a_killed_agent_truncates_the_episode_and_a_restarted_one_continues_with_the_latest_model(
+    nodes, probe, subscribe, publish, tmp_path
+):
+    observations = subscribe(AgentObservation, f'{ARENA}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
+    answers = subscribe(AgentAction, f'{ARENA}/{topics.AGENT_ACTION}', topics.answer_qos())
+
+    def seen(start: int = 0) -> list[AgentObservationBatch]:
+        return [decode_agent_observation(m) for m in observations[start:]]
+
+    model_pub = publish(ModelUpdate, topics.MODEL, topics.model_qos())
+    path = checkpoint(tmp_path)
+    env = nodes.start(
+        'env', node_command('liom_env_node', 'env_node', ros_args(copies=2, action_timeout_s=0.5))
+    )
+    first = nodes.start('agent-1', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=path)))
+    probe.spin_until(
+        lambda: any(int(b.keys.step.max()) >= 10 for b in seen()), 60, 'ten steps of the first episode'
+    )
+    nodes.signal(first.name, signal.SIGKILL)
+    nodes.wait([first.name], timeout_s=10)
+    killed_at = len(observations)
+    probe.spin_until(
+        lambda: any(b.truncated.all() and int(b.keys.step.min()) < 25 for b in seen(killed_at)),
+        30,
+        'the env node to truncate the episode it was waiting in',
+    )
+    assert env.returncode() is None  # still running, holding the next tick
+    truncated = next(b for b in seen(killed_at) if b.truncated.all())
+    # A newer model arrives while no agent runs; the restarted agent must pick it up.
+    model_pub.publish(encode_model_update(model_update(AgentModel(liom_config()), version=7), 0))
+    restarted_at = len(observations)
+    nodes.start('agent-2', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=path)))
+    probe.spin_until(
+        lambda: any(decode_agent_action(m).model_version == 7 for m in answers),
+        60,
+        'actions of the restarted agent with model 7',
+    )
+    later = seen(restarted_at)
+    assert later, 'no ticks after the restart'
+    assert int(later[-1].keys.episode.min()) > int(truncated.keys.episode.max())
+    assert env.returncode() is None, env.output()
+
+
+def test_malformed_messages_are_dropped_and_counted_and_nobody_crashes(
+    nodes, probe, subscribe, publish, tmp_path
+):
+    action_pub = publish(AgentAction, f'{ARENA}/{topics.AGENT_ACTION}', topics.answer_qos())
+    observation_pub = publish(AgentObservation, f'{ARENA}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
+    model_pub = publish(ModelUpdate, topics.MODEL, topics.model_qos())
+    ticks: list[int] = []
+    probe.node.create_subscription(
+        AgentObservation,
+        f'{ARENA}/{topics.AGENT_OBSERVATION}',
+        lambda m: ticks.append(1),
+        topics.stream_qos(),
+    )
+    env = nodes.start('env', node_command('liom_env_node', 'env_node', ros_args(copies=2, episodes=200)))
+    agent = nodes.start(
+        'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
+    )
+    probe.spin_until(
+        lambda: (
+            action_pub.get_subscription_count() >= 1
+            and observation_pub.get_subscription_count() >= 1
+            and ticks
+        ),
+        30,
+        'both nodes to subscribe and the first tick',
+    )
+    keys = StepKeys(
+        copy=np.array([0, 9], np.uint32), episode=np.zeros(2, np.uint64), step=np.zeros(2, np.uint32)
+    )
+    future = StepKeys(
+        copy=np.array([0], np.uint32), episode=np.array([99], np.uint64), step=np.array([3], np.uint32)
+    )
+    bad_actions = [
+        AgentActionBatch(arena=ARENA, keys=keys, action=np.zeros((2, 1), np.int32)),  # copy 9 unknown
+        AgentActionBatch(arena=ARENA, keys=future, action=np.zeros((1, 1), np.int32)),  # future step
+        AgentActionBatch(arena='/elsewhere', keys=future, action=np.zeros((1, 1), np.int32)),
+    ]
+    for batch in bad_actions:
+        action_pub.publish(encode_agent_action(batch, 0))
+    wrong_size = encode_agent_action(bad_actions[0], 0)
+    wrong_size.action_dim = 3  # 2 rows of 1 value cannot be 3 components each
+    action_pub.publish(wrong_size)
+    small = AgentObservationBatch(
+        arena=ARENA,
+        keys=keys,
+        observation=np.zeros((2, 5), np.float32),
+        reward=np.zeros(2, np.float32),
+        terminated=np.zeros(2, np.bool_),
+        truncated=np.zeros(2, np.bool_),
+    )
+    nan = encode_agent_observation(small, 0)
+    nan.observation_dim = 13
+    nan.observation = [float('nan')] * 26
+    for bad, warning in ((encode_agent_observation(small, 0), 'wrong observation size'), (nan, 'malformed')):
+        # Resent until the agent has logged it: the graph can count a reader before it is matched.
+        deadline = time.monotonic() + 20
+        while f'dropped AgentObservation ({warning})' not in agent.output():
+            assert time.monotonic() < deadline, f'the agent never dropped the {warning} observation'
+            observation_pub.publish(bad)
+            probe.spin_until(lambda: True, 1, 'nothing')
+            time.sleep(0.2)
+    broken_model = encode_model_update(model_update(AgentModel(liom_config()), version=5), 0)
+    broken_model.checksum = '0' * 64
+    model_pub.publish(broken_model)
+    probe.spin_until(lambda: env.returncode() is not None, 120, 'the env node to finish its episodes')
+    assert env.returncode() == 0, env.output()
+    env_summary = summary_line(env.output(), 'LIOM_ENV')
+    assert env_summary['episodes'] == 200
+    for reason in ('unknown copy', 'future', 'other arena', 'malformed'):
+        assert env_summary['dropped'].get(reason, 0) >= 1, (reason, env_summary)
+    time.sleep(0.5)
+    assert agent.returncode() is None, agent.output()
+    nodes.stop([agent.name])
+    agent_summary = summary_line(agent.output(), 'LIOM_AGENT')
+    assert agent_summary['dropped'].get('wrong observation size', 0) >= 1, agent_summary
+    assert agent_summary['dropped'].get('malformed', 0) >= 1, agent_summary
+    assert agent_summary['ticks_answered'] >= 2500  # 200 episodes x 25 steps / 2 copies, all answered
+    assert agent_summary['model_version'] == 0
+    assert any('checksum' in reason for reason in agent_summary['rejected_models']), agent_summary
+
+
+@pytest.mark.parametrize(
+    ('parameters', 'message'),
+    [
+        ({'copies': 0}, "parameter 'copies' must be an integer >= 1, got 0"),
+        ({'action_timeout_s': -1.0}, "parameter 'action_timeout_s' must be a number > 0"),
+        ({'environment': 'chess'}, "parameter 'environment': unknown environment 'chess'"),
+        ({'opponent_ids': '[3, 12]'}, "parameter 'opponent_ids': opponent id 12 does not exist"),
+    ],
+)
+def test_bad_env_configuration_stops_with_a_message_naming_the_parameter(nodes, parameters, message):
+    env = nodes.start('env', node_command('liom_env_node', 'env_node', ros_args(**parameters)))
+    assert nodes.wait([env.name], timeout_s=30)[env.name] == 2, env.output()
+    assert message in env.output()
+
+
+def test_an_agent_without_a_usable_checkpoint_stops_with_a_message(nodes, tmp_path):
+    missing = nodes.start(
+        'missing', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=tmp_path / 'none.npz'))
+    )
+    unset = nodes.start('unset', node_command('liom_agent_node', 'agent_node', ros_args()))
+    codes = nodes.wait([missing.name, unset.name], timeout_s=30)
+    assert codes == {'missing': 2, 'unset': 2}
+    assert "parameter 'checkpoint':" in missing.output()
+    assert 'no such checkpoint file' in missing.output()
+    assert "parameter 'checkpoint' must name an execution checkpoint file" in unset.output()
