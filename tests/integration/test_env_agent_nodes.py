@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -52,7 +53,8 @@ def checkpoint(tmp_path: Path, seed: int = 0) -> Path:
 def published_by(probe, node: str) -> set[str]:
     """Topics ``node`` of the arena publishes, empty while the graph does not know it fully yet."""
     try:
-        return probe.topics_of(node, ARENA)[1]
+        published: set[str] = probe.topics_of(node, ARENA)[1]
+        return published
     except _rclpy.NodeNameNonExistentError:
         return set()
 
@@ -63,7 +65,7 @@ def subscribe(probe):
     made = []
 
     def create(message_type, topic, qos):
-        received = []
+        received: list[Any] = []
         made.append(probe.node.create_subscription(message_type, topic, received.append, qos))
         return received
 
@@ -86,7 +88,7 @@ def publish(probe):
         probe.node.destroy_publisher(publisher)
 
 
-def run_pair(nodes, probe, tmp_path: Path, name: str, **env_parameters: object) -> dict:
+def run_pair(nodes, probe, tmp_path: Path, name: str, **env_parameters: object) -> dict[str, Any]:
     """Run env + agent until the env has finished its episodes; return the env's summary."""
     agent = nodes.start(
         f'agent-{name}',
@@ -241,6 +243,7 @@ def test_malformed_messages_are_dropped_and_counted_and_nobody_crashes(
     probe.spin_until(lambda: env.returncode() is not None, 120, 'the env node to finish its episodes')
     assert env.returncode() == 0, env.output()
     env_summary = summary_line(env.output(), 'LIOM_ENV')
+    assert env_summary is not None, env.output()
     assert env_summary['episodes'] == 200
     for reason in ('unknown copy', 'future', 'other arena', 'malformed'):
         assert env_summary['dropped'].get(reason, 0) >= 1, (reason, env_summary)
@@ -248,6 +251,7 @@ def test_malformed_messages_are_dropped_and_counted_and_nobody_crashes(
     assert agent.returncode() is None, agent.output()
     nodes.stop([agent.name])
     agent_summary = summary_line(agent.output(), 'LIOM_AGENT')
+    assert agent_summary is not None, agent.output()
     assert agent_summary['dropped'].get('wrong observation size', 0) >= 1, agent_summary
     assert agent_summary['dropped'].get('malformed', 0) >= 1, agent_summary
     assert agent_summary['ticks_answered'] >= 2500  # 200 episodes x 25 steps / 2 copies, all answered

@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from tests.model_configs import liom_config
 
 from liom_agent_node.agent_model import AgentModel
 from liom_agent_node.inference import one_hot_codes
 from liom_agent_node.local_agent import LocalAgent, apply_update, check_update, model_update
-from tests.model_configs import liom_config
 
 
 def _episode(rng: np.random.Generator, steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -49,8 +49,8 @@ def test_each_copy_keeps_its_own_history_and_restarts_with_its_episode() -> None
     obs3a, rew3a = _episode(rng, 3)
     obs3b, rew3b = _episode(rng, 3)
     obs3, rew3 = np.concatenate([obs3a, obs3b]), np.concatenate([rew3a, rew3b])
-    means = {0: [], 3: []}
-    actions = {0: [], 3: []}
+    means: dict[int, list[np.ndarray]] = {0: [], 3: []}
+    actions: dict[int, list[np.ndarray]] = {0: [], 3: []}
     for t in range(6):
         episode3, step3 = (0, t) if t < 3 else (1, t - 3)
         answer = agent.act(
@@ -85,7 +85,8 @@ def test_a_skipped_step_starts_the_copy_afresh() -> None:
     fresh = LocalAgent(model, seed=0).act(
         np.array([0]), np.array([4]), np.array([0]), observation[2:3], reward[2:3]
     )
-    assert late.mean is not None and fresh.mean is not None
+    assert late.mean is not None
+    assert fresh.mean is not None
     np.testing.assert_allclose(late.mean, fresh.mean, atol=1e-6)
 
 
