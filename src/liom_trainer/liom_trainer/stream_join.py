@@ -1,0 +1,321 @@
+"""From keyed topic streams to learner chunks: the ROS trainer's data source, without ROS.
+
+An arena's streams (``agent/observation``, ``agent/action``, ``opponent/observation``,
+``opponent/action``) arrive in any order, message by message. :class:`ArenaStream` joins them
+exactly on (copy, episode, step) into *transitions* t = (o_t, a_t, o_-1,t, a_-1,t, r_t, end of
+episode), one per copy and step, and assembles T consecutive transitions of every copy into a
+:class:`~liom_trainer.learner.Chunk`, the same structure the in-process rollout gives the learner.
+
+A transition is complete once its successor is settled: tick t+1 was answered (the episode goes
+on), or the env published a final observation (the episode ended with step t: terminated, time
+limit, or a lockstep timeout at t+1, which truncates at t+1 with o_{t+1} as the last observation).
+
+The encoder state that starts each chunk, LIOM's local encoder inputs (o_t, one-hot a_{t-1},
+r_{t-1}) and the value of the last observation of truncated episodes are computed here from the
+trainer's own weights, replaying the steps as in-process acting would have computed them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from liom_agent_node.agent_model import AgentModel
+from liom_agent_node.encoder import EncoderState
+from liom_agent_node.inference import NumpyActing, one_hot_codes
+from liom_msgs_py.batches import (
+    AgentActionBatch,
+    AgentObservationBatch,
+    OpponentActionBatch,
+    OpponentObservationBatch,
+)
+from liom_trainer.learner import Chunk
+from liom_trainer.time_major import stack_steps
+
+__all__ = ['ArenaStream', 'Transition']
+
+Array = NDArray[np.float32]
+Key = tuple[int, int, int]
+
+
+@dataclass
+class _Pending:
+    observation: Array | None = None
+    reward: float = 0.0
+    action: NDArray[np.int64] | None = None
+    opponent_observation: Array | None = None
+    opponent_action: NDArray[np.int64] | None = None
+    final: tuple[Array, float, bool, bool] | None = None
+    """(observation, reward, terminated, truncated) of a final observation at this key."""
+
+
+@dataclass(frozen=True)
+class Transition:
+    """Step t of one copy, joined across the streams."""
+
+    copy: int
+    episode: int
+    step: int
+    observation: Array
+    previous_reward: float
+    """r_{t-1} (0 at step 0)."""
+    action: NDArray[np.int64]
+    opponent_observation: Array
+    opponent_action: NDArray[np.int64]
+    reward: float
+    """r_t."""
+    done: bool
+    truncated: bool
+    last_observation: Array
+    """o_{t+1}: the next observation, or the episode's last one when it ended here."""
+
+
+@dataclass
+class _Copy:
+    transitions: list[Transition] = field(default_factory=list)
+    hidden: Array | None = None
+    cell: Array | None = None
+    previous_action: Array | None = None
+    previous_reward: float = 0.0
+
+
+class ArenaStream:
+    """Joins one arena's streams and cuts them into chunks of ``steps`` transitions per copy.
+
+    Args:
+        model: The trainer's model (its weights are read, never changed, here).
+        steps: Transitions per copy in a chunk (the rollout length T).
+        bootstrap_truncated: Compute V(last observation) of truncated episodes.
+        privileged: The chunks need the opponent's streams (a model with a decoder).
+    """
+
+    def __init__(self, model: AgentModel, steps: int, bootstrap_truncated: bool, privileged: bool) -> None:
+        self.model = model
+        self.acting = NumpyActing(model)
+        self.steps = steps
+        self.bootstrap_truncated = bootstrap_truncated
+        self.privileged = privileged
+        self._pending: dict[Key, _Pending] = {}
+        self._copies: dict[int, _Copy] = {}
+        self.finished_returns: list[float] = []
+        self._returns: dict[int, float] = {}
+        self.joined = 0
+
+    # --- input --------------------------------------------------------------------------
+
+    def _entry(self, key: Key) -> _Pending:
+        entry = self._pending.get(key)
+        if entry is None:
+            entry = self._pending[key] = _Pending()
+        return entry
+
+    def add_observation(self, batch: AgentObservationBatch) -> None:
+        """A tick (live rows) or final observations (rows with a done flag)."""
+        for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
+            entry = self._entry(key)
+            reward = float(batch.reward[row])
+            if batch.terminated[row] or batch.truncated[row]:
+                entry.final = (
+                    batch.observation[row],
+                    reward,
+                    bool(batch.terminated[row]),
+                    bool(batch.truncated[row]),
+                )
+            else:
+                entry.observation, entry.reward = batch.observation[row], reward
+            self._copies.setdefault(key[0], _Copy())
+            self._settle(key)
+
+    def add_action(self, batch: AgentActionBatch) -> None:
+        """The agent's answers a_t."""
+        for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
+            self._entry(key).action = batch.action[row].astype(np.int64)
+            self._settle(key)
+
+    def add_opponent_observation(self, batch: OpponentObservationBatch) -> None:
+        """o_-1,t."""
+        for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
+            self._entry(key).opponent_observation = batch.observation[row]
+            self._settle(key)
+
+    def add_opponent_action(self, batch: OpponentActionBatch) -> None:
+        """a_-1,t."""
+        for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
+            self._entry(key).opponent_action = batch.action[row].astype(np.int64)
+            self._settle(key)
+
+    @property
+    def pending(self) -> int:
+        """Keys seen but not yet part of a transition."""
+        return len(self._pending)
+
+    # --- joining ------------------------------------------------------------------------
+
+    def _settle(self, key: Key) -> None:
+        """Emit the transitions that ``key``'s news completes: its own, and its predecessor's."""
+        copy, episode, step = key
+        self._try(copy, episode, step)
+        if step > 0:
+            self._try(copy, episode, step - 1)
+
+    def _try(self, copy: int, episode: int, step: int) -> None:
+        key = (copy, episode, step)
+        entry = self._pending.get(key)
+        successor = self._pending.get((copy, episode, step + 1))
+        if entry is None or successor is None or entry.observation is None or entry.action is None:
+            return
+        if self.privileged and (entry.opponent_observation is None or entry.opponent_action is None):
+            return
+        if successor.final is not None:
+            last, reward, _, truncated = successor.final  # termination needs no bootstrap value
+            if successor.observation is not None:  # a timeout at t+1: o_{t+1} is the last observation
+                reward = successor.reward
+            done = True
+        elif successor.observation is not None and successor.action is not None:
+            last, reward, truncated, done = successor.observation, successor.reward, False, False
+        else:
+            return
+        # Without a decoder the opponent's data is not needed, whether or not it was published.
+        opponent_observation = entry.opponent_observation if self.privileged else None
+        opponent_action = entry.opponent_action if self.privileged else None
+        self._copies[copy].transitions.append(
+            Transition(
+                copy=copy,
+                episode=episode,
+                step=step,
+                observation=entry.observation,
+                previous_reward=entry.reward,
+                action=entry.action,
+                opponent_observation=np.zeros(0, np.float32)
+                if opponent_observation is None
+                else opponent_observation,
+                opponent_action=np.zeros(0, np.int64) if opponent_action is None else opponent_action,
+                reward=reward,
+                done=done,
+                truncated=truncated,
+                last_observation=last,
+            )
+        )
+        self.joined += 1
+        self._returns[copy] = self._returns.get(copy, 0.0) + reward
+        del self._pending[key]
+        if done:
+            self.finished_returns.append(self._returns.pop(copy))
+            del self._pending[(copy, episode, step + 1)]
+
+    # --- chunks -------------------------------------------------------------------------
+
+    def ready(self) -> bool:
+        """Every copy has ``steps`` transitions waiting."""
+        return bool(self._copies) and all(len(c.transitions) >= self.steps for c in self._copies.values())
+
+    def chunk(self) -> Chunk:
+        """The next T transitions of every copy (copies in index order) as a learner chunk.
+
+        Raises:
+            RuntimeError: Some copy has fewer than T transitions (see :meth:`ready`).
+        """
+        if not self.ready():
+            msg = 'not every copy has a full chunk of transitions yet'
+            raise RuntimeError(msg)
+        copies = [self._copies[c] for c in sorted(self._copies)]
+        rows = [c.transitions[: self.steps] for c in copies]
+        for c in copies:
+            del c.transitions[: self.steps]
+        config = self.model.config
+        sizes = config.action_sizes
+        n = len(copies)
+        has_encoder = config.has_encoder and config.local_inputs is not None
+        lstm = config.lstm_size
+        for c in copies:
+            if c.hidden is None:
+                c.hidden, c.cell = np.zeros(lstm, np.float32), np.zeros(lstm, np.float32)
+                c.previous_action = np.zeros(sum(sizes), np.float32)
+        hidden = np.stack([c.hidden for c in copies])  # type: ignore[misc]
+        cell = np.stack([c.cell for c in copies])  # type: ignore[misc]
+        initial = (
+            EncoderState(torch.from_numpy(hidden.copy()), torch.from_numpy(cell.copy()))
+            if has_encoder
+            else None
+        )
+        previous_action = np.stack([c.previous_action for c in copies]).astype(np.float32)  # type: ignore[misc]
+        previous_reward = np.array([c.previous_reward for c in copies], np.float32)
+        observations, starts, encoder_inputs, truncation = [], [], [], []
+        state = (hidden, cell)
+        for t in range(self.steps):
+            step = [row[t] for row in rows]
+            observation = np.stack([s.observation for s in step])
+            start = np.array([s.step == 0 for s in step])
+            previous_action[start] = 0.0
+            previous_reward[start] = 0.0
+            state = (state[0] * ~start[:, None], state[1] * ~start[:, None])
+            value = np.zeros(n, np.float32)
+            encoder_input = None
+            if has_encoder and config.local_inputs is not None:
+                encoder_input = config.local_inputs.build(observation, previous_action, previous_reward)
+                encoder_inputs.append(encoder_input)
+            out = self.acting.step(encoder_input, observation, state if has_encoder else None)
+            if out.hidden is not None and out.cell is not None:
+                state = (out.hidden, out.cell)
+            action = np.stack([s.action for s in step])
+            previous_action = one_hot_codes(action, sizes)
+            previous_reward = np.array([s.reward for s in step], np.float32)
+            truncated = np.array([s.done and s.truncated for s in step])
+            if self.bootstrap_truncated and truncated.any():
+                last = np.stack([s.last_observation for s in step])[truncated]
+                inputs = None
+                if has_encoder and config.local_inputs is not None:
+                    inputs = config.local_inputs.build(
+                        last, previous_action[truncated], previous_reward[truncated]
+                    )
+                final_state = (state[0][truncated], state[1][truncated]) if has_encoder else None
+                value[truncated] = self.acting.step(inputs, last, final_state).value
+            observations.append(observation)
+            starts.append(start)
+            truncation.append(value)
+        last_step = [row[-1] for row in rows]
+        end = np.array([s.done for s in last_step])
+        bootstrap_observation = np.stack([s.last_observation for s in last_step])
+        previous_action[end] = 0.0
+        previous_reward[end] = 0.0
+        # The state is kept as it is: the next chunk starts those rows with episode_start, which
+        # zeroes it, as in-process acting does.
+        observations.append(bootstrap_observation)
+        starts.append(end)
+        if has_encoder and config.local_inputs is not None:
+            encoder_inputs.append(
+                config.local_inputs.build(bootstrap_observation, previous_action, previous_reward)
+            )
+        for index, c in enumerate(copies):
+            c.hidden, c.cell = state[0][index].copy(), state[1][index].copy()
+            c.previous_action = previous_action[index].copy()
+            c.previous_reward = float(previous_reward[index])
+
+        def column(name: str) -> list[NDArray[np.generic]]:
+            return [np.stack([getattr(row[t], name) for row in rows]) for t in range(self.steps)]
+
+        return Chunk(
+            encoder_input=torch.from_numpy(stack_steps(encoder_inputs)) if encoder_inputs else None,
+            observation=torch.from_numpy(stack_steps(observations)),
+            episode_start=torch.from_numpy(stack_steps(starts)),
+            action=torch.from_numpy(stack_steps(column('action')).astype(np.int64)),
+            reward=torch.from_numpy(
+                np.array(
+                    [[s.reward for s in (row[t] for row in rows)] for t in range(self.steps)], np.float32
+                )
+            ),
+            done=torch.from_numpy(np.array([[row[t].done for row in rows] for t in range(self.steps)])),
+            truncation_value=torch.from_numpy(stack_steps(truncation)),
+            opponent_observation=torch.from_numpy(
+                stack_steps(column('opponent_observation')).astype(np.float32)
+            ),
+            opponent_action=torch.from_numpy(stack_steps(column('opponent_action')).astype(np.int64)),
+            initial_state=initial,
+        )
+
+
+def _keys(copy: NDArray[np.uint32], episode: NDArray[np.uint64], step: NDArray[np.uint32]) -> list[Key]:
+    return list(zip(copy.tolist(), episode.tolist(), step.tolist(), strict=True))

@@ -1,0 +1,223 @@
+"""Tests of liom_trainer.stream_join: chunks from keyed messages equal the in-process rollout's."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from liom_env_node.environments import builtin_environment
+from liom_msgs_py import (
+    AgentActionBatch,
+    AgentObservationBatch,
+    OpponentActionBatch,
+    OpponentObservationBatch,
+    StepKeys,
+)
+from liom_trainer.config import TrainConfig
+from liom_trainer.learner import Chunk
+from liom_trainer.methods import method
+from liom_trainer.rollout import ArenaActor, RolloutCollector
+from liom_trainer.stream_join import ArenaStream
+from liom_trainer.training import build_arena, build_learner
+
+ARENA = '/arena_0'
+
+
+def keys(copy, episode, step) -> StepKeys:
+    return StepKeys(
+        copy=np.asarray(copy, np.uint32),
+        episode=np.asarray(episode, np.uint64),
+        step=np.asarray(step, np.uint32),
+    )
+
+
+class Recorder:
+    """Turns every in-process acting step into the messages the env and agent nodes would publish."""
+
+    def __init__(self, actor: ArenaActor) -> None:
+        self.actor = actor
+        self.messages: list[Any] = []
+        self.reward = np.zeros(actor.copies, np.float32)
+        step = actor.step
+        actor.step = self.step  # type: ignore[method-assign]
+        self._step = step
+
+    def step(self, trace: bool = False):
+        actor = self.actor
+        copies = np.arange(actor.copies)
+        episode = actor.arena.episode.copy()
+        t = actor.arena.env.episode_step
+        reward = np.where(t == 0, np.float32(0.0), self.reward)
+        no = np.zeros(actor.copies, np.bool_)
+        tick = keys(copies, episode, t)
+        self.messages.append(AgentObservationBatch(ARENA, tick, actor.observation.copy(), reward, no, no))
+        acted = self._step(trace)
+        result = acted.arena.result
+        self.messages.append(
+            OpponentObservationBatch(ARENA, tick, acted.opponent_observation.astype(np.float32))
+        )
+        self.messages.append(AgentActionBatch(ARENA, tick, acted.action.astype(np.int32)))
+        self.messages.append(OpponentActionBatch(ARENA, tick, acted.arena.opponent_action.astype(np.int32)))
+        done = result.done
+        if done.any():
+            self.messages.append(
+                AgentObservationBatch(
+                    ARENA,
+                    keys(copies[done], episode[done], t[done] + 1),
+                    result.final_observation[done],
+                    result.reward[done],
+                    result.terminated[done],
+                    result.truncated[done],
+                )
+            )
+        self.reward = result.reward.copy()
+        return acted
+
+
+def feed(stream: ArenaStream, message: Any) -> None:
+    adders = {
+        AgentObservationBatch: stream.add_observation,
+        AgentActionBatch: stream.add_action,
+        OpponentObservationBatch: stream.add_opponent_observation,
+        OpponentActionBatch: stream.add_opponent_action,
+    }
+    adders[type(message)](message)
+
+
+def assert_chunks_equal(ours: Chunk, theirs: Chunk, privileged: bool) -> None:
+    """Equal wherever the learner reads them.
+
+    The one difference allowed: after an episode that ended with the chunk's last step, the
+    in-process chunk's bootstrap row holds the next episode's first observation and the joined
+    chunk the episode's last one; the learner masks that row's value (done), so it never counts.
+    """
+    ended = theirs.done[-1]
+    for name in (
+        'encoder_input',
+        'observation',
+        'episode_start',
+        'action',
+        'reward',
+        'done',
+        'truncation_value',
+        'opponent_observation',
+        'opponent_action',
+    ):
+        if name.startswith('opponent') and not privileged:
+            assert getattr(ours, name).shape[-1] == 0, name  # a model without decoder gets no targets
+            continue
+        left, right = getattr(ours, name), getattr(theirs, name)
+        if left is None or right is None:
+            assert left is right, name
+            continue
+        assert left.shape == right.shape, name
+        if left.shape[0] == theirs.done.shape[0] + 1:  # has the bootstrap row
+            torch.testing.assert_close(left[-1][~ended], right[-1][~ended], rtol=1e-5, atol=1e-5, msg=name)
+            left, right = left[:-1], right[:-1]
+        torch.testing.assert_close(left, right, rtol=1e-5, atol=1e-5, msg=name)
+    if theirs.initial_state is None:
+        assert ours.initial_state is None
+    else:
+        assert ours.initial_state is not None
+        torch.testing.assert_close(
+            ours.initial_state.hidden, theirs.initial_state.hidden, rtol=1e-5, atol=1e-5
+        )
+        torch.testing.assert_close(ours.initial_state.cell, theirs.initial_state.cell, rtol=1e-5, atol=1e-5)
+
+
+def assert_same_loss(learner, ours: Chunk, theirs: Chunk) -> None:
+    steps, copies = theirs.action.shape[:2]
+    noise = learner.draw_noise(steps * copies)
+    total, metrics = learner.loss(ours, noise)
+    expected_total, expected_metrics = learner.loss(theirs, noise)
+    torch.testing.assert_close(total, expected_total, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(metrics, expected_metrics, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ('env', 'name', 'shuffle'),
+    [
+        ('speaker_listener', 'liom', False),
+        ('speaker_listener', 'liom', True),
+        ('level_based_foraging', 'liom', True),
+        ('double_speaker_listener', 'nom', True),
+    ],
+)
+def test_chunks_joined_from_messages_equal_the_in_process_rollout(env: str, name: str, shuffle: bool) -> None:
+    config = TrainConfig(env=env, method=name, num_envs=3, bootstrap_truncated=True)
+    spec = builtin_environment(env)
+    learner = build_learner(config, spec, spec.spaces())
+    actor = ArenaActor(
+        build_arena(config, spec, 3, seed=1), learner.model, method(name), bootstrap_truncated=True
+    )
+    actor.reset(seed=2)
+    recorder = Recorder(actor)
+    collector = RolloutCollector(actor, config.rollout_length)
+    expected = [collector.collect() for _ in range(24)]  # 120 steps: several episode ends
+    actor.step()  # the tick after the last one is answered: it settles the last transition
+    messages = recorder.messages
+    if shuffle:  # the streams are separate topics: only the order within one topic is kept
+        rng = np.random.default_rng(0)
+        by_topic: dict[type, list[Any]] = {}
+        for message in messages:
+            by_topic.setdefault(type(message), []).append(message)
+        queues = list(by_topic.values())
+        messages = []
+        while any(queues):
+            queue = queues[int(rng.integers(len(queues)))]
+            if queue:
+                messages.append(queue.pop(0))
+    stream = ArenaStream(
+        learner.model, config.rollout_length, bootstrap_truncated=True, privileged=name == 'liom'
+    )
+    chunks = []
+    for message in messages:
+        feed(stream, message)
+        while stream.ready():
+            chunks.append(stream.chunk())
+    assert len(chunks) == len(expected)
+    for ours, theirs in zip(chunks, expected, strict=True):
+        assert_chunks_equal(ours, theirs, privileged=name == 'liom')
+        assert_same_loss(learner, ours, theirs)
+    assert stream.finished_returns, 'no episode ended'
+
+
+def test_a_timeout_ends_the_episode_at_the_unanswered_step() -> None:
+    config = TrainConfig(env='speaker_listener', method='nom', num_envs=1)
+    spec = builtin_environment('speaker_listener')
+    learner = build_learner(config, spec, spec.spaces())
+    stream = ArenaStream(learner.model, steps=2, bootstrap_truncated=True, privileged=False)
+    rng = np.random.default_rng(0)
+    no = np.zeros(1, np.bool_)
+    observations = rng.normal(size=(3, 13)).astype(np.float32)
+    for t in range(2):
+        stream.add_observation(
+            AgentObservationBatch(
+                ARENA, keys([0], [0], [t]), observations[t : t + 1], np.full(1, -t, np.float32), no, no
+            )
+        )
+        stream.add_action(AgentActionBatch(ARENA, keys([0], [0], [t]), np.array([[t]], np.int32)))
+    assert not stream.ready()  # step 1 waits for its successor
+    stream.add_observation(
+        AgentObservationBatch(
+            ARENA, keys([0], [0], [2]), observations[2:3], np.full(1, -2.0, np.float32), no, no
+        )
+    )
+    assert not stream.ready()  # ... which has not been answered
+    # Lockstep timeout at step 2: the env publishes the final observation of the cut episode.
+    stream.add_observation(
+        AgentObservationBatch(
+            ARENA, keys([0], [0], [2]), observations[2:3], np.zeros(1, np.float32), no, np.ones(1, np.bool_)
+        )
+    )
+    assert stream.ready()
+    chunk = stream.chunk()
+    assert chunk.done[:, 0].tolist() == [False, True]
+    assert chunk.reward[:, 0].tolist() == [-1.0, -2.0]
+    assert chunk.truncation_value[1, 0] != 0.0
+    torch.testing.assert_close(chunk.observation[2, 0], torch.from_numpy(observations[2]))
+    assert stream.finished_returns == [-3.0]
+    assert stream.pending == 0
