@@ -46,6 +46,7 @@ class Recorder:
         self._step = step
 
     def step(self, trace: bool = False):
+        """Record the tick, act, record the answers and any final observations."""
         actor = self.actor
         copies = np.arange(actor.copies)
         episode = actor.arena.episode.copy()
@@ -78,7 +79,7 @@ class Recorder:
 
 
 def feed(stream: ArenaStream, message: Any) -> None:
-    adders = {
+    adders: dict[type, Any] = {
         AgentObservationBatch: stream.add_observation,
         AgentActionBatch: stream.add_action,
         OpponentObservationBatch: stream.add_opponent_observation,
