@@ -20,6 +20,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'trainer_node = liom_trainer.trainer_node:main',
             'smoke_trainer_node = liom_trainer.smoke_trainer_node:main',
             'liom-run = liom_trainer.run:main',
             'liom-smoke = liom_trainer.smoke:main',

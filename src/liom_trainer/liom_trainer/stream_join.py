@@ -113,7 +113,12 @@ class ArenaStream:
         return entry
 
     def add_observation(self, batch: AgentObservationBatch) -> None:
-        """A tick (live rows) or final observations (rows with a done flag)."""
+        """A tick (live rows) or final observations (rows with a done flag).
+
+        Raises:
+            ValueError: The observations are not of the model's width.
+        """
+        _require_width('observation', batch.observation.shape[1], self.model.config.observation_dim)
         for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
             entry = self._entry(key)
             reward = float(batch.reward[row])
@@ -130,7 +135,12 @@ class ArenaStream:
             self._settle(key)
 
     def add_action(self, batch: AgentActionBatch) -> None:
-        """The agent's answers a_t."""
+        """The agent's answers a_t.
+
+        Raises:
+            ValueError: The actions do not have the model's number of components.
+        """
+        _require_width('action', batch.action.shape[1], len(self.model.config.action_sizes))
         for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
             self._entry(key).action = batch.action[row].astype(np.int64)
             self._settle(key)
@@ -315,6 +325,12 @@ class ArenaStream:
             opponent_action=torch.from_numpy(stack_steps(column('opponent_action')).astype(np.int64)),
             initial_state=initial,
         )
+
+
+def _require_width(what: str, width: int, expected: int) -> None:
+    if width != expected:
+        msg = f'{what} rows have {width} values, this model needs {expected}'
+        raise ValueError(msg)
 
 
 def _keys(copy: NDArray[np.uint32], episode: NDArray[np.uint64], step: NDArray[np.uint32]) -> list[Key]:

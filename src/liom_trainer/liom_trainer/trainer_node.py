@@ -1,0 +1,303 @@
+"""The trainer node: learns from the topics of any number of arenas and publishes model updates.
+
+For each arena namespace in ``arenas`` it subscribes to ``<arena>/agent/observation`` and
+``<arena>/agent/action`` and, for LIOM (whose decoder needs the opponent), to
+``<arena>/opponent/observation`` and ``<arena>/opponent/action``. The streams of each arena are
+joined exactly on (copy, episode, step) into learner chunks (:mod:`liom_trainer.stream_join`)
+and every chunk is one :meth:`Learner.update`: the same update as ``liom train``, fed from DDS.
+Arenas may run on other hosts of the same DDS domain; they only have to be named here.
+
+Every ``publish_every_updates`` updates it publishes the model on the transient-local
+``/liom/model`` (version = updates so far) and writes the training checkpoint and the execution
+checkpoint to ``run_dir``; started again on the same ``run_dir`` it resumes from there. It stops
+after ``total_steps`` joined environment steps, printing one ``LIOM_TRAINER`` JSON line.
+
+Training settings are the :class:`~liom_trainer.config.TrainConfig` fields, each a parameter
+with the same name, type and default; ``method`` must be ``liom`` or ``nom`` (models the agent
+node can run).
+
+Work in progress (not yet tested as a process, not yet in a launch profile): nothing paces the
+arenas to the trainer. A2C needs the data to come from (nearly) the policy it updates; measured
+with the ROS-free parts (the lockstep arena, the local agent and this node's stream join in one
+loop, an ad hoc script): handing the agent the new weights every 5 updates learns like
+``liom train``, every 50 updates collapses to a fixed policy (return -55 on speaker-listener
+where a random one gets -28). Over DDS a trainer that falls behind the arenas trains on old
+ticks, which has the same effect; bounded staleness or pacing is the next step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.task import Future
+
+from liom_agent_node.agent_model import save_execution_checkpoint
+from liom_agent_node.local_agent import model_update
+from liom_env_node.environments import load_environment
+from liom_msgs.msg import AgentAction, AgentObservation, ModelUpdate, OpponentAction, OpponentObservation
+from liom_msgs_py import (
+    MessageError,
+    decode_agent_action,
+    decode_agent_observation,
+    decode_opponent_action,
+    decode_opponent_observation,
+    encode_model_update,
+    run_node,
+    topics,
+)
+from liom_msgs_py.archive import ArchiveError
+from liom_trainer.checkpoint import (
+    TrainingProgress,
+    load_training_checkpoint,
+    read_checkpoint_config,
+    save_training_checkpoint,
+)
+from liom_trainer.config import TrainConfig, field_help
+from liom_trainer.methods import method
+from liom_trainer.stream_join import ArenaStream
+from liom_trainer.training import build_learner, configure_compute
+
+__all__ = ['TrainerNode', 'main']
+
+_EXECUTABLE_METHODS = ('liom', 'nom')
+
+
+class TrainerNode(Node):
+    """Trains one agent from the streams of the named arenas."""
+
+    def __init__(self) -> None:
+        """Declare the parameters, build or resume the learner, subscribe, publish the first model."""
+        super().__init__('trainer_node')
+        values: dict[str, Any] = {}
+        for f in dataclasses.fields(TrainConfig):
+            if f.name == 'opponent_ids':
+                continue  # the env nodes choose their opponents
+            default = f.default
+            values[f.name] = self.declare_parameter(
+                f.name, default, ParameterDescriptor(description=field_help(f.name))
+            ).value
+        arenas = list(
+            self.declare_parameter(
+                'arenas',
+                ['/arena_0'],
+                ParameterDescriptor(description='namespaces of the env nodes to learn from'),
+            ).value
+        )
+        run_dir = str(
+            self.declare_parameter(
+                'run_dir',
+                'runs/ros',
+                ParameterDescriptor(description='checkpoints go here; resumed from if present'),
+            ).value
+        )
+        self._publish_every = int(
+            self.declare_parameter(
+                'publish_every_updates',
+                50,
+                ParameterDescriptor(description='updates between model publications'),
+            ).value
+        )
+        if values['method'] not in _EXECUTABLE_METHODS:
+            allowed = ', '.join(_EXECUTABLE_METHODS)
+            msg = f"parameter 'method' must be one of {allowed}, got {values['method']!r}"
+            raise ValueError(msg)
+        if not arenas or any(not a.startswith('/') for a in arenas):
+            msg = f"parameter 'arenas' must list absolute namespaces such as '/arena_0', got {arenas}"
+            raise ValueError(msg)
+        if self._publish_every < 1:
+            msg = f"parameter 'publish_every_updates' must be >= 1, got {self._publish_every}"
+            raise ValueError(msg)
+        try:
+            config = TrainConfig(**values)
+            spec = load_environment(config.env)
+        except ValueError as error:
+            msg = f'bad training parameter: {error}'
+            raise ValueError(msg) from error
+        configure_compute(config)
+        self._config = config
+        self._run_dir = Path(run_dir)
+        self._checkpoint = self._run_dir / 'checkpoint.npz'
+        self._learner = build_learner(config, spec, spec.spaces())
+        self._progress = TrainingProgress(0, 0, 0, 0, 0, 0.0)
+        if self._checkpoint.exists():
+            try:
+                stored = read_checkpoint_config(self._checkpoint)
+                differences = stored.differences(config)
+                if differences:
+                    changed = '; '.join(differences)
+                    msg = f"parameter 'run_dir': {run_dir} holds a run with other settings ({changed})"
+                    raise ValueError(msg)
+                self._progress = load_training_checkpoint(self._checkpoint, self._learner)
+            except ArchiveError as error:
+                msg = f"parameter 'run_dir': {error}"
+                raise ValueError(msg) from error
+            self._learner.generator.manual_seed(config.seed + self._progress.updates)
+            self.get_logger().info(f'resuming {run_dir} at update {self._progress.updates}')
+        privileged = method(config.method).has_opponent_model
+        self._streams: dict[str, ArenaStream] = {}
+        self._dropped: dict[str, int] = defaultdict(int)
+        self._received: dict[str, int] = defaultdict(int)
+        for arena in arenas:
+            stream = ArenaStream(
+                self._learner.model, config.rollout_length, config.bootstrap_truncated, privileged
+            )
+            self._streams[arena] = stream
+            self._subscribe(
+                arena,
+                AgentObservation,
+                topics.AGENT_OBSERVATION,
+                decode_agent_observation,
+                stream.add_observation,
+                topics.stream_qos(),
+            )
+            self._subscribe(
+                arena,
+                AgentAction,
+                topics.AGENT_ACTION,
+                decode_agent_action,
+                stream.add_action,
+                topics.answer_qos(),
+            )
+            if privileged:
+                self._subscribe(
+                    arena,
+                    OpponentObservation,
+                    topics.OPPONENT_OBSERVATION,
+                    decode_opponent_observation,
+                    stream.add_opponent_observation,
+                    topics.stream_qos(),
+                )
+                self._subscribe(
+                    arena,
+                    OpponentAction,
+                    topics.OPPONENT_ACTION,
+                    decode_opponent_action,
+                    stream.add_opponent_action,
+                    topics.stream_qos(),
+                )
+        self._model_pub = self.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
+        self.done: Future = Future()
+        self._started = time.perf_counter()
+        self._returns: list[float] = []
+        self._publish()
+        self.get_logger().info(
+            f'training {config.method} on {config.env} from {len(arenas)} arena(s) {arenas}, '
+            f'{config.total_steps:,} steps'
+        )
+
+    def _subscribe(
+        self,
+        arena: str,
+        message_type: Any,
+        topic: str,
+        decode: Callable[[Any], Any],
+        add: Callable[[Any], None],
+        qos: Any,
+    ) -> None:
+        name = f'{arena}/{topic}'
+
+        def receive(msg: Any) -> None:
+            self._received[name] += 1
+            try:
+                batch = decode(msg)
+            except MessageError as error:
+                self._drop(f'{topic} malformed', str(error))
+                return
+            if batch.arena != arena:
+                self._drop(f'{topic} other arena', f'{batch.arena!r} on {name}')
+                return
+            try:
+                add(batch)
+            except (ValueError, IndexError) as error:
+                self._drop(f'{topic} does not fit', str(error))
+                return
+            self._train(arena)
+
+        self.create_subscription(message_type, name, receive, qos)
+
+    def _drop(self, kind: str, reason: str) -> None:
+        self._dropped[kind] += 1
+        self.get_logger().warning(f'dropped message ({kind}): {reason}')
+
+    def _train(self, arena: str) -> None:
+        stream = self._streams[arena]
+        while stream.ready() and not self.done.done():
+            chunk = stream.chunk()
+            self._learner.update(chunk)
+            steps = chunk.action.shape[0] * chunk.action.shape[1]
+            finished = stream.finished_returns
+            self._returns = (self._returns + finished)[-100:]
+            p = self._progress
+            self._progress = dataclasses.replace(
+                p, step=p.step + steps, updates=p.updates + 1, episodes=p.episodes + len(finished)
+            )
+            stream.finished_returns = []
+            if self._progress.updates % self._publish_every == 0:
+                self._publish()
+            if self._progress.step >= self._config.total_steps:
+                self._publish()
+                self.done.set_result(True)
+
+    def _publish(self) -> None:
+        progress = dataclasses.replace(
+            self._progress, wall_time=self._progress.wall_time + time.perf_counter() - self._started
+        )
+        self._started = time.perf_counter()
+        self._progress = progress
+        # The checkpoint first: a restarted trainer never publishes a version it already used.
+        save_training_checkpoint(self._checkpoint, self._config, self._learner, progress)
+        save_execution_checkpoint(self._run_dir / 'agent.npz', self._learner.model)
+        version = progress.updates + 1
+        self._model_pub.publish(
+            encode_model_update(
+                model_update(self._learner.model, version), self.get_clock().now().nanoseconds
+            )
+        )
+        recent = f'{np.mean(self._returns):.2f}' if self._returns else 'n/a'
+        self.get_logger().info(
+            f'model version {version}: step {progress.step:,}, updates {progress.updates}, '
+            f'mean return of the last 100 episodes {recent}'
+        )
+
+    def summary(self) -> dict[str, object]:
+        """What the node did, for the ``LIOM_TRAINER`` line."""
+        p = self._progress
+        return {
+            'steps': p.step,
+            'updates': p.updates,
+            'episodes': p.episodes,
+            'wall_time_s': round(p.wall_time, 3),
+            'recent_return': float(np.mean(self._returns)) if self._returns else None,
+            'received': dict(self._received),
+            'dropped': dict(self._dropped),
+            'pending': {arena: stream.pending for arena, stream in self._streams.items()},
+        }
+
+    def close(self) -> None:
+        """Write the final checkpoint (also when stopped by a signal)."""
+        self._publish()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Train until ``total_steps`` or a signal; checkpoint; print one ``LIOM_TRAINER`` JSON line."""
+
+    def report(node: TrainerNode, stopped: bool) -> int:
+        if stopped:
+            node.close()
+        print('LIOM_TRAINER ' + json.dumps(node.summary(), sort_keys=True), flush=True)
+        return 0
+
+    return run_node('trainer_node', TrainerNode, args, done=lambda node: node.done, exit_code=report)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
