@@ -7,11 +7,17 @@ row of each tick (:class:`~liom_agent_node.local_agent.LocalAgent`), and replace
 an update from the transient-local model topic once the update's checksum (codec), version,
 kind and shapes have been checked; a bad update is rejected with the reason logged and the
 current model kept. A malformed observation is dropped with the reason logged and counted.
+
+While training (``ticks_per_model`` > 0), it answers at most that many ticks with one model
+version and then holds the next tick until a newer model arrives (or ``model_wait_s`` passes):
+this paces the arenas to the trainer, so that the trainer learns from data of (nearly) the policy
+it updates, as A2C requires.
 """
 
 from __future__ import annotations
 
 import json
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -26,6 +32,7 @@ from liom_msgs.msg import AgentAction, AgentEmbedding, AgentObservation, ModelUp
 from liom_msgs_py import (
     AgentActionBatch,
     AgentEmbeddingBatch,
+    AgentObservationBatch,
     MessageError,
     StepKeys,
     decode_agent_observation,
@@ -60,6 +67,22 @@ class AgentNode(Node):
         if not isinstance(seed, int) or seed < 0:
             msg = f"parameter 'seed' must be an integer >= 0, got {seed!r}"
             raise ValueError(msg)
+        self._ticks_per_model = self.declare_parameter(
+            'ticks_per_model',
+            0,
+            ParameterDescriptor(
+                description='training: answer at most this many ticks per model version (0: no limit)'
+            ),
+        ).value
+        self._model_wait_s = self.declare_parameter(
+            'model_wait_s', 1.0, ParameterDescriptor(description='training: longest wait for a newer model')
+        ).value
+        if not isinstance(self._ticks_per_model, int) or self._ticks_per_model < 0:
+            msg = f"parameter 'ticks_per_model' must be an integer >= 0, got {self._ticks_per_model!r}"
+            raise ValueError(msg)
+        if not self._model_wait_s > 0:
+            msg = f"parameter 'model_wait_s' must be > 0, got {self._model_wait_s!r}"
+            raise ValueError(msg)
         try:
             model = load_execution_checkpoint(Path(checkpoint))
         except ArchiveError as error:
@@ -68,6 +91,10 @@ class AgentNode(Node):
         self._agent = LocalAgent(model, seed)
         self._version = 0
         self._answered = 0
+        self._since_model = 0
+        self._held: AgentObservationBatch | None = None
+        self._held_since = 0.0
+        self._unpaced = 0
         self._dropped: dict[str, int] = defaultdict(int)
         self._rejected: list[str] = []
         self._action_pub: Publisher = self.create_publisher(
@@ -82,6 +109,8 @@ class AgentNode(Node):
             AgentObservation, topics.AGENT_OBSERVATION, self._on_observation, topics.stream_qos()
         )
         self.create_subscription(ModelUpdate, topics.MODEL, self._on_model, topics.model_qos())
+        if self._ticks_per_model:
+            self.create_timer(0.01, self._check_held)
         config = model.config
         self.get_logger().info(f'loaded {config.method} for {config.environment} from {checkpoint}')
 
@@ -97,7 +126,23 @@ class AgentNode(Node):
             return
         apply_update(self._agent.model, update)
         self._version = update.version
+        self._since_model = 0
         self.get_logger().info(f'applied model version {update.version}')
+        self._answer_held()
+
+    def _check_held(self) -> None:
+        if self._held is not None and time.monotonic() - self._held_since > self._model_wait_s:
+            self._unpaced += 1
+            self.get_logger().warning(
+                f'no model newer than version {self._version} within {self._model_wait_s} s; answering anyway'
+            )
+            self._since_model = 0
+            self._answer_held()
+
+    def _answer_held(self) -> None:
+        held, self._held = self._held, None
+        if held is not None:
+            self._answer(held)
 
     def _reject(self, reason: str) -> None:
         self._rejected.append(reason)
@@ -115,9 +160,17 @@ class AgentNode(Node):
                 'wrong observation size', f'{batch.observation.shape[1]} values per row, expected {expected}'
             )
             return
-        live = ~(batch.terminated | batch.truncated)
-        if not live.any():
+        if not (~(batch.terminated | batch.truncated)).any():
             return
+        if self._ticks_per_model and self._since_model >= self._ticks_per_model:
+            # Training: the trainer has not caught up with this model's ticks yet. Answering on
+            # would feed it data from an ever older policy; hold the tick until a newer model.
+            self._held, self._held_since = batch, time.monotonic()
+            return
+        self._answer(batch)
+
+    def _answer(self, batch: AgentObservationBatch) -> None:
+        live = ~(batch.terminated | batch.truncated)
         keys = StepKeys(
             copy=batch.keys.copy[live], episode=batch.keys.episode[live], step=batch.keys.step[live]
         )
@@ -154,6 +207,7 @@ class AgentNode(Node):
                 )
             )
         self._answered += 1
+        self._since_model += 1
 
     def _drop(self, kind: str, reason: str) -> None:
         self._dropped[kind] += 1
@@ -166,6 +220,7 @@ class AgentNode(Node):
             'model_version': self._version,
             'dropped': dict(self._dropped),
             'rejected_models': self._rejected,
+            'unpaced_ticks': self._unpaced,
         }
 
 
