@@ -16,13 +16,14 @@ Training settings are the :class:`~liom_trainer.config.TrainConfig` fields, each
 with the same name, type and default; ``method`` must be ``liom`` or ``nom`` (models the agent
 node can run).
 
-Work in progress (not yet tested as a process, not yet in a launch profile): nothing paces the
-arenas to the trainer. A2C needs the data to come from (nearly) the policy it updates; measured
-with the ROS-free parts (the lockstep arena, the local agent and this node's stream join in one
-loop, an ad hoc script): handing the agent the new weights every 5 updates learns like
-``liom train``, every 50 updates collapses to a fixed policy (return -55 on speaker-listener
-where a random one gets -28). Over DDS a trainer that falls behind the arenas trains on old
-ticks, which has the same effect; bounded staleness or pacing is the next step.
+Work in progress (not yet tested as a process, not yet in a launch profile). A2C needs its data
+from (nearly) the policy it updates: with the ROS-free parts in one loop (lockstep arena, local
+agent, this node's stream join; an ad hoc script, not a repo command) handing the agent new
+weights every 5 updates learns like ``liom train`` (three seeds), every 50 updates collapses to a
+fixed policy (return -55 on speaker-listener, random play -28). The agent node's
+``ticks_per_model`` paces the arenas to the trainer for that reason. Over DDS, with that pacing,
+NOM learned like in-process (about -25 after 50k steps) but LIOM still collapsed after about 8k
+steps in two ad hoc runs; the cause is not found yet.
 """
 
 from __future__ import annotations
