@@ -21,9 +21,11 @@ from (nearly) the policy it updates: with the ROS-free parts in one loop (lockst
 agent, this node's stream join; an ad hoc script, not a repo command) handing the agent new
 weights every 5 updates learns like ``liom train`` (three seeds), every 50 updates collapses to a
 fixed policy (return -55 on speaker-listener, random play -28). The agent node's
-``ticks_per_model`` paces the arenas to the trainer for that reason. Over DDS, with that pacing,
-NOM learned like in-process (about -25 after 50k steps) but LIOM still collapsed after about 8k
-steps in two ad hoc runs; the cause is not found yet.
+``ticks_per_model`` paces the arenas to the trainer for that reason. Over DDS, with that pacing
+(ad hoc runs): NOM reached about -25 after 50k steps, as in-process; LIOM reached -19.9 after
+60k steps with env and agent seed 2 (through a dip to -41 at 16k) but collapsed to -55 with seed
+0. The in-process trainer dips in the same phase too (-32 at 10k); whether the DDS path
+collapses more often than in-process needs a multi-seed comparison.
 """
 
 from __future__ import annotations
