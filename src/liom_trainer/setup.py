@@ -21,6 +21,7 @@ setup(
     entry_points={
         'console_scripts': [
             'trainer_node = liom_trainer.trainer_node:main',
+            'recorder_node = liom_trainer.recorder_node:main',
             'smoke_trainer_node = liom_trainer.smoke_trainer_node:main',
             'liom-run = liom_trainer.run:main',
             'liom-smoke = liom_trainer.smoke:main',

@@ -284,3 +284,55 @@ def test_an_agent_without_a_usable_checkpoint_stops_with_a_message(nodes, tmp_pa
     assert "parameter 'checkpoint':" in missing.output()
     assert 'no such checkpoint file' in missing.output()
     assert "parameter 'checkpoint' must name an execution checkpoint file" in unset.output()
+
+
+def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, probe, subscribe, tmp_path):
+    from liom_trainer.bags import message_counts, read_messages
+
+    live = subscribe(AgentObservation, f'{ARENA}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
+    recorder = nodes.start(
+        'recorder',
+        node_command('liom_trainer', 'recorder_node', ['-p', f'bag_dir:={tmp_path}', '-p', 'name:=run']),
+    )
+    probe.spin_until(lambda: 'recording 7 topics' in recorder.output(), 30, 'the recorder to subscribe')
+    probe.spin_until(
+        lambda: len(probe.node.get_subscriptions_info_by_topic(f'{ARENA}/{topics.OPPONENT_EPISODE}')) >= 1,
+        30,
+        "the recorder's subscriptions on the graph",
+    )
+    agent = nodes.start(
+        'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
+    )
+    env = nodes.start(
+        'env', node_command('liom_env_node', 'env_node', ros_args(copies=3, episodes=12, seed=1))
+    )
+    probe.spin_until(lambda: env.returncode() is not None, 120, 'the env node to finish')
+    env_summary = summary_line(env.output(), 'LIOM_ENV')
+    assert env_summary is not None, env.output()
+    time.sleep(1.0)  # let the last messages reach the recorder
+    nodes.stop([agent.name])
+    agent_summary = summary_line(agent.output(), 'LIOM_AGENT')
+    assert agent_summary is not None
+    nodes.signal(recorder.name, signal.SIGTERM)
+    assert nodes.wait([recorder.name], timeout_s=30)[recorder.name] == 0, recorder.output()
+    recorded = summary_line(recorder.output(), 'LIOM_RECORDER')
+    assert recorded is not None, recorder.output()
+    bag = tmp_path / 'run'
+    counts = message_counts(bag)
+    published = {f'{ARENA}/{topic}': count for topic, count in env_summary['published'].items()}
+    for topic, count in published.items():
+        assert counts[topic] == count, topic
+    answered = agent_summary['ticks_answered']
+    assert counts[f'{ARENA}/agent/action'] == counts[f'{ARENA}/agent/embedding'] == answered
+    assert counts == recorded['messages']
+    # Values: the observations in the bag are the ones delivered live, message for message.
+    from_bag = [
+        decode_agent_observation(m.message)
+        for m in read_messages(bag, [f'{ARENA}/{topics.AGENT_OBSERVATION}'])
+    ]
+    delivered = [decode_agent_observation(m) for m in live]
+    assert len(from_bag) == len(delivered) == published[f'{ARENA}/{topics.AGENT_OBSERVATION}']
+    for ours, theirs in zip(from_bag, delivered, strict=True):
+        np.testing.assert_array_equal(ours.keys.step, theirs.keys.step)
+        np.testing.assert_array_equal(ours.observation, theirs.observation)
+        np.testing.assert_array_equal(ours.truncated, theirs.truncated)

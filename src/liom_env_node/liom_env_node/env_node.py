@@ -110,6 +110,7 @@ class EnvNode(Node):
         self._opponent_of = np.zeros(copies, dtype=np.int64)
         self._finished = 0
         self._latencies_ms: list[float] = []
+        self._published: dict[str, int] = defaultdict(int)
         self._pending_tick: Tick | None = self._lockstep.reset()
         self._timer = self.create_timer(0.005, self._poll)
         self.get_logger().info(
@@ -219,6 +220,7 @@ class EnvNode(Node):
         arena = self._arena_name
         if tick.finals is not None:
             final = tick.finals
+            self._published[topics.AGENT_OBSERVATION] += 1
             self._obs_pub.publish(
                 encode_agent_observation(
                     AgentObservationBatch(
@@ -238,6 +240,7 @@ class EnvNode(Node):
             observation_pub, action_pub, episode_pub = self._opp_pubs
             if tick.acted is not None:
                 copy, episode, step, action = tick.acted
+                self._published[topics.OPPONENT_ACTION] += 1
                 action_pub.publish(
                     encode_opponent_action(
                         OpponentActionBatch(
@@ -248,6 +251,7 @@ class EnvNode(Node):
                 )
             if tick.started is not None:
                 copy, episode, opponent = tick.started
+                self._published[topics.OPPONENT_EPISODE] += 1
                 episode_pub.publish(
                     encode_opponent_episode(
                         OpponentEpisodeBatch(
@@ -260,6 +264,7 @@ class EnvNode(Node):
                         stamp,
                     )
                 )
+            self._published[topics.OPPONENT_OBSERVATION] += 1
             observation_pub.publish(
                 encode_opponent_observation(
                     OpponentObservationBatch(arena=arena, keys=keys, observation=tick.opponent_observation),
@@ -267,6 +272,7 @@ class EnvNode(Node):
                 )
             )
         self._sent_ns = time.monotonic_ns()
+        self._published[topics.AGENT_OBSERVATION] += 1
         self._obs_pub.publish(
             encode_agent_observation(
                 AgentObservationBatch(
@@ -294,6 +300,7 @@ class EnvNode(Node):
             'ticks': self._ticks,
             'timeouts': self._timeouts,
             'dropped': dict(self._dropped),
+            'published': dict(self._published),
             'round_trip_ms_p50': round(float(np.percentile(latencies, 50)), 3),
             'round_trip_ms_p99': round(float(np.percentile(latencies, 99)), 3),
         }
