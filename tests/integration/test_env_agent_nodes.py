@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import time
 from pathlib import Path
@@ -336,3 +337,36 @@ def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, p
         np.testing.assert_array_equal(ours.keys.step, theirs.keys.step)
         np.testing.assert_array_equal(ours.observation, theirs.observation)
         np.testing.assert_array_equal(ours.truncated, theirs.truncated)
+
+
+def test_the_execute_profile_runs_env_and_agent_on_local_topics_and_tears_down(ros_domain, tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'liom_trainer.cli',
+            'launch',
+            'execute',
+            '--checkpoint',
+            str(checkpoint(tmp_path)),
+            '--copies',
+            '2',
+            '--episodes',
+            '10',
+            '--log-dir',
+            str(tmp_path / 'logs'),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    env = next(line for line in done.stdout.splitlines() if line.startswith('env0: exit 0, '))
+    summary = json.loads(env.split(', ', 1)[1])
+    assert summary['episodes'] == 10
+    assert set(summary['published']) == {'agent/observation'}  # no privileged topic in execution
+    assert 'agent0: exit 0' in done.stdout

@@ -1,4 +1,4 @@
-"""The ``liom`` command line: ``liom train``, ``benchmark``, ``curves`` and ``train-opponents``."""
+"""The ``liom`` command line: ``liom train``, ``benchmark``, ``curves``, ``train-opponents``, ``launch``."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from liom_msgs_py.archive import ArchiveError
-from liom_trainer import benchmark, curves, opponent_training
+from liom_trainer import benchmark, curves, launch, opponent_training
 from liom_trainer.config import TrainConfig, field_help
 
 __all__ = ['config_from_arguments', 'main', 'train_parser']
@@ -88,6 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     benchmark.add_parser(commands)
     curves.add_parser(commands)
     opponent_training.add_parser(commands)
+    launch.add_parser(commands)
     arguments = parser.parse_args(argv)
     try:
         return int(arguments.run(arguments))

@@ -1,0 +1,167 @@
+"""``liom launch PROFILE``: start the nodes of a profile, supervise them, tear them down on Ctrl-C.
+
+Profiles (each arena is one env node and one agent node in namespace ``/arena_<k>``):
+
+* ``execute``: env + agent nodes; the agent sees its local topics only (privileged topics off);
+* ``train``: env + agent nodes with the privileged topics, and one trainer node for all arenas
+  (the agents pace themselves to the trainer's model updates);
+* ``record``: ``execute`` or ``train`` (``--train``) plus a recorder of every LIOM topic.
+
+The run ends when the env nodes have played ``--episodes`` episodes (execute) or the trainer has
+trained ``--steps`` steps (train), or on Ctrl-C / SIGTERM; every process is then stopped (SIGINT,
+then SIGTERM, then SIGKILL) and the nodes' summary lines are printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+
+from liom_trainer.processes import ProcessGroup, node_command
+from liom_trainer.smoke import summary_line
+
+__all__ = ['add_parser', 'profile_commands']
+
+SUMMARY_TAGS = {
+    'env': 'LIOM_ENV',
+    'agent': 'LIOM_AGENT',
+    'trainer': 'LIOM_TRAINER',
+    'recorder': 'LIOM_RECORDER',
+}
+
+
+def _ros_args(namespace: str | None, parameters: dict[str, object]) -> list[str]:
+    args = [] if namespace is None else ['-r', f'__ns:={namespace}']
+    for name, value in parameters.items():
+        if isinstance(value, bool):
+            text = str(value).lower()
+        elif isinstance(value, list):
+            text = '[' + ', '.join(repr(v) if isinstance(v, str) else str(v) for v in value) + ']'
+        else:
+            text = str(value)
+        args += ['-p', f'{name}:={text}']
+    return args
+
+
+def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
+    """The processes of the chosen profile: name -> argv."""
+    training = arguments.profile == 'train' or (arguments.profile == 'record' and arguments.train)
+    arenas = [f'/arena_{k}' for k in range(arguments.arenas)]
+    commands: dict[str, list[str]] = {}
+    rollout = 5
+    for index, arena in enumerate(arenas):
+        env_parameters: dict[str, object] = {
+            'environment': arguments.env,
+            'copies': arguments.copies,
+            'seed': arguments.seed + index,
+            'publish_privileged': training or arguments.profile == 'record',
+            'episodes': 0 if training else arguments.episodes,
+            'action_timeout_s': 3.0 if training else 1.0,
+        }
+        if arguments.opponent_ids:
+            env_parameters['opponent_ids'] = arguments.opponent_ids
+        agent_parameters: dict[str, object] = {
+            'checkpoint': str(arguments.checkpoint),
+            'seed': arguments.seed + index,
+        }
+        if training:
+            agent_parameters['ticks_per_model'] = rollout * arguments.publish_every + rollout
+        commands[f'env{index}'] = node_command('liom_env_node', 'env_node', _ros_args(arena, env_parameters))
+        commands[f'agent{index}'] = node_command(
+            'liom_agent_node', 'agent_node', _ros_args(arena, agent_parameters)
+        )
+    if training:
+        trainer: dict[str, object] = {
+            'env': arguments.env,
+            'method': arguments.method,
+            'arenas': arenas,
+            'run_dir': str(arguments.run_dir),
+            'total_steps': arguments.steps,
+            'publish_every_updates': arguments.publish_every,
+            'reward_scale': 0.1,
+            'bootstrap_truncated': True,
+            'mmd_weight': 3.0,
+        }
+        commands['trainer'] = node_command('liom_trainer', 'trainer_node', _ros_args(None, trainer))
+    if arguments.profile == 'record':
+        recorder: dict[str, object] = {'arenas': arenas, 'bag_dir': str(arguments.bag_dir)}
+        commands['recorder'] = node_command('liom_trainer', 'recorder_node', _ros_args(None, recorder))
+    return commands
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    if arguments.arenas < 1 or arguments.copies < 1:
+        msg = '--arenas and --copies must be at least 1'
+        raise ValueError(msg)
+    if not arguments.checkpoint.is_file():
+        msg = f'--checkpoint {arguments.checkpoint}: no such file (the agent.npz of a liom train run)'
+        raise ValueError(msg)
+    commands = profile_commands(arguments)
+    stop = {'now': False}
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop['now'] = True
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    log_dir = Path(arguments.log_dir) / time.strftime(f'{arguments.profile}_%Y%m%d_%H%M%S')
+    codes: dict[str, int | None] = {}
+    try:
+        with ProcessGroup(log_dir=log_dir, grace_s=5.0) as group:
+            # The recorder first, so that it hears the first messages; the trainer before the agents.
+            order = ('recorder', 'trainer', 'agent', 'env')
+            for name in sorted(commands, key=lambda n: order.index(n.rstrip('0123456789'))):
+                group.start(name, commands[name])
+            print(f'liom launch {arguments.profile}: {", ".join(commands)} (logs in {log_dir})', flush=True)
+            ends = ['trainer'] if 'trainer' in commands else [n for n in commands if n.startswith('env')]
+            while not stop['now']:
+                if all(group.processes[n].returncode() is not None for n in ends):
+                    break
+                failed = [n for n, p in group.processes.items() if p.returncode() not in (None, 0)]
+                if failed:
+                    print(f'liom launch: {failed} exited with an error; stopping', file=sys.stderr)
+                    break
+                time.sleep(0.1)
+            codes = group.stop()
+            for name, process in group.processes.items():
+                summary = summary_line(process.output(), SUMMARY_TAGS[name.rstrip('0123456789')])
+                print(f'{name}: exit {codes[name]}, {json.dumps(summary) if summary else "no summary"}')
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0 if all(code == 0 for code in codes.values()) else 1
+
+
+def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``liom launch``."""
+    parser = commands.add_parser('launch', help='start a profile of ROS nodes (execute, train, record)')
+    parser.add_argument('profile', choices=['execute', 'train', 'record'], help='which nodes to start')
+    parser.add_argument('--env', default='speaker_listener', help='environment of every arena')
+    parser.add_argument(
+        '--checkpoint', type=Path, required=True, help='execution checkpoint the agents start from'
+    )
+    parser.add_argument(
+        '--arenas', type=int, default=1, help='env + agent node pairs, /arena_0 .. /arena_<n-1>'
+    )
+    parser.add_argument('--copies', type=int, default=10, help='environment copies per arena')
+    parser.add_argument(
+        '--opponent-ids', type=int, nargs='*', default=[], help='opponents to draw from (default: all)'
+    )
+    parser.add_argument('--episodes', type=int, default=100, help='execute: episodes each env node plays')
+    parser.add_argument('--seed', type=int, default=0, help='seed of arena 0 (arena k uses seed + k)')
+    parser.add_argument('--train', action='store_true', help='record: record a training run instead')
+    parser.add_argument('--method', default='liom', choices=['liom', 'nom'], help='train: learner')
+    parser.add_argument('--steps', type=int, default=200_000, help='train: environment steps to train for')
+    parser.add_argument(
+        '--publish-every', type=int, default=5, help='train: updates between model publications'
+    )
+    parser.add_argument(
+        '--run-dir', type=Path, default=Path('runs/ros'), help="train: the trainer's checkpoints"
+    )
+    parser.add_argument('--bag-dir', type=Path, default=Path('bags'), help='record: where the bag goes')
+    parser.add_argument('--log-dir', type=Path, default=Path('runs/launch-logs'), help="the nodes' output")
+    parser.set_defaults(run=_run)
