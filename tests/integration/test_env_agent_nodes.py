@@ -370,3 +370,80 @@ def test_the_execute_profile_runs_env_and_agent_on_local_topics_and_tears_down(r
     assert summary['episodes'] == 10
     assert set(summary['published']) == {'agent/observation'}  # no privileged topic in execution
     assert 'agent0: exit 0' in done.stdout
+
+
+def test_one_trainer_learns_from_two_arenas_and_resumes_after_a_restart(nodes, probe, tmp_path):
+    from liom_env_node.environments import builtin_environment
+    from liom_trainer.config import TrainConfig
+    from liom_trainer.training import build_learner
+
+    spec = builtin_environment('speaker_listener')
+    path = tmp_path / 'initial.npz'  # the model the trainer starts from (its own seed's)
+    save_execution_checkpoint(path, build_learner(TrainConfig(), spec, spec.spaces()).model)
+    run_dir = tmp_path / 'run'
+    trainer_args = [
+        '-p', "arenas:=['/arena_0', '/arena_1']",
+        '-p', f'run_dir:={run_dir}',
+        '-p', 'publish_every_updates:=5',
+    ]  # fmt: skip
+
+    def start_trainer(name: str, steps: int):
+        return nodes.start(
+            name, node_command('liom_trainer', 'trainer_node', [*trainer_args, '-p', f'total_steps:={steps}'])
+        )
+
+    first = start_trainer('trainer-1', 2000)
+    for k in (0, 1):
+        arena = f'/arena_{k}'
+        nodes.start(
+            f'agent{k}',
+            node_command(
+                'liom_agent_node',
+                'agent_node',
+                ['-r', f'__ns:={arena}', '-p', f'checkpoint:={path}', '-p', 'ticks_per_model:=30'],
+            ),
+        )
+        nodes.start(
+            f'env{k}',
+            node_command(
+                'liom_env_node',
+                'env_node',
+                [
+                    '-r',
+                    f'__ns:={arena}',
+                    '-p',
+                    'copies:=2',
+                    '-p',
+                    f'seed:={k}',
+                    '-p',
+                    'action_timeout_s:=3.0',
+                ],
+            ),
+        )
+    probe.spin_until(lambda: first.returncode() is not None, 120, 'the first trainer to reach 2,000 steps')
+    assert first.returncode() == 0, first.output()
+    summary = summary_line(first.output(), 'LIOM_TRAINER')
+    assert summary is not None, first.output()
+    assert summary['steps'] >= 2000
+    for k in (0, 1):  # both arenas fed it, on every stream LIOM needs
+        for topic in ('agent/observation', 'agent/action', 'opponent/observation', 'opponent/action'):
+            assert summary['received'][f'/arena_{k}/{topic}'] > 0, (k, topic)
+    assert (run_dir / 'checkpoint.npz').is_file()
+    assert (run_dir / 'agent.npz').is_file()
+    updates = summary['updates']
+    second = start_trainer('trainer-2', 4000)
+    probe.spin_until(
+        lambda: second.returncode() is not None, 120, 'the restarted trainer to reach 4,000 steps'
+    )
+    assert f'resuming {run_dir} at update {updates}' in second.output(), second.output()
+    resumed = summary_line(second.output(), 'LIOM_TRAINER')
+    assert resumed is not None
+    assert resumed['updates'] > updates
+    assert resumed['steps'] >= 4000
+    for k in (0, 1):  # the agents kept taking the newer models
+        nodes.stop([f'agent{k}'])
+        agent = summary_line(nodes.processes[f'agent{k}'].output(), 'LIOM_AGENT')
+        assert agent is not None
+        assert agent['model_version'] > updates, agent
+        # The restarted trainer republishes the version of its checkpoint first: not newer.
+        assert all('not newer' in reason for reason in agent['rejected_models']), agent
