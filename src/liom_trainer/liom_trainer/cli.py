@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from liom_msgs_py.archive import ArchiveError
-from liom_trainer import benchmark, curves, launch, opponent_training
+from liom_trainer import benchmark, curves, launch, offline, opponent_training
 from liom_trainer.config import TrainConfig, field_help
 
 __all__ = ['config_from_arguments', 'main', 'train_parser']
@@ -89,6 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     curves.add_parser(commands)
     opponent_training.add_parser(commands)
     launch.add_parser(commands)
+    offline.add_parser(commands)
     arguments = parser.parse_args(argv)
     try:
         return int(arguments.run(arguments))

@@ -185,8 +185,12 @@ class Learner:
             vae_terms = (vae.observation_reconstruction, vae.action_reconstruction, vae.mmd, vae.total)
         return total, torch.stack([rl.policy_loss, rl.value_loss, rl.entropy, *vae_terms]).detach()
 
-    def update(self, chunk: Chunk) -> NDArray[np.float64]:
-        """One gradient step on (8) + (9); returns the :data:`METRICS`."""
+    def update(self, chunk: Chunk, train_policy: bool = True) -> NDArray[np.float64]:
+        """One gradient step on (8) + (9); returns the :data:`METRICS`.
+
+        With ``train_policy`` false only the opponent model (encoder and decoder) moves: training
+        it offline from recorded data, whose actions another policy chose.
+        """
         steps, copies = chunk.action.shape[:2]
         noise = self.draw_noise(steps * copies)
         record = chunk.acting
@@ -198,7 +202,10 @@ class Learner:
             noise,
             lambda value, next_value: self.a2c_targets(chunk, value, next_value),
         )
-        self.optimizer.step()
+        if train_policy:
+            self.optimizer.step()
+        else:
+            self.optimizer.step(skip=(0,))  # group 0 is the actor-critic
         self.model.weights_changed()
         return metrics
 

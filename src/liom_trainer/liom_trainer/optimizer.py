@@ -82,8 +82,8 @@ class FlatAdam:
             if flat.grad is not None:
                 flat.grad.zero_()
 
-    def step(self) -> None:
-        """Clip each group's gradient norm, then take one Adam step."""
+    def step(self, skip: Sequence[int] = ()) -> None:
+        """Clip each group's gradient norm, then take one Adam step (groups in ``skip`` stay put)."""
         for flat, group in zip(self.flat, self.groups, strict=True):
             if group.max_grad_norm is not None and flat.grad is not None:
                 # clip_grad_norm_'s rule (scale by max / (norm + 1e-6) when below 1) on one tensor;
@@ -91,4 +91,16 @@ class FlatAdam:
                 coefficient = group.max_grad_norm / (float(torch.linalg.vector_norm(flat.grad)) + 1e-6)
                 if coefficient < 1.0:
                     flat.grad.mul_(coefficient)
-        self.optimizer.step()
+        if not skip:
+            self.optimizer.step()
+            return
+        # A zero learning rate leaves those parameters where they are for this step.
+        settings = self.optimizer.param_groups
+        rates = [setting['lr'] for setting in settings]
+        for index in skip:
+            settings[index]['lr'] = 0.0
+        try:
+            self.optimizer.step()
+        finally:
+            for setting, rate in zip(settings, rates, strict=True):
+                setting['lr'] = rate

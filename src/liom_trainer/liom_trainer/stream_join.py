@@ -103,6 +103,8 @@ class ArenaStream:
         self.finished_returns: list[float] = []
         self._returns: dict[int, float] = {}
         self.joined = 0
+        self.chunk_steps = np.zeros((0, 0), np.int64)
+        """Episode step t of every entry of the last chunk, (T, E) (for per-step evaluation)."""
 
     # --- input --------------------------------------------------------------------------
 
@@ -233,6 +235,7 @@ class ArenaStream:
             raise RuntimeError(msg)
         copies = [self._copies[c] for c in sorted(self._copies)]
         rows = [c.transitions[: self.steps] for c in copies]
+        self.chunk_steps = np.array([[row[t].step for row in rows] for t in range(self.steps)], np.int64)
         for c in copies:
             del c.transitions[: self.steps]
         config = self.model.config
