@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -30,7 +31,7 @@ from liom_trainer.offline import decoder_accuracy, train_opponent_model
 from liom_trainer.rollout import ArenaActor
 from liom_trainer.training import build_arena, build_learner
 
-ENCODERS = {
+ENCODERS: dict[type, tuple[str, str, Any, Any]] = {
     AgentObservationBatch: (
         topics.AGENT_OBSERVATION,
         'AgentObservation',
@@ -53,7 +54,7 @@ ENCODERS = {
 }
 
 
-def record_bag(path: Path, model, seed: int, steps: int) -> list:
+def record_bag(path: Path, model, seed: int, steps: int) -> list[Any]:
     """Roll ``model`` out in-process on speaker-listener and write what the nodes would publish."""
     config = TrainConfig(num_envs=4)
     spec = builtin_environment('speaker_listener')
