@@ -1,5 +1,7 @@
 """Build script of the liom_env_node ament_python package (colcon build, or pip install)."""
 
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 package_name = 'liom_env_node'
@@ -8,10 +10,11 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={package_name: ['weights/*.npz']},
+    package_data={package_name: ['weights/*.npz', 'config/*.yaml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', sorted(str(p) for p in Path('liom_env_node/config').glob('*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -447,3 +447,40 @@ def test_one_trainer_learns_from_two_arenas_and_resumes_after_a_restart(nodes, p
         assert agent['model_version'] > updates, agent
         # The restarted trainer republishes the version of its checkpoint first: not newer.
         assert all('not newer' in reason for reason in agent['rejected_models']), agent
+
+
+def test_the_env_node_runs_from_its_shipped_parameter_file(nodes, probe, tmp_path):
+    from liom_env_node.env_node import parameter_file
+
+    shipped = parameter_file('double_speaker_listener')
+    assert shipped.is_file()
+    agent_checkpoint = tmp_path / 'dsl.npz'
+    save_execution_checkpoint(
+        agent_checkpoint,
+        AgentModel(
+            liom_config(observation_dim=18, action_sizes=(5, 5), environment='double_speaker_listener')
+        ),
+    )
+    nodes.start('agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=agent_checkpoint)))
+    env = nodes.start(
+        'env',
+        node_command(
+            'liom_env_node',
+            'env_node',
+            ['-r', f'__ns:={ARENA}', '--params-file', str(shipped), '-p', 'episodes:=20'],
+        ),
+    )
+    probe.spin_until(lambda: env.returncode() is not None, 120, 'the env node to finish')
+    summary = summary_line(env.output(), 'LIOM_ENV')
+    assert summary is not None, env.output()
+    assert summary['environment'] == 'double_speaker_listener'
+    assert summary['episodes'] >= 20
+    assert summary['ticks'] == 25 * 2  # 10 copies (the file's) x 2 rounds of 25-step episodes
+
+
+def test_a_bad_value_in_a_parameter_file_is_named(nodes, tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    environment: speaker_listener\n    copies: 0\n')
+    env = nodes.start('env', node_command('liom_env_node', 'env_node', ['--params-file', str(bad)]))
+    assert nodes.wait([env.name], timeout_s=30)[env.name] == 2, env.output()
+    assert "parameter 'copies' must be an integer >= 1, got 0" in env.output()

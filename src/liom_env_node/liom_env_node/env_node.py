@@ -21,6 +21,8 @@ from __future__ import annotations
 import json
 import time
 from collections import defaultdict
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
@@ -48,7 +50,12 @@ from liom_msgs_py import (
     topics,
 )
 
-__all__ = ['EnvNode', 'main']
+__all__ = ['EnvNode', 'main', 'parameter_file']
+
+
+def parameter_file(environment: str) -> Path:
+    """The shipped parameter file of a built-in environment (``--params-file`` it)."""
+    return Path(str(resources.files('liom_env_node') / 'config' / f'{environment}.yaml'))
 
 
 class EnvNode(Node):

@@ -1,0 +1,11 @@
+# env_node parameters for speaker_listener, as in the paper: 10 copies against all ten opponents.
+# Use with: --ros-args -r __ns:=/arena_0 --params-file <this file>
+/**:
+  ros__parameters:
+    environment: speaker_listener
+    copies: 10
+    seed: 0
+    opponent_ids: [-1]
+    action_timeout_s: 1.0
+    episodes: 0
+    publish_privileged: true
