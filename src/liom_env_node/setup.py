@@ -5,6 +5,7 @@ from pathlib import Path
 from setuptools import find_packages, setup
 
 package_name = 'liom_env_node'
+parameter_files = [str(p) for p in sorted(Path('liom_env_node/config').glob('*.yaml'))]
 
 setup(
     name=package_name,
@@ -14,7 +15,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', sorted(str(p) for p in Path('liom_env_node/config').glob('*.yaml'))),
+        ('share/' + package_name + '/config', parameter_files),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
