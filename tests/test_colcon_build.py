@@ -74,7 +74,7 @@ def test_colcon_built_node_runs_from_the_workspace_install(workspace):
     assert "parameter 'copies' must be an integer >= 1" in result.stdout
 
 
-def test_colcon_installs_the_trained_opponent_weights(workspace):
+def test_colcon_installs_the_trained_opponent_weights_and_parameter_files(workspace):
     install = workspace / 'install'
     script = (
         f'source {install}/setup.bash && {VENV}/bin/python -c "'
@@ -89,3 +89,5 @@ def test_colcon_installs_the_trained_opponent_weights(workspace):
     path, foraging, navigators = result.stdout.splitlines()
     assert path.startswith(str(install)), path
     assert (foraging, navigators) == ('10', '10')
+    for name in ('speaker_listener', 'double_speaker_listener', 'level_based_foraging'):
+        assert (install / 'liom_env_node' / 'share' / 'liom_env_node' / 'config' / f'{name}.yaml').is_file()
