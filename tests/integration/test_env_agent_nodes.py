@@ -484,3 +484,33 @@ def test_a_bad_value_in_a_parameter_file_is_named(nodes, tmp_path):
     env = nodes.start('env', node_command('liom_env_node', 'env_node', ['--params-file', str(bad)]))
     assert nodes.wait([env.name], timeout_s=30)[env.name] == 2, env.output()
     assert "parameter 'copies' must be an integer >= 1, got 0" in env.output()
+
+
+def test_sigterm_to_every_node_leaves_no_process_and_a_readable_bag(nodes, probe, subscribe, tmp_path):
+    import os
+
+    from liom_trainer.bags import message_counts
+
+    recorder = nodes.start(
+        'recorder',
+        node_command('liom_trainer', 'recorder_node', ['-p', f'bag_dir:={tmp_path}', '-p', 'name:=term']),
+    )
+    probe.spin_until(lambda: 'recording 7 topics' in recorder.output(), 30, 'the recorder')
+    nodes.start(
+        'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
+    )
+    nodes.start('env', node_command('liom_env_node', 'env_node', ros_args(copies=2)))
+    ticks = subscribe(AgentObservation, f'{ARENA}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
+    probe.spin_until(lambda: len(ticks) >= 20, 60, 'twenty ticks')
+    for name in ('env', 'agent', 'recorder'):
+        nodes.signal(name, signal.SIGTERM)
+    codes = nodes.wait(['env', 'agent', 'recorder'], timeout_s=20)
+    assert codes == {'env': 0, 'agent': 0, 'recorder': 0}, {
+        n: p.output()[-2000:] for n, p in nodes.processes.items()
+    }
+    for process in nodes.processes.values():
+        with pytest.raises(ProcessLookupError):
+            os.killpg(process.popen.pid, 0)  # nothing of its session is left
+    counts = message_counts(tmp_path / 'term')
+    assert counts[f'{ARENA}/agent/observation'] > 10
+    assert counts[f'{ARENA}/agent/action'] > 10
