@@ -110,6 +110,8 @@ class EnvNode(Node):
         self._waiting_for_agent = True
         self._sent_ns = 0
         self._ticks = 0
+        self._first_tick: float | None = None
+        self._last_tick = 0.0
         self._timeouts = 0
         self._dropped: dict[str, int] = defaultdict(int)
         self._returns: dict[int, list[float]] = defaultdict(list)
@@ -192,6 +194,7 @@ class EnvNode(Node):
 
     def _advance(self, tick: Tick) -> None:
         self._ticks += 1
+        self._last_tick = time.perf_counter()
         self._account(tick)
         if self._episodes and self._finished >= self._episodes:
             self._finish()
@@ -279,6 +282,8 @@ class EnvNode(Node):
                 )
             )
         self._sent_ns = time.monotonic_ns()
+        if self._first_tick is None:
+            self._first_tick = time.perf_counter()
         self._published[topics.AGENT_OBSERVATION] += 1
         self._obs_pub.publish(
             encode_agent_observation(
@@ -298,6 +303,7 @@ class EnvNode(Node):
         """What the node did: returns per opponent, ticks, timeouts, drops, round trips."""
         returns = [value for values in self._returns.values() for value in values]
         latencies = np.asarray(self._latencies_ms or [np.nan])
+        elapsed = 0.0 if self._first_tick is None else self._last_tick - self._first_tick
         return {
             'arena': self._arena_name,
             'environment': self._spec.name,
@@ -308,6 +314,9 @@ class EnvNode(Node):
             'timeouts': self._timeouts,
             'dropped': dict(self._dropped),
             'published': dict(self._published),
+            'steps_per_second': round(self._ticks * self._lockstep.copies / elapsed, 1)
+            if elapsed > 0
+            else None,
             'round_trip_ms_p50': round(float(np.percentile(latencies, 50)), 3),
             'round_trip_ms_p99': round(float(np.percentile(latencies, 99)), 3),
         }

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from liom_msgs_py.archive import ArchiveError
-from liom_trainer import benchmark, curves, launch, offline, opponent_training
+from liom_trainer import benchmark, curves, launch, offline, opponent_training, ros_benchmark
 from liom_trainer.config import TrainConfig, field_help
 
 __all__ = ['config_from_arguments', 'main', 'train_parser']
@@ -90,6 +90,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     opponent_training.add_parser(commands)
     launch.add_parser(commands)
     offline.add_parser(commands)
+    ros_benchmark.add_parser(commands)
     arguments = parser.parse_args(argv)
     try:
         return int(arguments.run(arguments))
