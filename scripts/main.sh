@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# Set up (scripts/install.sh, idempotent) and run the main job. For now that is the end-to-end
-# smoke: env, agent and trainer node processes exchanging every liom_msgs type over DDS.
-# Extra arguments go to liom-smoke, e.g. `bash scripts/main.sh --copies 10 --ticks 500`.
+# Set up (scripts/install.sh, idempotent) and run the main job: train LIOM and NOM on
+# speaker-listener with the in-process trainer, then execute both through the ROS graph (env and
+# agent nodes, local topics only) while a recorder writes a bag; print their returns and the bag.
+# Extra arguments go to the main job, e.g. `bash scripts/main.sh --steps 200000 --episodes 50`.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 bash "$root/scripts/install.sh"
 venv=${LIOM_VENV:-$root/.venv}
-exec "$venv/bin/liom-smoke" "$@"
+cd "$root"
+exec "$venv/bin/python" -m liom_trainer.main_job "$@"

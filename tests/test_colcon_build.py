@@ -11,9 +11,9 @@ pytestmark = pytest.mark.slow
 
 VENV = Path(sys.prefix)
 EXECUTABLES = {
-    'liom_env_node': ['smoke_env_node'],
-    'liom_agent_node': ['smoke_agent_node'],
-    'liom_trainer': ['smoke_trainer_node', 'liom-run', 'liom-smoke'],
+    'liom_env_node': ['env_node', 'liom-env-benchmark'],
+    'liom_agent_node': ['agent_node'],
+    'liom_trainer': ['trainer_node', 'recorder_node', 'liom-run', 'liom'],
 }
 
 
@@ -64,7 +64,7 @@ def test_colcon_built_node_runs_from_the_workspace_install(workspace):
         f'source {install}/setup.bash && '
         f'{VENV}/bin/python -c "import liom_env_node, liom_msgs.msg, liom_msgs_py; '
         f'print(liom_env_node.__file__); print(liom_msgs.msg.__file__); print(liom_msgs_py.__file__)" && '
-        f'{install}/liom_env_node/lib/liom_env_node/smoke_env_node --ros-args -p copies:=0'
+        f'{install}/liom_env_node/lib/liom_env_node/env_node --ros-args -p copies:=0'
     )
     result = subprocess.run(['bash', '-c', script], capture_output=True, text=True, timeout=120, check=False)
     modules = result.stdout.splitlines()[:3]

@@ -21,7 +21,6 @@ setup(
     entry_points={
         'console_scripts': [
             'agent_node = liom_agent_node.agent_node:main',
-            'smoke_agent_node = liom_agent_node.smoke_agent_node:main',
         ],
     },
 )

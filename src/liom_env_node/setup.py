@@ -26,7 +26,6 @@ setup(
     entry_points={
         'console_scripts': [
             'env_node = liom_env_node.env_node:main',
-            'smoke_env_node = liom_env_node.smoke_env_node:main',
             'liom-env-benchmark = liom_env_node.benchmark:main',
         ],
     },

@@ -22,9 +22,7 @@ setup(
         'console_scripts': [
             'trainer_node = liom_trainer.trainer_node:main',
             'recorder_node = liom_trainer.recorder_node:main',
-            'smoke_trainer_node = liom_trainer.smoke_trainer_node:main',
             'liom-run = liom_trainer.run:main',
-            'liom-smoke = liom_trainer.smoke:main',
             'liom = liom_trainer.cli:main',
         ],
     },

@@ -28,8 +28,7 @@ from liom_msgs_py import (
     encode_model_update,
     topics,
 )
-from liom_trainer.processes import node_command
-from liom_trainer.smoke import summary_line
+from liom_trainer.processes import node_command, summary_line
 
 pytestmark = pytest.mark.ros
 

@@ -100,13 +100,13 @@ def test_duplicate_names_are_refused(tmp_path):
 
 
 def test_node_command_goes_through_liom_run():
-    argv = node_command('liom_env_node', 'smoke_env_node', ['-p', 'copies:=2'])
+    argv = node_command('liom_env_node', 'env_node', ['-p', 'copies:=2'])
     assert argv == [
         sys.executable,
         '-m',
         'liom_trainer.run',
         'liom_env_node',
-        'smoke_env_node',
+        'env_node',
         '--ros-args',
         '-p',
         'copies:=2',

@@ -4,16 +4,15 @@ from liom_trainer.run import executables, main
 
 
 def test_executables_lists_each_packages_console_scripts():
-    assert set(executables('liom_env_node')) == {'smoke_env_node', 'liom-env-benchmark'}
-    assert {'smoke_trainer_node', 'liom-run', 'liom-smoke'} <= set(executables('liom_trainer'))
+    assert set(executables('liom_env_node')) == {'env_node', 'liom-env-benchmark'}
+    assert {'trainer_node', 'recorder_node', 'liom-run', 'liom'} <= set(executables('liom_trainer'))
 
 
 def test_unknown_executable_names_what_exists(capsys):
     assert main(['liom_env_node', 'no_such_node']) == 2
     err = capsys.readouterr().err
     assert (
-        "no executable 'no_such_node' in package 'liom_env_node'; it has: liom-env-benchmark, smoke_env_node"
-        in err
+        "no executable 'no_such_node' in package 'liom_env_node'; it has: env_node, liom-env-benchmark" in err
     )
 
 

@@ -79,10 +79,16 @@ class EnvNode(Node):
         self._privileged = self._boolean(
             'publish_privileged', True, "publish the opponent's topics (off: the agent's topics only)"
         )
+        self._readers = self._integer(
+            'wait_for_readers',
+            1,
+            'hold the first tick until agent/observation has this many readers (agent, recorder, trainer)',
+        )
         _require(copies >= 1, 'copies', 'an integer >= 1', copies)
         _require(seed >= 0, 'seed', 'an integer >= 0', seed)
         _require(self._timeout_s > 0, 'action_timeout_s', 'a number > 0', self._timeout_s)
         _require(self._episodes >= 0, 'episodes', 'an integer >= 0', self._episodes)
+        _require(self._readers >= 1, 'wait_for_readers', 'an integer >= 1', self._readers)
         try:
             spec = load_environment(environment)
             opponents = spec.make_opponents()
@@ -107,7 +113,7 @@ class EnvNode(Node):
             AgentAction, topics.AGENT_ACTION, self._on_action, topics.answer_qos(depth=10)
         )
         self.done: Future = Future()
-        self._waiting_for_agent = True
+        self._started = False
         self._sent_ns = 0
         self._ticks = 0
         self._first_tick: float | None = None
@@ -151,7 +157,18 @@ class EnvNode(Node):
     # --- lockstep ---------------------------------------------------------------------------
 
     def _agent_present(self) -> bool:
-        return self._action_sub.get_publisher_count() >= 1 and self._obs_pub.get_subscription_count() >= 1
+        if self._action_sub.get_publisher_count() < 1 or self._obs_pub.get_subscription_count() < 1:
+            return False
+        if self._started:
+            return True
+        # The first tick waits for every expected reader, so that a recorder or a trainer gets
+        # the run from its first message; the agent never reads the opponent's topics.
+        others = self._readers - 1
+        readers_ready = self._obs_pub.get_subscription_count() >= self._readers and (
+            self._opp_pubs is None or all(p.get_subscription_count() >= others for p in self._opp_pubs)
+        )
+        self._started = readers_ready
+        return readers_ready
 
     def _poll(self) -> None:
         if self._pending_tick is not None:
@@ -197,6 +214,8 @@ class EnvNode(Node):
         self._last_tick = time.perf_counter()
         self._account(tick)
         if self._episodes and self._finished >= self._episodes:
+            # The episodes' ends still go out (trainer and recorder want them), the next tick not.
+            self._publish(tick, last=True)
             self._finish()
             return
         if self._agent_present():
@@ -225,7 +244,7 @@ class EnvNode(Node):
 
     # --- publishing -------------------------------------------------------------------------
 
-    def _publish(self, tick: Tick) -> None:
+    def _publish(self, tick: Tick, last: bool = False) -> None:
         stamp = self.get_clock().now().nanoseconds
         arena = self._arena_name
         if tick.finals is not None:
@@ -259,7 +278,7 @@ class EnvNode(Node):
                         stamp,
                     )
                 )
-            if tick.started is not None:
+            if tick.started is not None and not last:
                 copy, episode, opponent = tick.started
                 self._published[topics.OPPONENT_EPISODE] += 1
                 episode_pub.publish(
@@ -274,6 +293,8 @@ class EnvNode(Node):
                         stamp,
                     )
                 )
+            if last:
+                return
             self._published[topics.OPPONENT_OBSERVATION] += 1
             observation_pub.publish(
                 encode_opponent_observation(
@@ -281,6 +302,8 @@ class EnvNode(Node):
                     stamp,
                 )
             )
+        if last:
+            return
         self._sent_ns = time.monotonic_ns()
         if self._first_tick is None:
             self._first_tick = time.perf_counter()

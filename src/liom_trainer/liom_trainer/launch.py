@@ -22,8 +22,7 @@ import time
 from pathlib import Path
 from types import FrameType
 
-from liom_trainer.processes import ProcessGroup, node_command
-from liom_trainer.smoke import summary_line
+from liom_trainer.processes import ProcessGroup, node_command, summary_line
 
 __all__ = ['add_parser', 'profile_commands']
 
@@ -62,6 +61,8 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
             'publish_privileged': training or arguments.profile == 'record',
             'episodes': 0 if training else arguments.episodes,
             'action_timeout_s': 3.0 if training else 1.0,
+            # The agent, plus the trainer and the recorder when they run, read from the first tick.
+            'wait_for_readers': 1 + int(training) + int(arguments.profile == 'record'),
         }
         if arguments.opponent_ids:
             env_parameters['opponent_ids'] = arguments.opponent_ids

@@ -22,8 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from liom_trainer.bags import message_counts
-from liom_trainer.processes import ProcessGroup, node_command
-from liom_trainer.smoke import summary_line
+from liom_trainer.processes import ProcessGroup, node_command, summary_line
 
 __all__ = ['main']
 
@@ -47,15 +46,18 @@ def _train(runs: Path, steps: int) -> None:
         print(f'  {(runs / f"{method}.log").read_text().strip().splitlines()[-1]}', flush=True)
 
 
-def _execute(checkpoint: Path, bag: Path, episodes: int, log_dir: Path) -> dict[str, Any]:
+def _execute(checkpoints: dict[str, Path], bag: Path, episodes: int, log_dir: Path) -> dict[str, Any]:
+    """Play each agent in its own arena (``/arena_liom``, ``/arena_nom``) at once, one recorder for both."""
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    arena = ['-r', '__ns:=/arena_0']
+    arenas = [f'/arena_{name}' for name in checkpoints]
     with ProcessGroup(log_dir=log_dir, env=env) as group:
         recorder = group.start(
             'recorder',
             node_command(
-                'liom_trainer', 'recorder_node', ['-p', f'bag_dir:={bag.parent}', '-p', f'name:={bag.name}']
+                'liom_trainer',
+                'recorder_node',
+                ['-p', f'bag_dir:={bag.parent}', '-p', f'name:={bag.name}', '-p', f'arenas:={arenas}'],
             ),
         )
         deadline = time.monotonic() + 60
@@ -64,29 +66,27 @@ def _execute(checkpoint: Path, bag: Path, episodes: int, log_dir: Path) -> dict[
                 msg = f'the recorder did not start:\n{recorder.output()[-2000:]}'
                 raise RuntimeError(msg)
             time.sleep(0.1)
-        time.sleep(1.0)  # let its subscriptions be discovered before the first tick
-        agent = group.start(
-            'agent',
-            node_command('liom_agent_node', 'agent_node', [*arena, '-p', f'checkpoint:={checkpoint}']),
-        )
-        env_node = group.start(
-            'env',
-            node_command(
-                'liom_env_node',
-                'env_node',
-                [*arena, '-p', 'copies:=10', '-p', f'episodes:={episodes}', '-p', 'seed:=7'],
-            ),
-        )
-        group.wait(['env'], timeout_s=600)
+        for name, checkpoint in checkpoints.items():
+            arena = ['-r', f'__ns:=/arena_{name}']
+            group.start(
+                f'agent-{name}',
+                node_command('liom_agent_node', 'agent_node', [*arena, '-p', f'checkpoint:={checkpoint}']),
+            )
+            parameters = {
+                'copies': 10,
+                'episodes': episodes,
+                'seed': 7,
+                'wait_for_readers': 2,
+            }  # agent + recorder
+            args = [item for key, value in parameters.items() for item in ('-p', f'{key}:={value}')]
+            group.start(f'env-{name}', node_command('liom_env_node', 'env_node', [*arena, *args]))
+        group.wait([f'env-{name}' for name in checkpoints], timeout_s=600)
         time.sleep(1.0)  # the last messages in flight
         group.stop()
+        tags = {'env': 'LIOM_ENV', 'agent': 'LIOM_AGENT', 'recorder': 'LIOM_RECORDER'}
         summaries = {
-            name: summary_line(process.output(), tag)
-            for name, process, tag in (
-                ('env', env_node, 'LIOM_ENV'),
-                ('agent', agent, 'LIOM_AGENT'),
-                ('recorder', recorder, 'LIOM_RECORDER'),
-            )
+            name: summary_line(process.output(), tags[name.split('-')[0]])
+            for name, process in group.processes.items()
         }
     missing = [name for name, summary in summaries.items() if summary is None]
     if missing:
@@ -110,32 +110,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         flush=True,
     )
     _train(args.runs, args.steps)
-    stamp = time.strftime('%Y%m%d_%H%M%S')
-    results = {}
-    for method in ('liom', 'nom'):
-        bag = args.bags / f'main_job_{stamp}_{method}'
-        print(
-            f'executing {method} through the ROS graph: env node (10 copies, ten speakers) + agent node '
-            f'(local topics only) + recorder -> {bag}',
-            flush=True,
-        )
-        results[method] = _execute(
-            args.runs / method / 'agent.npz', bag, args.episodes, args.runs / f'ros_{method}'
-        )
-        results[method]['bag'] = bag
+    bag = args.bags / time.strftime('main_job_%Y%m%d_%H%M%S')
+    print(
+        'executing both through the ROS graph, each in its own arena (/arena_liom, /arena_nom): env node '
+        f'(10 copies, the ten speakers, {args.episodes} episodes) + agent node (local topics only), '
+        f'one recorder -> {bag}',
+        flush=True,
+    )
+    checkpoints = {method: args.runs / method / 'agent.npz' for method in ('liom', 'nom')}
+    summaries = _execute(checkpoints, bag, args.episodes, args.runs / 'ros_logs')
     print()
     print('| agent | episodes over ROS | return (mean) | timeouts | dropped answers |')
     print('|---|---:|---:|---:|---:|')
-    for method, result in results.items():
-        env_summary = result['env']
+    for method in checkpoints:
+        env_summary = summaries[f'env-{method}']
         figures = [env_summary['episodes'], f'{env_summary["return_mean"]:.2f}', env_summary['timeouts']]
         figures.append(sum(env_summary['dropped'].values()))
         print(f'| {method} | ' + ' | '.join(str(f) for f in figures) + ' |')
-    for method, result in results.items():
-        counts = message_counts(result['bag'])
-        print(f'bag {result["bag"]} ({method}): ' + json.dumps(dict(sorted(counts.items()))))
+    counts = message_counts(bag)
+    print(f'bag {bag}: ' + json.dumps(dict(sorted(counts.items()))))
     print(f'main job finished in {time.monotonic() - started:.0f} s')
-    ok = all(r['env']['episodes'] >= args.episodes and r['env']['timeouts'] == 0 for r in results.values())
+    ok = all(
+        summaries[f'env-{m}']['episodes'] >= args.episodes and summaries[f'env-{m}']['timeouts'] == 0
+        for m in checkpoints
+    )
     print('RESULT: ' + ('PASS' if ok else 'FAIL'))
     return 0 if ok else 1
 

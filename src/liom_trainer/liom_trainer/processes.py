@@ -1,6 +1,6 @@
 """Start, supervise and tear down groups of node processes (ROS-free).
 
-The launch profiles, the smoke job and the test harness all start nodes through
+The launch profiles, the main job, the benchmark and the test harness all start nodes through
 :class:`ProcessGroup`, so every one of them tears its processes down the same way: SIGINT, then
 SIGTERM, then SIGKILL to each process group, each after a grace period.
 """
@@ -8,6 +8,7 @@ SIGTERM, then SIGKILL to each process group, each after a grace period.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -17,8 +18,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
-__all__ = ['NodeProcess', 'ProcessGroup', 'node_command']
+__all__ = ['NodeProcess', 'ProcessGroup', 'node_command', 'summary_line']
 
 
 def node_command(package: str, executable: str, ros_args: Sequence[str] = ()) -> list[str]:
@@ -160,3 +162,12 @@ class ProcessGroup:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(self.processes[name].popen.pid, signal.SIGKILL)
         return {name: self.processes[name].returncode() for name in chosen}
+
+
+def summary_line(output: str, tag: str) -> dict[str, Any] | None:
+    """Return the JSON object of the last ``<tag> {...}`` line in a node's output, if any."""
+    for line in reversed(output.splitlines()):
+        if line.startswith(tag + ' '):
+            parsed = json.loads(line[len(tag) + 1 :])
+            return parsed if isinstance(parsed, dict) else None
+    return None

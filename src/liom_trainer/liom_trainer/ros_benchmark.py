@@ -23,8 +23,7 @@ from liom_agent_node.agent_model import save_execution_checkpoint
 from liom_env_node.environments import load_environment
 from liom_trainer.benchmark import measure_training
 from liom_trainer.config import TrainConfig
-from liom_trainer.processes import ProcessGroup, node_command
-from liom_trainer.smoke import summary_line
+from liom_trainer.processes import ProcessGroup, node_command, summary_line
 from liom_trainer.training import build_learner
 
 __all__ = ['add_parser']
@@ -108,7 +107,6 @@ def _recording(
         deadline = time.monotonic() + 60
         while 'recording' not in group.processes['recorder'].output() and time.monotonic() < deadline:
             time.sleep(0.1)
-        time.sleep(1.0)  # let its subscriptions be discovered before the first tick
         group.start(
             'agent', node_command('liom_agent_node', 'agent_node', _args('/arena_0', checkpoint=checkpoint))
         )
