@@ -48,17 +48,23 @@ def test_curves_average_seeds_with_a_student_t_interval(tmp_path, capsys):
     assert '| liom | 3 | 1,000 | -18.00 +- ' in capsys.readouterr().out
 
 
-def test_curves_refuse_missing_methods_and_mismatched_schedules(tmp_path):
+def test_curves_refuse_missing_methods(tmp_path):
     _fake_run(tmp_path, 'liom', 0, [-1.0, -2.0])
     with pytest.raises(ValueError, match="no runs of 'fiom'"):
         load_curves(tmp_path, ['fiom'])
+
+
+def test_seeds_evaluated_at_other_steps_are_interpolated_onto_one_grid(tmp_path):
+    _fake_run(tmp_path, 'liom', 0, [-10.0, -20.0, -30.0])  # steps 0, 1000, 2000
     directory = tmp_path / 'liom' / 'seed1'
     directory.mkdir()
     (directory / 'evaluation.csv').write_text(
         (tmp_path / 'liom' / 'seed0' / 'evaluation.csv').read_text().replace('\n1000,', '\n1500,')
-    )
-    with pytest.raises(ValueError, match='other steps'):
-        load_curves(tmp_path, ['liom'])
+    )  # seed 1 evaluated at 0, 1500, 2000 with the same returns
+    (curve,) = load_curves(tmp_path, ['liom'])
+    np.testing.assert_array_equal(curve.step, [0, 1000, 2000])
+    np.testing.assert_allclose(curve.returns[0], [-10.0, -20.0, -30.0])
+    np.testing.assert_allclose(curve.returns[1], [-10.0, -10.0 - 10.0 * 1000 / 1500, -30.0])
 
 
 ROW = re.compile(r'^\| (\w+) \| (\w+) \| (batched|PettingZoo) \| ([\d,]+) \| ([\d,]+) \|$', re.MULTILINE)

@@ -60,8 +60,14 @@ def _read(path: Path) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
 def load_curves(runs: Path, methods: list[str]) -> list[MethodCurve]:
     """Read every seed of every method under ``runs``; seeds are cut to their common length.
 
+    Seeds evaluate every so many *episodes*; where episodes end early (LBF) the seeds' evaluation
+    steps differ. Their returns are then interpolated linearly onto one grid: as many evenly
+    spaced steps as the shortest seed has evaluations, from 0 to the last step every seed reached
+    (all runs that finished their budget end on the same step, so the final point is measured, not
+    interpolated).
+
     Raises:
-        ValueError: A method has no runs, or its seeds evaluated at different steps.
+        ValueError: A method has no runs.
     """
     curves = []
     for name in methods:
@@ -72,17 +78,15 @@ def load_curves(runs: Path, methods: list[str]) -> list[MethodCurve]:
         read = [_read(p) for p in paths]
         length = min(len(step) for step, _, _ in read)
         step = read[0][0][:length]
-        for path, (other, _, _) in zip(paths, read, strict=True):
-            if not np.array_equal(other[:length], step):
-                msg = f'{path}: evaluated at other steps than {paths[0]}; curves need the same schedule'
-                raise ValueError(msg)
+        if all(np.array_equal(other[:length], step) for other, _, _ in read):
+            returns = np.stack([r[:length] for _, r, _ in read])
+        else:
+            last = min(int(other[-1]) for other, _, _ in read)
+            step = np.linspace(0, last, length).round().astype(np.int64)
+            returns = np.stack([np.interp(step, other, r) for other, r, _ in read])
         curves.append(
             MethodCurve(
-                name,
-                tuple(p.parent.name for p in paths),
-                step,
-                np.stack([r[:length] for _, r, _ in read]),
-                np.array([w for _, _, w in read]),
+                name, tuple(p.parent.name for p in paths), step, returns, np.array([w for _, _, w in read])
             )
         )
     return curves
