@@ -577,6 +577,10 @@ def _run(arguments: argparse.Namespace) -> int:
     merged = out / WEIGHT_FILES[config.env]
     save_policy_weights(merged, weights)
     print(f'merged {weights.members} policies into {merged}')
+    shipped = shipped_weights(WEIGHT_FILES[config.env])
+    if shipped.exists():
+        same = _same_networks(load_policy_weights(shipped), weights)
+        print(f'identical to the shipped weights ({shipped.name}): {"yes" if same else "no"}')
     comparisons = member_comparisons(config.env, weights, arguments.report_episodes, seed=config.seed + 1000)
     print('member  partner  trained pair return      member random          margin  separated')
     for row in comparisons:
@@ -600,6 +604,17 @@ def _run(arguments: argparse.Namespace) -> int:
         save_policy_weights(target, weights)
         print(f'shipped {target.name} ({target.stat().st_size / 1024:.0f} KiB) into liom_env_node')
     return 0
+
+
+def _same_networks(a: PolicyWeights, b: PolicyWeights) -> bool:
+    """Same members, action sizes and every weight bit for bit (provenance aside)."""
+    if (a.names, a.action_sizes, len(a.layers)) != (b.names, b.action_sizes, len(b.layers)):
+        return False
+    return all(
+        np.array_equal(x, y)
+        for (wa, ba), (wb, bb) in zip(a.layers, b.layers, strict=True)
+        for x, y in ((wa, wb), (ba, bb))
+    )
 
 
 def _mean_ci(values: NDArray[np.float64]) -> str:
