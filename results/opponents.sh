@@ -8,10 +8,12 @@ set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 for env in ${ENVS:-double_speaker_listener level_based_foraging}; do
-    mkdir -p "results/opponents/$env"
+    mkdir -p "results/opponents/$env" "runs/opponents/$env"
     start=$(date +%s)
+    # The log goes to runs/ while training: a tracked file being written would mark the
+    # revision recorded in the weights' provenance as dirty.
     .venv/bin/liom train-opponents --env "$env" --jobs "${JOBS:-2}" --ship 2>&1 |
-        tee "results/opponents/$env/train.log"
-    echo "$env: $(($(date +%s) - start)) s" | tee -a "results/opponents/$env/train.log"
-    cp runs/opponents/"$env"/pair*.csv "results/opponents/$env/"
+        tee "runs/opponents/$env/train.log"
+    echo "$env: $(($(date +%s) - start)) s" | tee -a "runs/opponents/$env/train.log"
+    cp runs/opponents/"$env"/pair*.csv runs/opponents/"$env"/train.log "results/opponents/$env/"
 done
