@@ -295,16 +295,14 @@ def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, p
         node_command('liom_trainer', 'recorder_node', ['-p', f'bag_dir:={tmp_path}', '-p', 'name:=run']),
     )
     probe.spin_until(lambda: 'recording 7 topics' in recorder.output(), 30, 'the recorder to subscribe')
-    probe.spin_until(
-        lambda: len(probe.node.get_subscriptions_info_by_topic(f'{ARENA}/{topics.OPPONENT_EPISODE}')) >= 1,
-        30,
-        "the recorder's subscriptions on the graph",
-    )
     agent = nodes.start(
         'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
     )
     env = nodes.start(
-        'env', node_command('liom_env_node', 'env_node', ros_args(copies=3, episodes=12, seed=1))
+        'env',
+        node_command(
+            'liom_env_node', 'env_node', ros_args(copies=3, episodes=12, seed=1, wait_for_readers=3)
+        ),
     )
     probe.spin_until(lambda: env.returncode() is not None, 120, 'the env node to finish')
     env_summary = summary_line(env.output(), 'LIOM_ENV')
@@ -498,7 +496,7 @@ def test_sigterm_to_every_node_leaves_no_process_and_a_readable_bag(nodes, probe
     nodes.start(
         'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
     )
-    nodes.start('env', node_command('liom_env_node', 'env_node', ros_args(copies=2)))
+    nodes.start('env', node_command('liom_env_node', 'env_node', ros_args(copies=2, wait_for_readers=2)))
     ticks = subscribe(AgentObservation, f'{ARENA}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
     probe.spin_until(lambda: len(ticks) >= 20, 60, 'twenty ticks')
     for name in ('env', 'agent', 'recorder'):

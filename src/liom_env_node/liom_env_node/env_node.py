@@ -82,7 +82,7 @@ class EnvNode(Node):
         self._readers = self._integer(
             'wait_for_readers',
             1,
-            'hold the first tick until agent/observation has this many readers (agent, recorder, trainer)',
+            'hold the first tick until agent/observation has this many readers (agent, recorder, ...)',
         )
         _require(copies >= 1, 'copies', 'an integer >= 1', copies)
         _require(seed >= 0, 'seed', 'an integer >= 0', seed)
@@ -161,11 +161,12 @@ class EnvNode(Node):
             return False
         if self._started:
             return True
-        # The first tick waits for every expected reader, so that a recorder or a trainer gets
-        # the run from its first message; the agent never reads the opponent's topics.
-        others = self._readers - 1
+        # The first tick waits for the expected readers of agent/observation, and for a reader of
+        # each privileged topic (a recorder or a trainer: the agent never reads them), so that
+        # they get the run from its first message.
+        privileged = 1 if self._readers > 1 else 0
         readers_ready = self._obs_pub.get_subscription_count() >= self._readers and (
-            self._opp_pubs is None or all(p.get_subscription_count() >= others for p in self._opp_pubs)
+            self._opp_pubs is None or all(p.get_subscription_count() >= privileged for p in self._opp_pubs)
         )
         self._started = readers_ready
         return readers_ready
