@@ -47,6 +47,9 @@ class TrainingProgress:
     """Evaluation rows in the CSV that belong to this checkpoint."""
     wall_time: float
     """Seconds of training wall time so far."""
+    model_version_base: int = 0
+    """Added to the update count to number published models (trainer node): raised at each resume
+    past any version published after the last checkpoint, so versions only ever increase."""
 
 
 def save_training_checkpoint(

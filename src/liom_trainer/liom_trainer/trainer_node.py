@@ -8,8 +8,9 @@ and every chunk is one :meth:`Learner.update`: the same update as ``liom train``
 Arenas may run on other hosts of the same DDS domain; they only have to be named here.
 
 Every ``publish_every_updates`` updates it publishes the model on the transient-local
-``/liom/model`` (version = updates so far) and writes the training checkpoint and the execution
-checkpoint to ``run_dir``; started again on the same ``run_dir`` it resumes from there. It stops
+``/liom/model``; every ``checkpoint_every_updates`` (and at the end) it writes the training
+checkpoint and the execution checkpoint to ``run_dir``. Started again on the same ``run_dir`` it
+resumes from there, numbering its models above any it may have published after that checkpoint. It stops
 after ``total_steps`` joined environment steps, printing one ``LIOM_TRAINER`` JSON line.
 
 Training settings are the :class:`~liom_trainer.config.TrainConfig` fields, each a parameter
@@ -109,6 +110,13 @@ class TrainerNode(Node):
                 ParameterDescriptor(description='updates between model publications'),
             ).value
         )
+        self._checkpoint_every = int(
+            self.declare_parameter(
+                'checkpoint_every_updates',
+                500,
+                ParameterDescriptor(description='updates between checkpoints (also written at the end)'),
+            ).value
+        )
         if values['method'] not in _EXECUTABLE_METHODS:
             allowed = ', '.join(_EXECUTABLE_METHODS)
             msg = f"parameter 'method' must be one of {allowed}, got {values['method']!r}"
@@ -118,6 +126,9 @@ class TrainerNode(Node):
             raise ValueError(msg)
         if self._publish_every < 1:
             msg = f"parameter 'publish_every_updates' must be >= 1, got {self._publish_every}"
+            raise ValueError(msg)
+        if self._checkpoint_every < 1:
+            msg = f"parameter 'checkpoint_every_updates' must be >= 1, got {self._checkpoint_every}"
             raise ValueError(msg)
         try:
             config = TrainConfig(**values)
@@ -144,6 +155,11 @@ class TrainerNode(Node):
                 msg = f"parameter 'run_dir': {error}"
                 raise ValueError(msg) from error
             self._learner.generator.manual_seed(config.seed + self._progress.updates)
+            # The run may have published up to checkpoint_every models after its last checkpoint.
+            self._progress = dataclasses.replace(
+                self._progress, model_version_base=self._progress.model_version_base + self._checkpoint_every
+            )
+            save_training_checkpoint(self._checkpoint, config, self._learner, self._progress)
             self.get_logger().info(f'resuming {run_dir} at update {self._progress.updates}')
         privileged = method(config.method).has_opponent_model
         self._streams: dict[str, ArenaStream] = {}
@@ -244,32 +260,33 @@ class TrainerNode(Node):
                 p, step=p.step + steps, updates=p.updates + 1, episodes=p.episodes + len(finished)
             )
             stream.finished_returns = []
-            if self._progress.updates % self._publish_every == 0:
-                self._publish()
             if self._progress.step >= self._config.total_steps:
-                self._publish()
+                self._publish(checkpoint=True)
                 self.done.set_result(True)
+            elif self._progress.updates % self._publish_every == 0:
+                self._publish(checkpoint=self._progress.updates % self._checkpoint_every == 0)
 
-    def _publish(self) -> None:
+    def _publish(self, checkpoint: bool = True) -> None:
         progress = dataclasses.replace(
             self._progress, wall_time=self._progress.wall_time + time.perf_counter() - self._started
         )
         self._started = time.perf_counter()
         self._progress = progress
-        # The checkpoint first: a restarted trainer never publishes a version it already used.
-        save_training_checkpoint(self._checkpoint, self._config, self._learner, progress)
-        save_execution_checkpoint(self._run_dir / 'agent.npz', self._learner.model)
-        version = progress.updates + 1
+        version = progress.model_version_base + progress.updates + 1
+        if checkpoint:
+            save_training_checkpoint(self._checkpoint, self._config, self._learner, progress)
+            save_execution_checkpoint(self._run_dir / 'agent.npz', self._learner.model)
         self._model_pub.publish(
             encode_model_update(
                 model_update(self._learner.model, version), self.get_clock().now().nanoseconds
             )
         )
-        recent = f'{np.mean(self._returns):.2f}' if self._returns else 'n/a'
-        self.get_logger().info(
-            f'model version {version}: step {progress.step:,}, updates {progress.updates}, '
-            f'mean return of the last 100 episodes {recent}'
-        )
+        if checkpoint:
+            recent = f'{np.mean(self._returns):.2f}' if self._returns else 'n/a'
+            self.get_logger().info(
+                f'model version {version}: step {progress.step:,}, updates {progress.updates}, '
+                f'mean return of the last 100 episodes {recent} (checkpoint written)'
+            )
 
     def summary(self) -> dict[str, object]:
         """What the node did, for the ``LIOM_TRAINER`` line."""
