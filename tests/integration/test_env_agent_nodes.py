@@ -511,3 +511,44 @@ def test_sigterm_to_every_node_leaves_no_process_and_a_readable_bag(nodes, probe
     counts = message_counts(tmp_path / 'term')
     assert counts[f'{ARENA}/agent/observation'] > 10
     assert counts[f'{ARENA}/agent/action'] > 10
+
+
+def test_the_train_profile_trains_over_ros_and_stops_at_its_steps(ros_domain, tmp_path):
+    import subprocess
+    import sys
+
+    from liom_env_node.environments import builtin_environment
+    from liom_trainer.config import TrainConfig
+    from liom_trainer.training import build_learner
+
+    spec = builtin_environment('speaker_listener')
+    initial = tmp_path / 'initial.npz'
+    save_execution_checkpoint(initial, build_learner(TrainConfig(), spec, spec.spaces()).model)
+    done = subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'liom_trainer.cli',
+            'launch',
+            'train',
+            '--checkpoint',
+            str(initial),
+            '--copies',
+            '2',
+            '--steps',
+            '2000',
+            '--run-dir',
+            str(tmp_path / 'run'),
+            '--log-dir',
+            str(tmp_path / 'logs'),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        check=False,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    trainer = next(line for line in done.stdout.splitlines() if line.startswith('trainer: exit 0, '))
+    summary = json.loads(trainer.split(', ', 1)[1])
+    assert summary['steps'] >= 2000
+    assert (tmp_path / 'run' / 'agent.npz').is_file()

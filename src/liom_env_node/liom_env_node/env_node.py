@@ -162,11 +162,13 @@ class EnvNode(Node):
         if self._started:
             return True
         # The first tick waits for the expected readers of agent/observation, and for a reader of
-        # each privileged topic (a recorder or a trainer: the agent never reads them), so that
-        # they get the run from its first message.
+        # the opponent's observation and action (a recorder or a trainer: the agent never reads
+        # them; opponent/episode is for evaluation, a trainer does not read it), so that they get
+        # the run from its first message.
         privileged = 1 if self._readers > 1 else 0
         readers_ready = self._obs_pub.get_subscription_count() >= self._readers and (
-            self._opp_pubs is None or all(p.get_subscription_count() >= privileged for p in self._opp_pubs)
+            self._opp_pubs is None
+            or all(p.get_subscription_count() >= privileged for p in self._opp_pubs[:2])
         )
         self._started = readers_ready
         return readers_ready
