@@ -301,7 +301,9 @@ def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, p
     env = nodes.start(
         'env',
         node_command(
-            'liom_env_node', 'env_node', ros_args(copies=3, episodes=12, seed=1, wait_for_readers=3)
+            'liom_env_node',
+            'env_node',
+            ros_args(copies=3, episodes=12, seed=1, wait_for_readers=3, wait_for_privileged_readers=1),
         ),
     )
     probe.spin_until(lambda: env.returncode() is not None, 120, 'the env node to finish')
@@ -496,7 +498,12 @@ def test_sigterm_to_every_node_leaves_no_process_and_a_readable_bag(nodes, probe
     nodes.start(
         'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
     )
-    nodes.start('env', node_command('liom_env_node', 'env_node', ros_args(copies=2, wait_for_readers=2)))
+    nodes.start(
+        'env',
+        node_command(
+            'liom_env_node', 'env_node', ros_args(copies=2, wait_for_readers=2, wait_for_privileged_readers=1)
+        ),
+    )
     ticks = subscribe(AgentObservation, f'{ARENA}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
     probe.spin_until(lambda: len(ticks) >= 20, 60, 'twenty ticks')
     for name in ('env', 'agent', 'recorder'):

@@ -79,6 +79,11 @@ class EnvNode(Node):
         self._privileged = self._boolean(
             'publish_privileged', True, "publish the opponent's topics (off: the agent's topics only)"
         )
+        self._privileged_readers = self._integer(
+            'wait_for_privileged_readers',
+            0,
+            'hold the first tick until each opponent topic has this many readers',
+        )
         self._readers = self._integer(
             'wait_for_readers',
             1,
@@ -89,6 +94,12 @@ class EnvNode(Node):
         _require(self._timeout_s > 0, 'action_timeout_s', 'a number > 0', self._timeout_s)
         _require(self._episodes >= 0, 'episodes', 'an integer >= 0', self._episodes)
         _require(self._readers >= 1, 'wait_for_readers', 'an integer >= 1', self._readers)
+        _require(
+            self._privileged_readers >= 0,
+            'wait_for_privileged_readers',
+            'an integer >= 0',
+            self._privileged_readers,
+        )
         try:
             spec = load_environment(environment)
             opponents = spec.make_opponents()
@@ -161,14 +172,11 @@ class EnvNode(Node):
             return False
         if self._started:
             return True
-        # The first tick waits for the expected readers of agent/observation, and for a reader of
-        # the opponent's observation and action (a recorder or a trainer: the agent never reads
-        # them; opponent/episode is for evaluation, a trainer does not read it), so that they get
-        # the run from its first message.
-        privileged = 1 if self._readers > 1 else 0
+        # The first tick waits for the expected readers, so that a recorder or a trainer gets the
+        # run from its first message (the agent never reads the privileged topics).
         readers_ready = self._obs_pub.get_subscription_count() >= self._readers and (
             self._opp_pubs is None
-            or all(p.get_subscription_count() >= privileged for p in self._opp_pubs[:2])
+            or all(p.get_subscription_count() >= self._privileged_readers for p in self._opp_pubs)
         )
         self._started = readers_ready
         return readers_ready

@@ -63,6 +63,8 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
             'action_timeout_s': 3.0 if training else 1.0,
             # The agent, plus the trainer and the recorder when they run, read from the first tick.
             'wait_for_readers': 1 + int(training) + int(arguments.profile == 'record'),
+            'wait_for_privileged_readers': int(training and arguments.method == 'liom')
+            + int(arguments.profile == 'record'),
         }
         if arguments.opponent_ids:
             env_parameters['opponent_ids'] = arguments.opponent_ids

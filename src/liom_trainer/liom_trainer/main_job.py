@@ -76,8 +76,9 @@ def _execute(checkpoints: dict[str, Path], bag: Path, episodes: int, log_dir: Pa
                 'copies': 10,
                 'episodes': episodes,
                 'seed': 7,
-                'wait_for_readers': 2,
-            }  # agent + recorder
+                'wait_for_readers': 2,  # the agent and the recorder
+                'wait_for_privileged_readers': 1,  # the recorder
+            }
             args = [item for key, value in parameters.items() for item in ('-p', f'{key}:={value}')]
             group.start(f'env-{name}', node_command('liom_env_node', 'env_node', [*arena, *args]))
         group.wait([f'env-{name}' for name in checkpoints], timeout_s=600)

@@ -30,6 +30,9 @@ __all__ = ['add_parser']
 
 ENV = 'speaker_listener'
 
+_READERS = {'wait_for_readers': 2, 'wait_for_privileged_readers': 1}
+"""The agent plus the trainer or the recorder, from the first tick."""
+
 
 def _args(namespace: str | None, **parameters: object) -> list[str]:
     args = [] if namespace is None else ['-r', f'__ns:={namespace}']
@@ -91,7 +94,9 @@ def _training(work: Path, checkpoint: Path, steps: int, env: dict[str, str]) -> 
         )
         group.start(
             'env',
-            node_command('liom_env_node', 'env_node', _args('/arena_0', copies=10, action_timeout_s=3.0)),
+            node_command(
+                'liom_env_node', 'env_node', _args('/arena_0', copies=10, action_timeout_s=3.0, **_READERS)
+            ),
         )
         _run_until(group, 'trainer', 900)
         return _summary(group, 'trainer', 'LIOM_TRAINER')
@@ -111,7 +116,10 @@ def _recording(
             'agent', node_command('liom_agent_node', 'agent_node', _args('/arena_0', checkpoint=checkpoint))
         )
         group.start(
-            'env', node_command('liom_env_node', 'env_node', _args('/arena_0', copies=10, episodes=episodes))
+            'env',
+            node_command(
+                'liom_env_node', 'env_node', _args('/arena_0', copies=10, episodes=episodes, **_READERS)
+            ),
         )
         group.wait(['env'], timeout_s=600)
         time.sleep(1.0)  # the last messages in flight

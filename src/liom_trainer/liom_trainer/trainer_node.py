@@ -47,12 +47,20 @@ from rclpy.task import Future
 from liom_agent_node.agent_model import save_execution_checkpoint
 from liom_agent_node.local_agent import model_update
 from liom_env_node.environments import load_environment
-from liom_msgs.msg import AgentAction, AgentObservation, ModelUpdate, OpponentAction, OpponentObservation
+from liom_msgs.msg import (
+    AgentAction,
+    AgentObservation,
+    ModelUpdate,
+    OpponentAction,
+    OpponentEpisode,
+    OpponentObservation,
+)
 from liom_msgs_py import (
     MessageError,
     decode_agent_action,
     decode_agent_observation,
     decode_opponent_action,
+    decode_opponent_episode,
     decode_opponent_observation,
     encode_model_update,
     run_node,
@@ -201,6 +209,16 @@ class TrainerNode(Node):
                     topics.OPPONENT_ACTION,
                     decode_opponent_action,
                     stream.add_opponent_action,
+                    topics.stream_qos(),
+                )
+                # Not learned from (the identity is for evaluation); read so that an env node
+                # waiting for a reader of every opponent topic starts.
+                self._subscribe(
+                    arena,
+                    OpponentEpisode,
+                    topics.OPPONENT_EPISODE,
+                    decode_opponent_episode,
+                    lambda batch: None,
                     topics.stream_qos(),
                 )
         self._model_pub = self.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
