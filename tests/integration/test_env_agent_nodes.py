@@ -289,7 +289,6 @@ def test_an_agent_without_a_usable_checkpoint_stops_with_a_message(nodes, tmp_pa
 def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, probe, subscribe, tmp_path):
     from liom_trainer.bags import message_counts, read_messages
 
-    live = subscribe(AgentObservation, f'{ARENA}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
     recorder = nodes.start(
         'recorder',
         node_command('liom_trainer', 'recorder_node', ['-p', f'bag_dir:={tmp_path}', '-p', 'name:=run']),
@@ -303,7 +302,7 @@ def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, p
         node_command(
             'liom_env_node',
             'env_node',
-            ros_args(copies=3, episodes=12, seed=1, wait_for_readers=3, wait_for_privileged_readers=1),
+            ros_args(copies=3, episodes=12, seed=1, wait_for_readers=2, wait_for_privileged_readers=1),
         ),
     )
     probe.spin_until(lambda: env.returncode() is not None, 120, 'the env node to finish')
@@ -325,17 +324,30 @@ def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, p
     answered = agent_summary['ticks_answered']
     assert counts[f'{ARENA}/agent/action'] == counts[f'{ARENA}/agent/embedding'] == answered
     assert counts == recorded['messages']
-    # Values: the observations in the bag are the ones delivered live, message for message.
-    from_bag = [
-        decode_agent_observation(m.message)
-        for m in read_messages(bag, [f'{ARENA}/{topics.AGENT_OBSERVATION}'])
+    # Values: replaying the bag's actions through the same environment (seed 1, 3 copies)
+    # reproduces the bag's observations exactly.
+    from liom_env_node.arena import Arena
+    from liom_env_node.environments import builtin_environment
+    from liom_env_node.lockstep import Lockstep
+    from liom_env_node.pettingzoo_vector import make_vector_env
+
+    spec = builtin_environment('speaker_listener')
+    lockstep = Lockstep(Arena(make_vector_env(spec, 3, 1), spec.make_opponents(), None, 1), 1)
+    tick = lockstep.reset()
+    ticks = [
+        batch
+        for batch in (
+            decode_agent_observation(m.message) for m in read_messages(bag, [f'{ARENA}/agent/observation'])
+        )
+        if not (batch.terminated.any() or batch.truncated.any())
     ]
-    delivered = [decode_agent_observation(m) for m in live]
-    assert len(from_bag) == len(delivered) == published[f'{ARENA}/{topics.AGENT_OBSERVATION}']
-    for ours, theirs in zip(from_bag, delivered, strict=True):
-        np.testing.assert_array_equal(ours.keys.step, theirs.keys.step)
-        np.testing.assert_array_equal(ours.observation, theirs.observation)
-        np.testing.assert_array_equal(ours.truncated, theirs.truncated)
+    actions = [decode_agent_action(m.message) for m in read_messages(bag, [f'{ARENA}/agent/action'])]
+    assert len(ticks) == len(actions) == published[f'{ARENA}/agent/observation'] - 4  # 4 rounds of finals
+    for batch, answer in zip(ticks, actions, strict=True):
+        np.testing.assert_array_equal(batch.observation, tick.observation)
+        np.testing.assert_array_equal(batch.keys.step, tick.step)
+        lockstep.answer(np.arange(3), tick.episode, tick.step, answer.action.astype(np.int64))
+        tick = lockstep.step()
 
 
 def test_the_execute_profile_runs_env_and_agent_on_local_topics_and_tears_down(ros_domain, tmp_path):
