@@ -92,6 +92,8 @@ def make_samples(rng: np.random.Generator, n: int = 3) -> dict[str, Any]:
                 'policy.bias': rng.normal(size=5).astype(f32),
                 'scalar': np.asarray(2.5, f32),
             },
+            trained_arenas=('/arena_1', '/arena_0', '/arena_1'),
+            rollout_length=5,
         ),
     }
 

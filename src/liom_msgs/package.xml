@@ -15,6 +15,7 @@
 
   <exec_depend>rosidl_default_runtime</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-threadpoolctl</exec_depend>
 
   <member_of_group>rosidl_interface_packages</member_of_group>
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import signal
 import time
 from pathlib import Path
@@ -12,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from tests.launching import run_launch
 from tests.model_configs import liom_config
 
 from liom_agent_node.agent_model import AgentModel, save_execution_checkpoint
@@ -28,7 +28,7 @@ from liom_msgs_py import (
     encode_model_update,
     topics,
 )
-from liom_trainer.processes import node_command, summary_line
+from liom_trainer.processes import node_command, ros_arguments, summary_line
 
 pytestmark = pytest.mark.ros
 
@@ -36,11 +36,7 @@ ARENA = '/arena_0'
 
 
 def ros_args(**parameters: object) -> list[str]:
-    args = ['-r', f'__ns:={ARENA}']
-    for name, value in parameters.items():
-        text = str(value).lower() if isinstance(value, bool) else str(value)
-        args += ['-p', f'{name}:={text}']
-    return args
+    return ros_arguments(ARENA, parameters)
 
 
 def checkpoint(tmp_path: Path, seed: int = 0) -> Path:
@@ -351,36 +347,13 @@ def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, p
 
 
 def test_the_execute_profile_runs_env_and_agent_on_local_topics_and_tears_down(ros_domain, tmp_path):
-    import subprocess
-    import sys
-
-    done = subprocess.run(
-        [
-            sys.executable,
-            '-m',
-            'liom_trainer.cli',
-            'launch',
-            'execute',
-            '--checkpoint',
-            str(checkpoint(tmp_path)),
-            '--copies',
-            '2',
-            '--episodes',
-            '10',
-            '--log-dir',
-            str(tmp_path / 'logs'),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert done.returncode == 0, done.stdout + done.stderr
-    env = next(line for line in done.stdout.splitlines() if line.startswith('env0: exit 0, '))
-    summary = json.loads(env.split(', ', 1)[1])
-    assert summary['episodes'] == 10
-    assert set(summary['published']) == {'agent/observation'}  # no privileged topic in execution
-    assert 'agent0: exit 0' in done.stdout
+    argv = ['execute', '--checkpoint', str(checkpoint(tmp_path)), '--copies', '2', '--episodes', '10']
+    processes = run_launch(argv, tmp_path / 'logs', timeout_s=120)
+    assert set(processes) == {'env0', 'agent0'}
+    assert all(p['exit'] == 0 for p in processes.values()), processes
+    env = processes['env0']['summary']
+    assert env['episodes'] == 10
+    assert set(env['published']) == {'agent/observation'}  # no privileged topic in execution
 
 
 def test_one_trainer_learns_from_two_arenas_and_resumes_after_a_restart(nodes, probe, tmp_path):
@@ -395,7 +368,6 @@ def test_one_trainer_learns_from_two_arenas_and_resumes_after_a_restart(nodes, p
     trainer_args = [
         '-p', "arenas:=['/arena_0', '/arena_1']",
         '-p', f'run_dir:={run_dir}',
-        '-p', 'publish_every_updates:=5',
     ]  # fmt: skip
 
     def start_trainer(name: str, steps: int):
@@ -411,7 +383,7 @@ def test_one_trainer_learns_from_two_arenas_and_resumes_after_a_restart(nodes, p
             node_command(
                 'liom_agent_node',
                 'agent_node',
-                ['-r', f'__ns:={arena}', '-p', f'checkpoint:={path}', '-p', 'ticks_per_model:=30'],
+                ros_arguments(arena, {'checkpoint': path, 'ticks_ahead': 10}),
             ),
         )
         nodes.start(
@@ -533,41 +505,15 @@ def test_sigterm_to_every_node_leaves_no_process_and_a_readable_bag(nodes, probe
 
 
 def test_the_train_profile_trains_over_ros_and_stops_at_its_steps(ros_domain, tmp_path):
-    import subprocess
-    import sys
-
-    from liom_env_node.environments import builtin_environment
-    from liom_trainer.config import TrainConfig
-    from liom_trainer.training import build_learner
-
-    spec = builtin_environment('speaker_listener')
-    initial = tmp_path / 'initial.npz'
-    save_execution_checkpoint(initial, build_learner(TrainConfig(), spec, spec.spaces()).model)
-    done = subprocess.run(
-        [
-            sys.executable,
-            '-m',
-            'liom_trainer.cli',
-            'launch',
-            'train',
-            '--checkpoint',
-            str(initial),
-            '--copies',
-            '2',
-            '--steps',
-            '2000',
-            '--run-dir',
-            str(tmp_path / 'run'),
-            '--log-dir',
-            str(tmp_path / 'logs'),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=180,
-        check=False,
-    )
-    assert done.returncode == 0, done.stdout + done.stderr
-    trainer = next(line for line in done.stdout.splitlines() if line.startswith('trainer: exit 0, '))
-    summary = json.loads(trainer.split(', ', 1)[1])
-    assert summary['steps'] >= 2000
+    argv = ['train', '--copies', '2', '--steps', '2000', '--run-dir', str(tmp_path / 'run')]
+    processes = run_launch(argv, tmp_path / 'logs', timeout_s=180)
+    assert set(processes) == {'env0', 'agent0', 'trainer'}
+    assert all(p['exit'] == 0 for p in processes.values()), processes
+    trainer = processes['trainer']['summary']
+    assert trainer['steps'] >= 2000
+    assert trainer['policy_lag_max'] <= 2  # paced: one chunk collected while the last is learned
+    agent = processes['agent0']['summary']
+    assert agent['model_version'] > 1
+    assert agent['unpaced_ticks'] == 0
+    assert (tmp_path / 'run' / 'initial_agent.npz').is_file()  # the trainer's initial model
     assert (tmp_path / 'run' / 'agent.npz').is_file()

@@ -11,7 +11,8 @@ from tests.model_configs import liom_config
 
 from liom_agent_node.agent_model import AgentModel
 from liom_agent_node.inference import one_hot_codes
-from liom_agent_node.local_agent import LocalAgent, apply_update, check_update, model_update
+from liom_agent_node.local_agent import LocalAgent, TrainingPace, apply_update, check_update, model_update
+from liom_msgs_py.batches import ModelWeights
 
 
 def _episode(rng: np.random.Generator, steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -142,3 +143,63 @@ def test_updates_that_do_not_fit_are_refused_with_the_reason(change, match: str)
     reason = check_update(model, 2, update)
     assert reason is not None
     assert match in reason
+
+
+def _learned(arenas: tuple[str, ...], rollout_length: int = 5) -> ModelWeights:
+    return ModelWeights(
+        1, 'speaker_listener', 'liom', {}, trained_arenas=arenas, rollout_length=rollout_length
+    )
+
+
+def _answer_until_held(pace: TrainingPace) -> int:
+    answered = 0
+    while pace.may_answer():
+        pace.answered()
+        answered += 1
+    return answered
+
+
+@pytest.mark.parametrize('ticks_ahead', [5, 10])
+def test_an_arena_runs_at_most_ticks_ahead_of_what_the_trainer_learned_from(ticks_ahead: int) -> None:
+    pace = TrainingPace(ticks_ahead, '/arena_0')
+    assert not pace.may_answer()  # not with the loaded checkpoint: the trainer's first model first
+    assert pace.learned(_learned(()))
+    assert _answer_until_held(pace) == ticks_ahead
+    for _ in range(20):  # each update learned from one chunk of this arena frees one chunk's ticks
+        assert pace.learned(_learned(('/arena_0',)))
+        assert _answer_until_held(pace) == 5
+    assert pace.ahead == ticks_ahead
+
+
+def test_updates_learned_from_other_arenas_do_not_release_a_hold() -> None:
+    pace = TrainingPace(5, '/arena_0')
+    pace.learned(_learned(()))
+    _answer_until_held(pace)
+    assert not pace.learned(_learned(('/arena_1', '/arena_1')))
+    assert not pace.may_answer()
+    assert pace.learned(_learned(('/arena_1', '/arena_0', '/arena_0')))  # two of ours: ten ticks
+    assert pace.ahead == 0
+
+
+def test_a_trainer_ahead_of_this_agent_never_gives_credit_beyond_the_limit() -> None:
+    pace = TrainingPace(5, '/arena_0')
+    pace.learned(_learned(('/arena_0',) * 4))  # chunks a previous agent of this arena answered
+    assert _answer_until_held(pace) == 5
+    pace.forgive()  # a hold ran out
+    assert _answer_until_held(pace) == 5
+
+
+def test_without_a_trainer_a_paced_agent_answers_once_waiting_was_given_up() -> None:
+    pace = TrainingPace(5, '/arena_0')
+    assert not pace.may_answer()
+    pace.forgive()
+    assert _answer_until_held(pace) == 5
+
+
+def test_without_pacing_every_tick_is_answered() -> None:
+    pace = TrainingPace(0, '/arena_0')
+    for _ in range(1000):
+        assert pace.may_answer()
+        pace.answered()
+    with pytest.raises(ValueError, match='ticks_ahead must be >= 0'):
+        TrainingPace(-1, '/arena_0')

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from liom_trainer.processes import NodeProcess, ProcessGroup, node_command
+from liom_trainer.processes import NodeProcess, ProcessGroup, node_command, ros_arguments
 
 IGNORES = {
     'nothing': '',
@@ -111,3 +111,24 @@ def test_node_command_goes_through_liom_run():
         '-p',
         'copies:=2',
     ]
+
+
+def test_ros_arguments_write_each_value_as_the_parameter_literal_of_its_type(tmp_path):
+    args = ros_arguments(
+        '/arena_1',
+        {'copies': 2, 'publish_privileged': False, 'arenas': ['/arena_0', '/arena_1'], 'ids': [0, 3]},
+    )
+    assert args == [
+        '-r',
+        '__ns:=/arena_1',
+        '-p',
+        'copies:=2',
+        '-p',
+        'publish_privileged:=false',
+        '-p',
+        "arenas:=['/arena_0', '/arena_1']",
+        '-p',
+        'ids:=[0, 3]',
+    ]
+    assert ros_arguments(None, {'bag_dir': tmp_path}) == ['-p', f'bag_dir:={tmp_path}']
+    assert ros_arguments() == []

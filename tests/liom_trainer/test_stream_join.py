@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from numpy.typing import NDArray
 from tests.rollout_messages import Recorder, keys
 
 from liom_env_node.environments import builtin_environment
@@ -134,39 +135,100 @@ def test_chunks_joined_from_messages_equal_the_in_process_rollout(env: str, name
     assert stream.finished_returns, 'no episode ended'
 
 
-def test_a_timeout_ends_the_episode_at_the_unanswered_step() -> None:
+def _two_answered_steps_and_the_third_tick(stream: ArenaStream, episode: int) -> NDArray[np.float32]:
+    """Steps 0 and 1 of ``episode`` answered, tick 2 published (rewards r_t = -(t + 1))."""
+    observations = np.random.default_rng(episode).normal(size=(3, 13)).astype(np.float32)
+    no = np.zeros(1, np.bool_)
+    for t in range(3):
+        stream.add_observation(
+            AgentObservationBatch(
+                ARENA, keys([0], [episode], [t]), observations[t : t + 1], np.full(1, -t, np.float32), no, no
+            )
+        )
+        if t < 2:
+            stream.add_action(AgentActionBatch(ARENA, keys([0], [episode], [t]), np.array([[t]], np.int32)))
+    return observations
+
+
+def _timeout_at_step_2(stream: ArenaStream, observations: NDArray[np.float32], episode: int) -> None:
+    """The lockstep timeout at step 2: the env publishes o_2 again as the cut episode's final one."""
+    stream.add_observation(
+        AgentObservationBatch(
+            ARENA,
+            keys([0], [episode], [2]),
+            observations[2:3],
+            np.zeros(1, np.float32),
+            np.zeros(1, np.bool_),
+            np.ones(1, np.bool_),
+        )
+    )
+
+
+def _nom_stream(steps: int) -> ArenaStream:
     config = TrainConfig(env='speaker_listener', method='nom', num_envs=1)
     spec = builtin_environment('speaker_listener')
     learner = build_learner(config, spec, spec.spaces())
-    stream = ArenaStream(learner.model, steps=2, bootstrap_truncated=True, privileged=False)
-    rng = np.random.default_rng(0)
+    return ArenaStream(learner.model, steps=steps, bootstrap_truncated=True, privileged=False)
+
+
+def test_a_chunk_needs_the_next_tick_but_not_its_answer() -> None:
+    stream = _nom_stream(steps=2)
+    observations = np.random.default_rng(0).normal(size=(3, 13)).astype(np.float32)
     no = np.zeros(1, np.bool_)
-    observations = rng.normal(size=(3, 13)).astype(np.float32)
-    for t in range(2):
+    for t in range(3):
+        if t == 2:
+            assert not stream.ready()  # step 1's reward and next observation come with tick 2
         stream.add_observation(
             AgentObservationBatch(
                 ARENA, keys([0], [0], [t]), observations[t : t + 1], np.full(1, -t, np.float32), no, no
             )
         )
-        stream.add_action(AgentActionBatch(ARENA, keys([0], [0], [t]), np.array([[t]], np.int32)))
-    assert not stream.ready()  # step 1 waits for its successor
-    stream.add_observation(
-        AgentObservationBatch(
-            ARENA, keys([0], [0], [2]), observations[2:3], np.full(1, -2.0, np.float32), no, no
-        )
-    )
-    assert not stream.ready()  # ... which has not been answered
-    # Lockstep timeout at step 2: the env publishes the final observation of the cut episode.
-    stream.add_observation(
-        AgentObservationBatch(
-            ARENA, keys([0], [0], [2]), observations[2:3], np.zeros(1, np.float32), no, np.ones(1, np.bool_)
-        )
-    )
-    assert stream.ready()
+        if t < 2:
+            stream.add_action(AgentActionBatch(ARENA, keys([0], [0], [t]), np.array([[t]], np.int32)))
+    assert stream.ready()  # an agent holding tick 2 for a newer model does not block this chunk
+    chunk = stream.chunk()
+    assert chunk.done[:, 0].tolist() == [False, False]
+    assert chunk.reward[:, 0].tolist() == [-1.0, -2.0]
+    torch.testing.assert_close(chunk.observation[2, 0], torch.from_numpy(observations[2]))
+
+
+def test_a_timeout_ends_the_episode_at_the_unanswered_step() -> None:
+    stream = _nom_stream(steps=2)
+    observations = _two_answered_steps_and_the_third_tick(stream, 0)
+    _timeout_at_step_2(stream, observations, 0)
     chunk = stream.chunk()
     assert chunk.done[:, 0].tolist() == [False, True]
     assert chunk.reward[:, 0].tolist() == [-1.0, -2.0]
-    assert chunk.truncation_value[1, 0] != 0.0
+    assert chunk.truncation_value[1, 0] != 0.0  # bootstrapped from V(o_2)
     torch.testing.assert_close(chunk.observation[2, 0], torch.from_numpy(observations[2]))
     assert stream.finished_returns == [-3.0]
     assert stream.pending == 0
+
+
+def test_a_timeout_after_the_chunk_was_cut_closes_the_episode_and_the_next_starts_afresh() -> None:
+    stream = _nom_stream(steps=2)
+    observations = _two_answered_steps_and_the_third_tick(stream, 0)
+    first = stream.chunk()  # cut before the timeout: its last step is bootstrapped from V(o_2)
+    assert first.done[:, 0].tolist() == [False, False]
+    torch.testing.assert_close(first.observation[2, 0], torch.from_numpy(observations[2]))
+    _timeout_at_step_2(stream, observations, 0)
+    assert stream.finished_returns == [-3.0]
+    assert stream.pending == 0
+    _two_answered_steps_and_the_third_tick(stream, 1)
+    second = stream.chunk()
+    assert second.episode_start[:, 0].tolist() == [True, False, False]
+    assert stream.finished_returns == [-3.0]  # episode 1 goes on
+
+
+def test_a_timeout_at_the_first_step_leaves_nothing_pending() -> None:
+    stream = _nom_stream(steps=2)
+    observations = np.random.default_rng(0).normal(size=(1, 13)).astype(np.float32)
+    no, yes = np.zeros(1, np.bool_), np.ones(1, np.bool_)
+    for truncated in (no, yes):
+        stream.add_observation(
+            AgentObservationBatch(
+                ARENA, keys([0], [0], [0]), observations[:1], np.zeros(1, np.float32), no, truncated
+            )
+        )
+    assert stream.pending == 0
+    assert not stream.ready()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import csv
 import os
 import signal
@@ -19,8 +20,8 @@ from liom_agent_node.agent_model import load_execution_checkpoint
 from liom_env_node.environments import builtin_environment
 from liom_msgs_py.archive import ArchiveError
 from liom_trainer.checkpoint import load_training_checkpoint, save_training_checkpoint
-from liom_trainer.cli import main
-from liom_trainer.config import TrainConfig
+from liom_trainer.cli import config_from_arguments, main, train_parser
+from liom_trainer.config import STABLE_OPTIONS, TrainConfig, command_line_options
 from liom_trainer.training import CSV_COLUMNS, build_learner, train
 
 
@@ -190,3 +191,14 @@ def test_train_help_describes_every_configuration_field(capsys):
     ):
         assert flag in out
     assert 'Adam learning rate of encoder and decoder' in out
+
+
+def test_the_stable_options_as_command_line_flags_give_those_settings():
+    parser = argparse.ArgumentParser()
+    train_parser(parser)
+    flags = command_line_options({**STABLE_OPTIONS, 'normalize_advantage': False})
+    assert '--no-normalize-advantage' in flags
+    config = config_from_arguments(parser.parse_args(flags))
+    for name, value in STABLE_OPTIONS.items():
+        assert getattr(config, name) == value, name
+    assert config != TrainConfig()

@@ -8,10 +8,13 @@ an update from the transient-local model topic once the update's checksum (codec
 kind and shapes have been checked; a bad update is rejected with the reason logged and the
 current model kept. A malformed observation is dropped with the reason logged and counted.
 
-While training (``ticks_per_model`` > 0), it answers at most that many ticks with one model
-version and then holds the next tick until a newer model arrives (or ``model_wait_s`` passes):
-this paces the arenas to the trainer, so that the trainer learns from data of (nearly) the policy
-it updates, as A2C requires.
+While training (``ticks_ahead`` > 0), it answers at most that many ticks beyond those the trainer
+has reported learning from (``ModelUpdate.trained_arenas``), then holds the next tick until an
+update reports more, or ``model_wait_s`` passes
+(:class:`~liom_agent_node.local_agent.TrainingPace`): with ``ticks_ahead`` = T (the trainer's
+rollout length) and a model published after every update the trainer learns from exactly the
+policy it updates, as A2C requires; 2T lets the arena collect the next chunk meanwhile (policy
+lag 1). Updates learned from other arenas are applied too, without releasing a hold.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 
 from liom_agent_node.agent_model import load_execution_checkpoint
-from liom_agent_node.local_agent import LocalAgent, apply_update, check_update
+from liom_agent_node.local_agent import LocalAgent, TrainingPace, apply_update, check_update
 from liom_msgs.msg import AgentAction, AgentEmbedding, AgentObservation, ModelUpdate
 from liom_msgs_py import (
     AgentActionBatch,
@@ -67,18 +70,19 @@ class AgentNode(Node):
         if not isinstance(seed, int) or seed < 0:
             msg = f"parameter 'seed' must be an integer >= 0, got {seed!r}"
             raise ValueError(msg)
-        self._ticks_per_model = self.declare_parameter(
-            'ticks_per_model',
+        ticks_ahead = self.declare_parameter(
+            'ticks_ahead',
             0,
             ParameterDescriptor(
-                description='training: answer at most this many ticks per model version (0: no limit)'
+                description='training: answer at most this many ticks beyond those the trainer has '
+                'learned from (0: no pacing)'
             ),
         ).value
         self._model_wait_s = self.declare_parameter(
             'model_wait_s', 1.0, ParameterDescriptor(description='training: longest wait for a newer model')
         ).value
-        if not isinstance(self._ticks_per_model, int) or self._ticks_per_model < 0:
-            msg = f"parameter 'ticks_per_model' must be an integer >= 0, got {self._ticks_per_model!r}"
+        if not isinstance(ticks_ahead, int) or ticks_ahead < 0:
+            msg = f"parameter 'ticks_ahead' must be an integer >= 0, got {ticks_ahead!r}"
             raise ValueError(msg)
         if not self._model_wait_s > 0:
             msg = f"parameter 'model_wait_s' must be > 0, got {self._model_wait_s!r}"
@@ -91,7 +95,7 @@ class AgentNode(Node):
         self._agent = LocalAgent(model, seed)
         self._version = 0
         self._answered = 0
-        self._since_model = 0
+        self._pace = TrainingPace(ticks_ahead, self.get_namespace())
         self._held: AgentObservationBatch | None = None
         self._held_since = 0.0
         self._unpaced = 0
@@ -106,10 +110,10 @@ class AgentNode(Node):
                 AgentEmbedding, topics.AGENT_EMBEDDING, topics.answer_qos()
             )
         self.create_subscription(
-            AgentObservation, topics.AGENT_OBSERVATION, self._on_observation, topics.stream_qos()
+            AgentObservation, topics.AGENT_OBSERVATION, self._on_observation, topics.live_qos()
         )
         self.create_subscription(ModelUpdate, topics.MODEL, self._on_model, topics.model_qos())
-        if self._ticks_per_model:
+        if ticks_ahead:
             self.create_timer(0.01, self._check_held)
         config = model.config
         self.get_logger().info(f'loaded {config.method} for {config.environment} from {checkpoint}')
@@ -126,22 +130,23 @@ class AgentNode(Node):
             return
         apply_update(self._agent.model, update)
         self._version = update.version
-        self._since_model = 0
-        self.get_logger().info(f'applied model version {update.version}')
-        self._answer_held()
+        self.get_logger().debug(f'applied model version {update.version}')
+        if self._pace.learned(update):
+            self._answer_held()
 
     def _check_held(self) -> None:
         if self._held is not None and time.monotonic() - self._held_since > self._model_wait_s:
             self._unpaced += 1
             self.get_logger().warning(
-                f'no model newer than version {self._version} within {self._model_wait_s} s; answering anyway'
+                f'no update learned from the last {self._pace.ahead} ticks within {self._model_wait_s} s '
+                f'(model version {self._version}); answering anyway'
             )
-            self._since_model = 0
+            self._pace.forgive()
             self._answer_held()
 
     def _answer_held(self) -> None:
-        held, self._held = self._held, None
-        if held is not None:
+        if self._held is not None and self._pace.may_answer():
+            held, self._held = self._held, None
             self._answer(held)
 
     def _reject(self, reason: str) -> None:
@@ -162,9 +167,9 @@ class AgentNode(Node):
             return
         if not (~(batch.terminated | batch.truncated)).any():
             return
-        if self._ticks_per_model and self._since_model >= self._ticks_per_model:
-            # Training: the trainer has not caught up with this model's ticks yet. Answering on
-            # would feed it data from an ever older policy; hold the tick until a newer model.
+        if not self._pace.may_answer():
+            # Training: the trainer has not learned from this arena's last ticks yet. Answering on
+            # would feed it data from an ever older policy; hold the tick until it has.
             self._held, self._held_since = batch, time.monotonic()
             return
         self._answer(batch)
@@ -207,7 +212,7 @@ class AgentNode(Node):
                 )
             )
         self._answered += 1
-        self._since_model += 1
+        self._pace.answered()
 
     def _drop(self, kind: str, reason: str) -> None:
         self._dropped[kind] += 1

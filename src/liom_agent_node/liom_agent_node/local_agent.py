@@ -22,7 +22,7 @@ from liom_agent_node.inference import NumpyActing, one_hot_codes
 from liom_msgs_py.actions import sample_actions
 from liom_msgs_py.batches import ModelWeights
 
-__all__ = ['AgentAnswer', 'LocalAgent', 'check_update', 'model_update']
+__all__ = ['AgentAnswer', 'LocalAgent', 'TrainingPace', 'check_update', 'model_update']
 
 Array = NDArray[np.float32]
 
@@ -111,14 +111,74 @@ class LocalAgent:
         self._episode[:] = -1
 
 
-def model_update(model: AgentModel, version: int) -> ModelWeights:
-    """The model as a model update of ``version`` (what a trainer publishes)."""
+class TrainingPace:
+    """How far an arena's agent may run ahead of what the trainer has learned from, in ticks.
+
+    A2C learns from the policy it updates. An agent that answered ``ticks_ahead`` ticks the
+    trainer has not yet learned from holds the next tick until a model update says the trainer
+    learned from them (:attr:`ModelWeights.trained_arenas`, each entry ``rollout_length`` ticks of
+    that arena). With ``ticks_ahead`` = T (the rollout length) the arena acts T steps and waits
+    for the update learned from exactly those: policy lag 0, as in-process. With 2T it acts the
+    next T steps while the trainer learns from the last: lag 1, and collection overlaps learning.
+    A paced agent also waits for the trainer's first model before its first answer, so that no
+    tick is answered by the checkpoint it loaded. 0 turns pacing off (execution).
+
+    Args:
+        ticks_ahead: Most ticks answered beyond those learned from (0: no limit).
+        arena: This agent's arena namespace, as the trainer names it in its updates.
+    """
+
+    def __init__(self, ticks_ahead: int, arena: str) -> None:
+        if ticks_ahead < 0:
+            msg = f'ticks_ahead must be >= 0, got {ticks_ahead}'
+            raise ValueError(msg)
+        self.ticks_ahead = ticks_ahead
+        self.arena = arena
+        self.ahead = 0
+        """Ticks answered that no update has reported learned from yet."""
+        self.started = ticks_ahead == 0
+        """Whether a trainer's model has arrived (or waiting for one was given up)."""
+
+    def may_answer(self) -> bool:
+        """Whether the next tick may be answered now."""
+        return self.ticks_ahead == 0 or (self.started and self.ahead < self.ticks_ahead)
+
+    def answered(self) -> None:
+        """One more tick answered."""
+        self.ahead += 1
+
+    def learned(self, update: ModelWeights) -> bool:
+        """Account for what ``update`` learned from this arena; return whether it learned from any.
+
+        Never below zero: a trainer may learn from ticks a previous agent of this arena answered.
+        """
+        chunks = update.trained_arenas.count(self.arena)
+        self.ahead = max(0, self.ahead - chunks * update.rollout_length)
+        first, self.started = not self.started, True
+        return chunks > 0 or first
+
+    def forgive(self) -> None:
+        """Start counting afresh (a hold ran out: the trainer may be waiting for the held tick)."""
+        self.ahead = 0
+        self.started = True
+
+
+def model_update(
+    model: AgentModel, version: int, trained_arenas: tuple[str, ...] = (), rollout_length: int = 0
+) -> ModelWeights:
+    """The model as a model update of ``version`` (what a trainer publishes).
+
+    ``trained_arenas`` names the arena of every chunk of ``rollout_length`` steps per copy learned
+    from since the previous update.
+    """
     return ModelWeights(
         version=version,
         environment=model.config.environment,
         method=model.config.method,
         config=model.config.to_json(),
         tensors=model_weights(model),
+        trained_arenas=trained_arenas,
+        rollout_length=rollout_length,
     )
 
 

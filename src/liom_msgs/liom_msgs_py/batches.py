@@ -211,6 +211,10 @@ class ModelWeights:
     method: str
     config: dict[str, Any]
     tensors: dict[str, NDArray[np.float32]] = field(default_factory=dict)
+    trained_arenas: tuple[str, ...] = ()
+    """The arena of every chunk learned from since the previous update (empty: none)."""
+    rollout_length: int = 0
+    """Steps per copy in each of those chunks: the ticks of its arena each one learned from."""
 
     def __post_init__(self) -> None:
         """Check that every tensor is finite and float32-convertible."""

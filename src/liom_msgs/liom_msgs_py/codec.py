@@ -246,6 +246,8 @@ def encode_model_update(weights: ModelWeights, stamp_ns: int) -> ModelUpdate:
         for name, value in weights.tensors.items()
     ]
     msg.checksum = model_checksum(weights.tensors)
+    msg.trained_arenas = list(weights.trained_arenas)
+    msg.rollout_length = weights.rollout_length
     return msg
 
 
@@ -280,6 +282,8 @@ def decode_model_update(msg: ModelUpdate) -> ModelWeights:
         method=msg.method,
         config=config,
         tensors=tensors,
+        trained_arenas=tuple(msg.trained_arenas),
+        rollout_length=msg.rollout_length,
     )
     expected = model_checksum(weights.tensors)
     if msg.checksum != expected:

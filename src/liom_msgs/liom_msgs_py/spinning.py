@@ -3,6 +3,15 @@
 :func:`run_node` is the whole ``main`` of a node: init, construct (a bad parameter exits with code 2
 and a message naming it), spin, then destroy the node and shut rclpy down in order.
 
+Every node runs with its BLAS and OpenMP pools capped at one thread. A node's matrix products are
+small (one tick of a few copies); a multi-threaded BLAS gains nothing on them, and its worker
+threads spin while they wait, taking the cores that the other nodes of the graph need: on two
+cores, with env, agent and trainer nodes side by side, the agent's acting step took 4 ms instead
+of 0.1 ms and online training ran three times slower (ad hoc runs). A node that wants more
+threads for itself (the trainer's ``torch_threads``) sets them after this cap. The ``liom``
+command line sets ``OPENBLAS_NUM_THREADS=1`` for itself and its children for the same reason, but
+a node may be started without it (``ros2 run``), so the node caps its own pools here.
+
 rclpy's own signal handler shuts the context down from the handler, so a callback that is
 publishing at that moment fails with "publisher's context is invalid". Here the signals only set
 a flag, which the loop checks between callbacks.
@@ -18,10 +27,12 @@ from typing import TypeVar
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from threadpoolctl import threadpool_limits
 
 __all__ = ['run_node', 'spin_until_stopped']
 
@@ -46,7 +57,7 @@ def spin_until_stopped(node: Node, done: Future | None = None, poll_s: float = 0
         stopped.set()
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    executor = SingleThreadedExecutor(context=node.context)
+    executor = EventsExecutor(context=node.context)
     executor.add_node(node)
     try:
         while not stopped.is_set() and not (done is not None and done.done()):
@@ -80,6 +91,7 @@ def run_node(
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: NodeT | None = None
+    threadpool_limits(limits=1)
     try:
         try:
             node = make_node()

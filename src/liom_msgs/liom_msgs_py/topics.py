@@ -27,6 +27,7 @@ __all__ = [
     'OPPONENT_OBSERVATION',
     'PRIVILEGED_TOPICS',
     'answer_qos',
+    'live_qos',
     'model_qos',
     'stream_qos',
 ]
@@ -44,12 +45,28 @@ PRIVILEGED_TOPICS = (OPPONENT_OBSERVATION, OPPONENT_ACTION, OPPONENT_EPISODE)
 
 
 def stream_qos() -> QoSProfile:
-    """QoS of every per-tick topic, local and privileged.
+    """QoS of every per-tick topic (local and privileged) for its publisher and complete consumers.
 
-    Reliable and volatile, with a deep history on both sides: the trainer and the recorder need
-    every tick, and a writer with a short history drops samples a busy reader has not acknowledged
-    yet. Lockstep keeps a single tick in flight per arena, so the depth adds no latency; volatile
-    durability keeps a late joiner from acting on old ticks.
+    Complete consumers need every tick: the trainer and the recorder. Reliable with a deep
+    history on both sides, since a writer with a short history drops samples a busy reader has
+    not acknowledged yet; lockstep keeps a single tick in flight per arena, so the depth adds no
+    latency. Transient-local for the reason given at :func:`answer_qos`: the env node starts once
+    its writers have matched the readers it waits for, but the readers' side of that match may
+    complete after the first tick went out (a recorder missed the first tick's opponent messages
+    that way); the writer's history still delivers it. The agent reads with :func:`live_qos`.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1000,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def live_qos() -> QoSProfile:
+    """QoS of the agent node's ``agent/observation`` reader: as :func:`stream_qos`, but volatile.
+
+    A joining or restarted agent must not act on old ticks; it answers from the next one on.
     """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,

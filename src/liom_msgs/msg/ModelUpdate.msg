@@ -12,3 +12,5 @@ string method               # "liom", "nom", ...
 string config_json          # the execution configuration (sizes) as a JSON object
 liom_msgs/Tensor[] tensors
 string checksum
+string[] trained_arenas      # the arena of every chunk learned from since the previous update, in order
+uint32 rollout_length        # steps per copy in each of those chunks (ticks of its arena learned from)

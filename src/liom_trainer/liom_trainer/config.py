@@ -9,10 +9,26 @@ from typing import Any
 
 from liom_trainer.methods import method
 
-__all__ = ['LATENT_DIMS', 'TrainConfig', 'field_help']
+__all__ = ['LATENT_DIMS', 'STABLE_OPTIONS', 'TrainConfig', 'command_line_options', 'field_help']
 
 LATENT_DIMS = {'speaker_listener': 15, 'double_speaker_listener': 20, 'level_based_foraging': 15}
 """The paper's latent size per environment; other environments get 15."""
+
+
+STABLE_OPTIONS: dict[str, Any] = {'reward_scale': 0.1, 'bootstrap_truncated': True, 'mmd_weight': 3.0}
+"""The changes beyond the paper's settings that keep training stable on speaker-listener (trainer README)."""
+
+
+def command_line_options(options: dict[str, Any]) -> list[str]:
+    """``liom train`` flags that set ``options`` (TrainConfig field -> value)."""
+    flags: list[str] = []
+    for name, value in options.items():
+        flag = '--' + name.replace('_', '-')
+        if isinstance(value, bool):
+            flags.append(flag if value else '--no-' + flag[2:])
+        else:
+            flags += [flag, str(value)]
+    return flags
 
 
 def _option(default: Any, help_text: str) -> Any:

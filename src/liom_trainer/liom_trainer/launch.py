@@ -4,7 +4,8 @@ Profiles (each arena is one env node and one agent node in namespace ``/arena_<k
 
 * ``execute``: env + agent nodes; the agent sees its local topics only (privileged topics off);
 * ``train``: env + agent nodes with the privileged topics, and one trainer node for all arenas
-  (the agents pace themselves to the trainer's model updates);
+  (the agents pace themselves to the trainer's model updates, see ``--exact-on-policy``; the
+  trainer uses the stable settings :data:`~liom_trainer.config.STABLE_OPTIONS`);
 * ``record``: ``execute`` or ``train`` (``--train``) plus a recorder of every LIOM topic.
 
 The run ends when the env nodes have played ``--episodes`` episodes (execute) or the trainer has
@@ -22,9 +23,13 @@ import time
 from pathlib import Path
 from types import FrameType
 
-from liom_trainer.processes import ProcessGroup, node_command, summary_line
+from liom_agent_node.agent_model import save_execution_checkpoint
+from liom_env_node.environments import load_environment
+from liom_trainer.config import STABLE_OPTIONS, TrainConfig
+from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
+from liom_trainer.training import build_learner
 
-__all__ = ['add_parser', 'profile_commands']
+__all__ = ['add_parser', 'initial_checkpoint', 'parse_launch', 'profile_commands']
 
 SUMMARY_TAGS = {
     'env': 'LIOM_ENV',
@@ -34,25 +39,15 @@ SUMMARY_TAGS = {
 }
 
 
-def _ros_args(namespace: str | None, parameters: dict[str, object]) -> list[str]:
-    args = [] if namespace is None else ['-r', f'__ns:={namespace}']
-    for name, value in parameters.items():
-        if isinstance(value, bool):
-            text = str(value).lower()
-        elif isinstance(value, list):
-            text = '[' + ', '.join(repr(v) if isinstance(v, str) else str(v) for v in value) + ']'
-        else:
-            text = str(value)
-        args += ['-p', f'{name}:={text}']
-    return args
-
-
 def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
     """The processes of the chosen profile: name -> argv."""
     training = arguments.profile == 'train' or (arguments.profile == 'record' and arguments.train)
     arenas = [f'/arena_{k}' for k in range(arguments.arenas)]
     commands: dict[str, list[str]] = {}
-    rollout = 5
+    rollout = TrainConfig().rollout_length
+    # Pipelined: each arena collects its next chunk while the trainer learns from the last one
+    # (policy lag about 1); exact: it waits for the update learned from its last chunk (lag 0).
+    chunks_ahead = arguments.publish_every + (0 if arguments.exact_on_policy else 1)
     for index, arena in enumerate(arenas):
         env_parameters: dict[str, object] = {
             'environment': arguments.env,
@@ -73,34 +68,54 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
             'seed': arguments.seed + index,
         }
         if training:
-            agent_parameters['ticks_per_model'] = rollout * arguments.publish_every + rollout
-        commands[f'env{index}'] = node_command('liom_env_node', 'env_node', _ros_args(arena, env_parameters))
+            agent_parameters['ticks_ahead'] = rollout * chunks_ahead
+        commands[f'env{index}'] = node_command(
+            'liom_env_node', 'env_node', ros_arguments(arena, env_parameters)
+        )
         commands[f'agent{index}'] = node_command(
-            'liom_agent_node', 'agent_node', _ros_args(arena, agent_parameters)
+            'liom_agent_node', 'agent_node', ros_arguments(arena, agent_parameters)
         )
     if training:
         trainer: dict[str, object] = {
             'env': arguments.env,
             'method': arguments.method,
+            'seed': arguments.seed,
             'arenas': arenas,
             'run_dir': str(arguments.run_dir),
             'total_steps': arguments.steps,
             'publish_every_updates': arguments.publish_every,
-            'reward_scale': 0.1,
-            'bootstrap_truncated': True,
-            'mmd_weight': 3.0,
+            **STABLE_OPTIONS,
         }
-        commands['trainer'] = node_command('liom_trainer', 'trainer_node', _ros_args(None, trainer))
+        commands['trainer'] = node_command('liom_trainer', 'trainer_node', ros_arguments(None, trainer))
     if arguments.profile == 'record':
         recorder: dict[str, object] = {'arenas': arenas, 'bag_dir': str(arguments.bag_dir)}
-        commands['recorder'] = node_command('liom_trainer', 'recorder_node', _ros_args(None, recorder))
+        commands['recorder'] = node_command('liom_trainer', 'recorder_node', ros_arguments(None, recorder))
     return commands
+
+
+def initial_checkpoint(arguments: argparse.Namespace) -> Path:
+    """Write the trainer's initial model (its seed's) as the agents' checkpoint; return its path.
+
+    The agents of a training run act with the trainer's models from the first tick; this file
+    only gives them the model's shapes and the weights the trainer starts from.
+    """
+    config = TrainConfig(env=arguments.env, method=arguments.method, seed=arguments.seed)
+    spec = load_environment(config.env)
+    path = Path(arguments.run_dir) / 'initial_agent.npz'
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_execution_checkpoint(path, build_learner(config, spec, spec.spaces()).model)
+    return path
 
 
 def _run(arguments: argparse.Namespace) -> int:
     if arguments.arenas < 1 or arguments.copies < 1:
         msg = '--arenas and --copies must be at least 1'
         raise ValueError(msg)
+    if arguments.checkpoint is None:
+        if arguments.profile != 'train':
+            msg = f'{arguments.profile} needs --checkpoint (the agent.npz of a liom train run)'
+            raise ValueError(msg)
+        arguments.checkpoint = initial_checkpoint(arguments)
     if not arguments.checkpoint.is_file():
         msg = f'--checkpoint {arguments.checkpoint}: no such file (the agent.npz of a liom train run)'
         raise ValueError(msg)
@@ -139,13 +154,22 @@ def _run(arguments: argparse.Namespace) -> int:
     return 0 if all(code == 0 for code in codes.values()) else 1
 
 
+def parse_launch(argv: list[str]) -> argparse.Namespace:
+    """The arguments of ``liom launch <argv>``, with the command line's defaults."""
+    parser = argparse.ArgumentParser(prog='liom')
+    add_parser(parser.add_subparsers(dest='command', required=True))
+    return parser.parse_args(['launch', *argv])
+
+
 def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Register ``liom launch``."""
     parser = commands.add_parser('launch', help='start a profile of ROS nodes (execute, train, record)')
     parser.add_argument('profile', choices=['execute', 'train', 'record'], help='which nodes to start')
     parser.add_argument('--env', default='speaker_listener', help='environment of every arena')
     parser.add_argument(
-        '--checkpoint', type=Path, required=True, help='execution checkpoint the agents start from'
+        '--checkpoint',
+        type=Path,
+        help="execution checkpoint the agents run (train: default the trainer's initial model)",
     )
     parser.add_argument(
         '--arenas', type=int, default=1, help='env + agent node pairs, /arena_0 .. /arena_<n-1>'
@@ -160,7 +184,13 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument('--method', default='liom', choices=['liom', 'nom'], help='train: learner')
     parser.add_argument('--steps', type=int, default=200_000, help='train: environment steps to train for')
     parser.add_argument(
-        '--publish-every', type=int, default=5, help='train: updates between model publications'
+        '--publish-every', type=int, default=1, help='train: updates between model publications'
+    )
+    parser.add_argument(
+        '--exact-on-policy',
+        action='store_true',
+        help='train: each arena waits for the update learned from its last chunk (policy lag 0, '
+        'reproducible; slower than the default, which collects the next chunk meanwhile)',
     )
     parser.add_argument(
         '--run-dir', type=Path, default=Path('runs/ros'), help="train: the trainer's checkpoints"

@@ -22,18 +22,25 @@ from pathlib import Path
 from typing import Any
 
 from liom_trainer.bags import message_counts
-from liom_trainer.processes import ProcessGroup, node_command, summary_line
+from liom_trainer.config import STABLE_OPTIONS, command_line_options
+from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
 
 __all__ = ['main']
-
-OPTIONS = ['--reward-scale', '0.1', '--bootstrap-truncated', '--mmd-weight', '3']
 
 
 def _train(runs: Path, steps: int) -> None:
     processes = []
     for method in ('liom', 'nom'):
         argv = [sys.executable, '-m', 'liom_trainer.cli', 'train', '--env', 'speaker_listener']
-        argv += ['--method', method, '--seed', '0', '--steps', str(steps), *OPTIONS]
+        argv += [
+            '--method',
+            method,
+            '--seed',
+            '0',
+            '--steps',
+            str(steps),
+            *command_line_options(STABLE_OPTIONS),
+        ]
         argv += ['--run-dir', str(runs / method), '--no-progress']
         log = (runs / f'{method}.log').open('w')
         processes.append((method, subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT), log))
@@ -57,7 +64,7 @@ def _execute(checkpoints: dict[str, Path], bag: Path, episodes: int, log_dir: Pa
             node_command(
                 'liom_trainer',
                 'recorder_node',
-                ['-p', f'bag_dir:={bag.parent}', '-p', f'name:={bag.name}', '-p', f'arenas:={arenas}'],
+                ros_arguments(None, {'bag_dir': bag.parent, 'name': bag.name, 'arenas': arenas}),
             ),
         )
         deadline = time.monotonic() + 60
@@ -67,10 +74,12 @@ def _execute(checkpoints: dict[str, Path], bag: Path, episodes: int, log_dir: Pa
                 raise RuntimeError(msg)
             time.sleep(0.1)
         for name, checkpoint in checkpoints.items():
-            arena = ['-r', f'__ns:=/arena_{name}']
+            arena = f'/arena_{name}'
             group.start(
                 f'agent-{name}',
-                node_command('liom_agent_node', 'agent_node', [*arena, '-p', f'checkpoint:={checkpoint}']),
+                node_command(
+                    'liom_agent_node', 'agent_node', ros_arguments(arena, {'checkpoint': checkpoint})
+                ),
             )
             parameters = {
                 'copies': 10,
@@ -79,8 +88,9 @@ def _execute(checkpoints: dict[str, Path], bag: Path, episodes: int, log_dir: Pa
                 'wait_for_readers': 2,  # the agent and the recorder
                 'wait_for_privileged_readers': 1,  # the recorder
             }
-            args = [item for key, value in parameters.items() for item in ('-p', f'{key}:={value}')]
-            group.start(f'env-{name}', node_command('liom_env_node', 'env_node', [*arena, *args]))
+            group.start(
+                f'env-{name}', node_command('liom_env_node', 'env_node', ros_arguments(arena, parameters))
+            )
         group.wait([f'env-{name}' for name in checkpoints], timeout_s=600)
         time.sleep(1.0)  # the last messages in flight
         group.stop()

@@ -20,7 +20,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-__all__ = ['NodeProcess', 'ProcessGroup', 'node_command', 'summary_line']
+__all__ = ['NodeProcess', 'ProcessGroup', 'node_command', 'ros_arguments', 'summary_line']
 
 
 def node_command(package: str, executable: str, ros_args: Sequence[str] = ()) -> list[str]:
@@ -39,6 +39,31 @@ def node_command(package: str, executable: str, ros_args: Sequence[str] = ()) ->
     if ros_args:
         argv += ['--ros-args', *ros_args]
     return argv
+
+
+def ros_arguments(namespace: str | None = None, parameters: Mapping[str, object] | None = None) -> list[str]:
+    """Return the ``--ros-args`` part that puts a node in ``namespace`` with ``parameters``.
+
+    Values are written as ROS parameter literals: booleans as ``true``/``false``, lists as
+    ``[a, b]`` with strings quoted, so the node declares them with the intended type.
+
+    Args:
+        namespace: Absolute namespace such as ``/arena_0``; ``None`` keeps the node's own.
+        parameters: Parameter name -> value.
+
+    """
+    args = [] if namespace is None else ['-r', f'__ns:={namespace}']
+    for name, value in (parameters or {}).items():
+        args += ['-p', f'{name}:={_parameter_literal(value)}']
+    return args
+
+
+def _parameter_literal(value: object) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(repr(v) if isinstance(v, str) else _parameter_literal(v) for v in value) + ']'
+    return str(value)
 
 
 @dataclass

@@ -5,8 +5,9 @@ Prints, for speaker-listener with a paper-sized LIOM model:
 * the agent node's observation -> action latency (p50 / p99 of the env node's round trip: the
   tick published, the answer received), with 1 copy;
 * lockstep environment steps/s over ROS with 1 and with 10 copies;
-* online training throughput over ROS (env + paced agent + trainer node) as a fraction of the
-  in-process trainer, both measured in this run;
+* online training throughput over ROS, as ``liom launch train`` runs it (env, paced agent and
+  trainer node), pipelined (the default) and ``--exact-on-policy``, each with its policy lag, as a
+  fraction of the in-process trainer measured in the same run;
 * the recorder's throughput and dropped messages (published minus recorded).
 """
 
@@ -23,7 +24,8 @@ from liom_agent_node.agent_model import save_execution_checkpoint
 from liom_env_node.environments import load_environment
 from liom_trainer.benchmark import measure_training
 from liom_trainer.config import TrainConfig
-from liom_trainer.processes import ProcessGroup, node_command, summary_line
+from liom_trainer.launch import initial_checkpoint, parse_launch, profile_commands
+from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
 from liom_trainer.training import build_learner
 
 __all__ = ['add_parser']
@@ -32,14 +34,6 @@ ENV = 'speaker_listener'
 
 _READERS = {'wait_for_readers': 2, 'wait_for_privileged_readers': 1}
 """The agent plus the trainer or the recorder, from the first tick."""
-
-
-def _args(namespace: str | None, **parameters: object) -> list[str]:
-    args = [] if namespace is None else ['-r', f'__ns:={namespace}']
-    for name, value in parameters.items():
-        text = str(value).lower() if isinstance(value, bool) else str(value)
-        args += ['-p', f'{name}:={text}']
-    return args
 
 
 def _run_until(group: ProcessGroup, waits_for: str, timeout_s: float) -> None:
@@ -60,44 +54,35 @@ def _lockstep(
 ) -> dict[str, Any]:
     with ProcessGroup(log_dir=work / f'lockstep{copies}', env=env) as group:
         group.start(
-            'agent', node_command('liom_agent_node', 'agent_node', _args('/arena_0', checkpoint=checkpoint))
+            'agent',
+            node_command(
+                'liom_agent_node', 'agent_node', ros_arguments('/arena_0', {'checkpoint': checkpoint})
+            ),
         )
         group.start(
             'env',
             node_command(
                 'liom_env_node',
                 'env_node',
-                _args('/arena_0', copies=copies, episodes=episodes, publish_privileged=False),
+                ros_arguments(
+                    '/arena_0', {'copies': copies, 'episodes': episodes, 'publish_privileged': False}
+                ),
             ),
         )
         _run_until(group, 'env', 600)
         return _summary(group, 'env', 'LIOM_ENV')
 
 
-def _training(work: Path, checkpoint: Path, steps: int, env: dict[str, str]) -> dict[str, Any]:
-    with ProcessGroup(log_dir=work / 'training', env=env) as group:
-        group.start(
-            'trainer',
-            node_command(
-                'liom_trainer',
-                'trainer_node',
-                _args(
-                    None, total_steps=steps, run_dir=work / 'run', publish_every_updates=5, reward_scale=0.1
-                ),
-            ),
-        )
-        group.start(
-            'agent',
-            node_command(
-                'liom_agent_node', 'agent_node', _args('/arena_0', checkpoint=checkpoint, ticks_per_model=30)
-            ),
-        )
-        group.start(
-            'env',
-            node_command(
-                'liom_env_node', 'env_node', _args('/arena_0', copies=10, action_timeout_s=3.0, **_READERS)
-            ),
-        )
+def _training(work: Path, steps: int, exact: bool, env: dict[str, str]) -> dict[str, Any]:
+    """``liom launch train`` (one arena of 10 copies) for ``steps``: the trainer's summary."""
+    name = 'exact' if exact else 'pipelined'
+    argv = ['train', '--steps', str(steps), '--run-dir', str(work / f'run_{name}')]
+    arguments = parse_launch(argv + (['--exact-on-policy'] if exact else []))
+    arguments.checkpoint = initial_checkpoint(arguments)
+    commands = profile_commands(arguments)
+    with ProcessGroup(log_dir=work / f'training_{name}', env=env) as group:
+        for process in ('trainer', 'agent0', 'env0'):  # the order of liom launch
+            group.start(process, commands[process])
         _run_until(group, 'trainer', 900)
         return _summary(group, 'trainer', 'LIOM_TRAINER')
 
@@ -107,18 +92,26 @@ def _recording(
 ) -> tuple[dict[str, Any], ...]:
     with ProcessGroup(log_dir=work / 'recording', env=env) as group:
         group.start(
-            'recorder', node_command('liom_trainer', 'recorder_node', _args(None, bag_dir=work, name='bench'))
+            'recorder',
+            node_command(
+                'liom_trainer', 'recorder_node', ros_arguments(None, {'bag_dir': work, 'name': 'bench'})
+            ),
         )
         deadline = time.monotonic() + 60
         while 'recording' not in group.processes['recorder'].output() and time.monotonic() < deadline:
             time.sleep(0.1)
         group.start(
-            'agent', node_command('liom_agent_node', 'agent_node', _args('/arena_0', checkpoint=checkpoint))
+            'agent',
+            node_command(
+                'liom_agent_node', 'agent_node', ros_arguments('/arena_0', {'checkpoint': checkpoint})
+            ),
         )
         group.start(
             'env',
             node_command(
-                'liom_env_node', 'env_node', _args('/arena_0', copies=10, episodes=episodes, **_READERS)
+                'liom_env_node',
+                'env_node',
+                ros_arguments('/arena_0', {'copies': 10, 'episodes': episodes, **_READERS}),
             ),
         )
         group.wait(['env'], timeout_s=600)
@@ -145,8 +138,8 @@ def _run(arguments: argparse.Namespace) -> int:
     )
     one = _lockstep(work, checkpoint, 1, arguments.episodes, env)
     ten = _lockstep(work, checkpoint, 10, arguments.episodes * 10, env)
-    trained = _training(work, checkpoint, arguments.train_steps, env)
-    ros_rate = trained['steps'] / trained['wall_time_s']
+    pipelined = _training(work, arguments.train_steps, False, env)
+    exact = _training(work, arguments.train_steps, True, env)
     in_process = measure_training(ENV, 'liom', True, arguments.seconds).steps_per_second
     env_summary, agent, recorded = _recording(work, checkpoint, arguments.episodes * 10, env)
     expected = {f'/arena_0/{topic}': count for topic, count in env_summary['published'].items()}
@@ -160,9 +153,19 @@ def _run(arguments: argparse.Namespace) -> int:
         (f'agent node observation -> action, p50 / p99 (1 copy, {one["ticks"]} ticks)', latency),
         ('lockstep steps/s over ROS, 1 copy', f'{one["steps_per_second"]:,.0f}'),
         ('lockstep steps/s over ROS, 10 copies', f'{ten["steps_per_second"]:,.0f}'),
-        (f'online training over ROS, steps/s ({trained["steps"]:,} steps)', f'{ros_rate:,.0f}'),
         (f'in-process trainer, steps/s (same run, {arguments.seconds:g} s)', f'{in_process:,.0f}'),
-        ('ROS training / in-process', f'{ros_rate / in_process:.0%}'),
+    ]
+    for label, trained in (('pipelined', pipelined), ('exact on-policy', exact)):
+        rate = trained['steps'] / trained['wall_time_s']
+        lag = f'policy lag mean {trained["policy_lag_mean"]:.2f}, max {trained["policy_lag_max"]}'
+        rows += [
+            (
+                f'online training over ROS, {label}, steps/s ({trained["steps"]:,} steps; {lag})',
+                f'{rate:,.0f}',
+            ),
+            (f'ROS training / in-process, {label}', f'{rate / in_process:.0%}'),
+        ]
+    rows += [
         (f'recorder, messages/s ({total:,} messages)', f'{total / duration:,.0f}'),
         ('recorder, dropped messages', str(dropped)),
     ]

@@ -6,9 +6,13 @@ exactly on (copy, episode, step) into *transitions* t = (o_t, a_t, o_-1,t, a_-1,
 episode), one per copy and step, and assembles T consecutive transitions of every copy into a
 :class:`~liom_trainer.learner.Chunk`, the same structure the in-process rollout gives the learner.
 
-A transition is complete once its successor is settled: tick t+1 was answered (the episode goes
-on), or the env published a final observation (the episode ended with step t: terminated, time
-limit, or a lockstep timeout at t+1, which truncates at t+1 with o_{t+1} as the last observation).
+A transition is complete once its successor's observation is in: tick t+1 was published (the
+episode goes on), or the env published a final observation (the episode ended with step t:
+terminated or time limit). Tick t+1 need not be answered yet, so an agent that holds tick t+1
+until the model trained on the chunk ending at t arrives (on-policy pacing) never blocks the
+chunk. If tick t+1 then times out, the env publishes o_{t+1} again as a final observation and
+the transition, already joined, is marked truncated there; if it was already part of a chunk
+(it was that chunk's last step, bootstrapped from V(o_{t+1})), only the episode's return is closed.
 
 The encoder state that starts each chunk, LIOM's local encoder inputs (o_t, one-hot a_{t-1},
 r_{t-1}) and the value of the last observation of truncated episodes are computed here from the
@@ -17,6 +21,7 @@ trainer's own weights, replaying the steps as in-process acting would have compu
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +51,7 @@ class _Pending:
     observation: Array | None = None
     reward: float = 0.0
     action: NDArray[np.int64] | None = None
+    model_version: int = 0
     opponent_observation: Array | None = None
     opponent_action: NDArray[np.int64] | None = None
     final: tuple[Array, float, bool, bool] | None = None
@@ -63,6 +69,8 @@ class Transition:
     previous_reward: float
     """r_{t-1} (0 at step 0)."""
     action: NDArray[np.int64]
+    model_version: int
+    """Version of the model that chose the action (``AgentAction.model_version``)."""
     opponent_observation: Array
     opponent_action: NDArray[np.int64]
     reward: float
@@ -76,6 +84,8 @@ class Transition:
 @dataclass
 class _Copy:
     transitions: list[Transition] = field(default_factory=list)
+    last_joined: Key | None = None
+    """Key of the last transition joined, while its episode may still be cut by a timeout."""
     hidden: Array | None = None
     cell: Array | None = None
     previous_action: Array | None = None
@@ -105,6 +115,8 @@ class ArenaStream:
         self.joined = 0
         self.chunk_steps = np.zeros((0, 0), np.int64)
         """Episode step t of every entry of the last chunk, (T, E) (for per-step evaluation)."""
+        self.chunk_model_versions = np.zeros((0, 0), np.int64)
+        """The model version that chose every action of the last chunk, (T, E) (policy lag)."""
 
     # --- input --------------------------------------------------------------------------
 
@@ -124,6 +136,7 @@ class ArenaStream:
         for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
             entry = self._entry(key)
             reward = float(batch.reward[row])
+            self._copies.setdefault(key[0], _Copy())
             if batch.terminated[row] or batch.truncated[row]:
                 entry.final = (
                     batch.observation[row],
@@ -131,9 +144,10 @@ class ArenaStream:
                     bool(batch.terminated[row]),
                     bool(batch.truncated[row]),
                 )
+                if entry.observation is not None and self._cut_after_join(key):
+                    continue
             else:
                 entry.observation, entry.reward = batch.observation[row], reward
-            self._copies.setdefault(key[0], _Copy())
             self._settle(key)
 
     def add_action(self, batch: AgentActionBatch) -> None:
@@ -144,7 +158,8 @@ class ArenaStream:
         """
         _require_width('action', batch.action.shape[1], len(self.model.config.action_sizes))
         for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
-            self._entry(key).action = batch.action[row].astype(np.int64)
+            entry = self._entry(key)
+            entry.action, entry.model_version = batch.action[row].astype(np.int64), batch.model_version
             self._settle(key)
 
     def add_opponent_observation(self, batch: OpponentObservationBatch) -> None:
@@ -186,7 +201,7 @@ class ArenaStream:
             if successor.observation is not None:  # a timeout at t+1: o_{t+1} is the last observation
                 reward = successor.reward
             done = True
-        elif successor.observation is not None and successor.action is not None:
+        elif successor.observation is not None:
             last, reward, truncated, done = successor.observation, successor.reward, False, False
         else:
             return
@@ -201,6 +216,7 @@ class ArenaStream:
                 observation=entry.observation,
                 previous_reward=entry.reward,
                 action=entry.action,
+                model_version=entry.model_version,
                 opponent_observation=np.zeros(0, np.float32)
                 if opponent_observation is None
                 else opponent_observation,
@@ -214,9 +230,30 @@ class ArenaStream:
         self.joined += 1
         self._returns[copy] = self._returns.get(copy, 0.0) + reward
         del self._pending[key]
+        self._copies[copy].last_joined = None if done else key
         if done:
             self.finished_returns.append(self._returns.pop(copy))
             del self._pending[(copy, episode, step + 1)]
+
+    def _cut_after_join(self, key: Key) -> bool:
+        """A lockstep timeout at ``key`` whose predecessor was joined already: end the episode there.
+
+        Returns whether the final observation at ``key`` was dealt with here.
+        """
+        copy, episode, step = key
+        record = self._copies[copy]
+        previous = (copy, episode, step - 1)
+        if step == 0:  # cut before any step was taken: no transition belongs to it
+            del self._pending[key]
+            return True
+        if record.last_joined != previous:
+            return False  # the predecessor is still waiting for its own data
+        if record.transitions and record.transitions[-1].step == step - 1:
+            record.transitions[-1] = dataclasses.replace(record.transitions[-1], done=True, truncated=True)
+        record.last_joined = None
+        self.finished_returns.append(self._returns.pop(copy, 0.0))
+        del self._pending[key]
+        return True
 
     # --- chunks -------------------------------------------------------------------------
 
@@ -236,6 +273,9 @@ class ArenaStream:
         copies = [self._copies[c] for c in sorted(self._copies)]
         rows = [c.transitions[: self.steps] for c in copies]
         self.chunk_steps = np.array([[row[t].step for row in rows] for t in range(self.steps)], np.int64)
+        self.chunk_model_versions = np.array(
+            [[row[t].model_version for row in rows] for t in range(self.steps)], np.int64
+        )
         for c in copies:
             del c.transitions[: self.steps]
         config = self.model.config

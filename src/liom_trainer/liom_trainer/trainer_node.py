@@ -17,16 +17,14 @@ Training settings are the :class:`~liom_trainer.config.TrainConfig` fields, each
 with the same name, type and default; ``method`` must be ``liom`` or ``nom`` (models the agent
 node can run).
 
-Work in progress (not yet tested as a process, not yet in a launch profile). A2C needs its data
-from (nearly) the policy it updates: with the ROS-free parts in one loop (lockstep arena, local
-agent, this node's stream join; an ad hoc script, not a repo command) handing the agent new
-weights every 5 updates learns like ``liom train`` (three seeds), every 50 updates collapses to a
-fixed policy (return -55 on speaker-listener, random play -28). The agent node's
-``ticks_per_model`` paces the arenas to the trainer for that reason. Over DDS, with that pacing
-(ad hoc runs): NOM reached about -25 after 50k steps, as in-process; LIOM reached -19.9 after
-60k steps with env and agent seed 2 (through a dip to -41 at 16k) but collapsed to -55 with seed
-0. The in-process trainer dips in the same phase too (-32 at 10k); whether the DDS path
-collapses more often than in-process needs a multi-seed comparison.
+A2C learns from the policy it updates. Each publication names the arena of every chunk learned
+from since the previous one (``ModelUpdate.trained_arenas``), and an agent node with
+``ticks_ahead`` holds its arena's next tick until the trainer has learned from all but that many
+of its answered ticks (:class:`~liom_agent_node.local_agent.TrainingPace`). The summary line
+reports the resulting policy lag: the updates between the model that chose an action and the one
+that learns from it (0 with ``ticks_ahead`` = T, about 1 with 2T). Where the arenas outran the
+trainer (an earlier pacing rule, two arenas; ad hoc runs: mean lag 53 and 87 updates) LIOM
+collapsed to a fixed policy, return -55 on speaker-listener against -29 untrained.
 """
 
 from __future__ import annotations
@@ -114,7 +112,7 @@ class TrainerNode(Node):
         self._publish_every = int(
             self.declare_parameter(
                 'publish_every_updates',
-                50,
+                1,
                 ParameterDescriptor(description='updates between model publications'),
             ).value
         )
@@ -169,6 +167,9 @@ class TrainerNode(Node):
             )
             save_training_checkpoint(self._checkpoint, config, self._learner, self._progress)
             self.get_logger().info(f'resuming {run_dir} at update {self._progress.updates}')
+        # The topics' writers keep a history for readers that match late; what they published
+        # before this trainer started (a restart) is not learned from.
+        self._start_ns = self.get_clock().now().nanoseconds
         privileged = method(config.method).has_opponent_model
         self._streams: dict[str, ArenaStream] = {}
         self._dropped: dict[str, int] = defaultdict(int)
@@ -225,6 +226,10 @@ class TrainerNode(Node):
         self.done: Future = Future()
         self._started = time.perf_counter()
         self._returns: list[float] = []
+        self._trained_arenas: list[str] = []
+        """The arena of every chunk learned from since the last publication."""
+        self._lags: list[int] = []
+        """Policy lag of every joined step: updates between the model that acted and the one trained."""
         self._publish()
         self.get_logger().info(
             f'training {config.method} on {config.env} from {len(arenas)} arena(s) {arenas}, '
@@ -244,6 +249,9 @@ class TrainerNode(Node):
 
         def receive(msg: Any) -> None:
             self._received[name] += 1
+            if msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec < self._start_ns:
+                self._dropped[f'{topic} from before the start'] += 1
+                return
             try:
                 batch = decode(msg)
             except MessageError as error:
@@ -269,7 +277,11 @@ class TrainerNode(Node):
         stream = self._streams[arena]
         while stream.ready() and not self.done.done():
             chunk = stream.chunk()
+            acted = stream.chunk_model_versions
+            # Version 0 is the agent's own checkpoint, before any update of this trainer.
+            self._lags.extend((self._current_version() - acted[acted > 0]).tolist())
             self._learner.update(chunk)
+            self._trained_arenas.append(arena)
             steps = chunk.action.shape[0] * chunk.action.shape[1]
             finished = stream.finished_returns
             self._returns = (self._returns + finished)[-100:]
@@ -290,15 +302,19 @@ class TrainerNode(Node):
         )
         self._started = time.perf_counter()
         self._progress = progress
-        version = progress.model_version_base + progress.updates + 1
+        version = self._current_version()
         if checkpoint:
             save_training_checkpoint(self._checkpoint, self._config, self._learner, progress)
             save_execution_checkpoint(self._run_dir / 'agent.npz', self._learner.model)
         self._model_pub.publish(
             encode_model_update(
-                model_update(self._learner.model, version), self.get_clock().now().nanoseconds
+                model_update(
+                    self._learner.model, version, tuple(self._trained_arenas), self._config.rollout_length
+                ),
+                self.get_clock().now().nanoseconds,
             )
         )
+        self._trained_arenas = []
         if checkpoint:
             recent = f'{np.mean(self._returns):.2f}' if self._returns else 'n/a'
             self.get_logger().info(
@@ -306,10 +322,17 @@ class TrainerNode(Node):
                 f'mean return of the last 100 episodes {recent} (checkpoint written)'
             )
 
+    def _current_version(self) -> int:
+        """The version under which the current weights are (or would be) published."""
+        return self._progress.model_version_base + self._progress.updates + 1
+
     def summary(self) -> dict[str, object]:
         """What the node did, for the ``LIOM_TRAINER`` line."""
         p = self._progress
+        lags = np.array(self._lags)
         return {
+            'policy_lag_mean': round(float(lags.mean()), 3) if lags.size else None,
+            'policy_lag_max': int(lags.max()) if lags.size else None,
             'steps': p.step,
             'updates': p.updates,
             'episodes': p.episodes,

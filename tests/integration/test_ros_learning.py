@@ -1,0 +1,43 @@
+"""Online training over ROS learns: the train profile's LIOM agent beats the untrained one over ROS.
+
+``liom launch train --exact-on-policy`` (env, agent and trainer node over DDS; the agent waits for
+the update learned from each chunk, so the run does not depend on timing) trains LIOM on
+speaker-listener for a fixed seed and budget; then the execute profile plays the untrained and the
+trained agent, 300 episodes each on the same seed, against all ten speakers. Returns are sums of
+-distance over 25 steps: -29 untrained; the paper's LIOM reaches about -14 after 10M steps. The
+budget is where the in-process trainer's first seeds have made their jump to about -19
+(results/speaker_listener: 100k-275k steps).
+"""
+
+from __future__ import annotations
+
+import pytest
+from tests.launching import run_launch
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+STEPS = 250_000
+MARGIN = 5.0
+"""Return the trained agent must beat the untrained one by."""
+
+
+def _return_over_ros(checkpoint: str, log_dir) -> float:
+    argv = ['execute', '--checkpoint', checkpoint, '--episodes', '300', '--seed', '1000']
+    env = run_launch(argv, log_dir, timeout_s=300)['env0']['summary']
+    assert env['episodes'] >= 300
+    assert env['timeouts'] == 0
+    return float(env['return_mean'])
+
+
+@pytest.mark.timeout(900)
+def test_online_training_over_ros_improves_the_evaluation_return(ros_domain, tmp_path):
+    run = tmp_path / 'run'
+    argv = ['train', '--exact-on-policy', '--seed', '0', '--steps', str(STEPS), '--run-dir', str(run)]
+    processes = run_launch(argv, tmp_path / 'train-logs', timeout_s=600)
+    trainer = processes['trainer']['summary']
+    assert trainer['steps'] >= STEPS
+    assert trainer['policy_lag_max'] == 0  # every chunk learned by the model that collected it
+    assert processes['agent0']['summary']['unpaced_ticks'] == 0
+    untrained = _return_over_ros(str(run / 'initial_agent.npz'), tmp_path / 'untrained')
+    trained = _return_over_ros(str(run / 'agent.npz'), tmp_path / 'trained')
+    assert trained > untrained + MARGIN, {'untrained': untrained, 'trained': trained}
