@@ -44,9 +44,8 @@ def test_the_main_job_trains_executes_over_ros_and_records(ros_domain, tmp_path)
     counts = message_counts(bag)
     for arena in ('/arena_liom', '/arena_nom'):
         assert counts[f'{arena}/agent/observation'] > 0
-        # (Equal counts of actions and opponent observations are not asserted here: a recorder
-        # matched in the same instant as the first tick has missed that tick's opponent messages
-        # once in CI; the recorder test checks a bag's completeness.)
-        assert counts[f'{arena}/opponent/observation'] > 0
+        # Complete from the first tick: the env's writers keep it for a recorder whose side of
+        # the match completes late (it once missed the first tick's opponent messages so).
+        assert counts[f'{arena}/agent/action'] == counts[f'{arena}/opponent/observation']
     assert counts['/arena_liom/agent/embedding'] == counts['/arena_liom/agent/action']
     assert counts['/arena_nom/agent/embedding'] == 0  # NOM has no opponent model

@@ -168,7 +168,8 @@ class TrainerNode(Node):
             save_training_checkpoint(self._checkpoint, config, self._learner, self._progress)
             self.get_logger().info(f'resuming {run_dir} at update {self._progress.updates}')
         # The topics' writers keep a history for readers that match late; what they published
-        # before this trainer started (a restart) is not learned from.
+        # before this trainer started (a restart) is not learned from. Stamps of other hosts
+        # are compared with this one's clock: keep the hosts' clocks synchronised.
         self._start_ns = self.get_clock().now().nanoseconds
         privileged = method(config.method).has_opponent_model
         self._streams: dict[str, ArenaStream] = {}
@@ -228,8 +229,8 @@ class TrainerNode(Node):
         self._returns: list[float] = []
         self._trained_arenas: list[str] = []
         """The arena of every chunk learned from since the last publication."""
-        self._lags: list[int] = []
-        """Policy lag of every joined step: updates between the model that acted and the one trained."""
+        self._lag = {'sum': 0, 'steps': 0, 'max': 0}
+        """Policy lag of the steps learned from: updates between the acting and the learning model."""
         self._publish()
         self.get_logger().info(
             f'training {config.method} on {config.env} from {len(arenas)} arena(s) {arenas}, '
@@ -279,7 +280,11 @@ class TrainerNode(Node):
             chunk = stream.chunk()
             acted = stream.chunk_model_versions
             # Version 0 is the agent's own checkpoint, before any update of this trainer.
-            self._lags.extend((self._current_version() - acted[acted > 0]).tolist())
+            lag = self._current_version() - acted[acted > 0]
+            if lag.size:
+                self._lag['sum'] += int(lag.sum())
+                self._lag['steps'] += lag.size
+                self._lag['max'] = max(self._lag['max'], int(lag.max()))
             self._learner.update(chunk)
             self._trained_arenas.append(arena)
             steps = chunk.action.shape[0] * chunk.action.shape[1]
@@ -329,10 +334,10 @@ class TrainerNode(Node):
     def summary(self) -> dict[str, object]:
         """What the node did, for the ``LIOM_TRAINER`` line."""
         p = self._progress
-        lags = np.array(self._lags)
+        lag = self._lag
         return {
-            'policy_lag_mean': round(float(lags.mean()), 3) if lags.size else None,
-            'policy_lag_max': int(lags.max()) if lags.size else None,
+            'policy_lag_mean': round(lag['sum'] / lag['steps'], 3) if lag['steps'] else None,
+            'policy_lag_max': lag['max'] if lag['steps'] else None,
             'steps': p.step,
             'updates': p.updates,
             'episodes': p.episodes,

@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Online training over ROS on speaker-listener: `liom launch train` (env, agent and trainer node
+# over DDS, one arena of 10 copies) for STEPS steps, with exact on-policy and with the default
+# pipelined pacing, seeds 0 1 2; then `liom launch execute` plays the untrained and the trained
+# agent over ROS, 300 episodes each (all ten speakers, seed 1000). Prints one table; the table
+# and the trainers' summary lines go to results/ros_training/, the runs and node logs to
+# runs/ros_training/. A run already trained there is not trained again.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+steps=${STEPS:-250000}
+runs=runs/ros_training
+out=results/ros_training
+liom=.venv/bin/liom
+export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+mkdir -p "$runs" "$out"
+
+# The env node's mean return from `liom launch execute` output (its env0 summary line).
+return_over_ros() {
+    "$liom" launch execute --checkpoint "$1" --episodes 300 --seed 1000 --log-dir "$runs/logs" |
+        sed -n 's/^env0: exit 0, //p' | .venv/bin/python -c 'import json, sys; print(f"{json.load(sys.stdin)[\"return_mean\"]:.2f}")'
+}
+
+table=$out/table.md
+{
+    echo "# bash results/ros_training.sh, revision $(git rev-parse --short HEAD)$(git diff --quiet || echo +dirty), $steps steps per run"
+    echo
+    echo '| pacing | seed | steps/s | policy lag (mean / max) | untrained return | trained return |'
+    echo '|---|---:|---:|---:|---:|---:|'
+} >"$table.new"
+for pacing in exact pipelined; do
+    for seed in 0 1 2; do
+        run=$runs/$pacing-seed$seed
+        flags=()
+        [ "$pacing" = exact ] && flags=(--exact-on-policy)
+        if [ ! -f "$run/trainer.json" ]; then
+            "$liom" launch train "${flags[@]}" --seed "$seed" --steps "$steps" --run-dir "$run" \
+                --log-dir "$runs/logs" | sed -n 's/^trainer: exit 0, //p' >"$run.trainer.json"
+            mv "$run.trainer.json" "$run/trainer.json"
+        fi
+        summary=$(.venv/bin/python -c '
+import json, sys
+s = json.load(open(sys.argv[1]))
+print(f"{s[\"steps\"] / s[\"wall_time_s\"]:,.0f} | {s[\"policy_lag_mean\"]:.2f} / {s[\"policy_lag_max\"]}")
+' "$run/trainer.json")
+        untrained=$(return_over_ros "$run/initial_agent.npz")
+        trained=$(return_over_ros "$run/agent.npz")
+        echo "| $pacing | $seed | $summary | $untrained | $trained |" | tee -a "$table.new"
+        cp "$run/trainer.json" "$out/$pacing-seed$seed.trainer.json"
+    done
+done
+mv "$table.new" "$table"
+cat "$table"
