@@ -18,7 +18,7 @@ mkdir -p "$runs" "$out"
 # The env node's mean return from `liom launch execute` output (its env0 summary line).
 return_over_ros() {
     "$liom" launch execute --checkpoint "$1" --episodes 300 --seed 1000 --log-dir "$runs/logs" |
-        sed -n 's/^env0: exit 0, //p' | .venv/bin/python -c 'import json, sys; print(f"{json.load(sys.stdin)[\"return_mean\"]:.2f}")'
+        sed -n 's/^env0: exit 0, //p' | .venv/bin/python -c 'import json, sys; print("{:.2f}".format(json.load(sys.stdin)["return_mean"]))'
 }
 
 table=$out/table.md
@@ -41,7 +41,7 @@ for pacing in exact pipelined; do
         summary=$(.venv/bin/python -c '
 import json, sys
 s = json.load(open(sys.argv[1]))
-print(f"{s[\"steps\"] / s[\"wall_time_s\"]:,.0f} | {s[\"policy_lag_mean\"]:.2f} / {s[\"policy_lag_max\"]}")
+print("{:,.0f} | {:.2f} / {}".format(s["steps"] / s["wall_time_s"], s["policy_lag_mean"], s["policy_lag_max"]))
 ' "$run/trainer.json")
         untrained=$(return_over_ros "$run/initial_agent.npz")
         trained=$(return_over_ros "$run/agent.npz")
