@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
 # Online training over ROS on speaker-listener: `liom launch train` (env, agent and trainer node
-# over DDS, one arena of 10 copies) for STEPS steps, with exact on-policy and with the default
-# pipelined pacing, seeds 0 1 2; then `liom launch execute` plays the untrained and the trained
-# agent over ROS, 300 episodes each (all ten speakers, seed 1000). Prints one table; the table
-# and the trainers' summary lines go to results/ros_training/, the runs and node logs to
-# runs/ros_training/. A run already trained there is not trained again.
+# over DDS, one arena of 10 copies) for STEPS steps (default 250000), for each pacing in PACINGS
+# (default "exact pipelined": the default pacing, --pipelined) and seeds 0 1 2; then
+# `liom launch execute` plays the untrained and the trained agent over ROS, 300 episodes each
+# (all ten speakers, seed 1000). Prints one table; the table and the trainers' summary lines go
+# to results/ros_training/steps<STEPS>/, the runs and node logs to runs/ros_training/steps<STEPS>/.
+# A run already trained there is not trained again.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 steps=${STEPS:-250000}
-runs=runs/ros_training
-out=results/ros_training
+runs=runs/ros_training/steps$steps
+out=results/ros_training/steps$steps
 liom=.venv/bin/liom
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 mkdir -p "$runs" "$out"
@@ -28,11 +29,11 @@ table=$out/table.md
     echo '| pacing | seed | steps/s | policy lag (mean / max) | untrained return | trained return |'
     echo '|---|---:|---:|---:|---:|---:|'
 } >"$table.new"
-for pacing in exact pipelined; do
+for pacing in ${PACINGS:-exact pipelined}; do
     for seed in 0 1 2; do
         run=$runs/$pacing-seed$seed
         flags=()
-        [ "$pacing" = exact ] && flags=(--exact-on-policy)
+        [ "$pacing" = pipelined ] && flags=(--pipelined)
         if [ ! -f "$run/trainer.json" ]; then
             "$liom" launch train "${flags[@]}" --seed "$seed" --steps "$steps" --run-dir "$run" \
                 --log-dir "$runs/logs" | sed -n 's/^trainer: exit 0, //p' >"$run.trainer.json"

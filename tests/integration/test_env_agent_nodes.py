@@ -422,6 +422,8 @@ def test_one_trainer_learns_from_two_arenas_and_resumes_after_a_restart(nodes, p
     resumed = summary_line(second.output(), 'LIOM_TRAINER')
     assert resumed is not None
     assert resumed['updates'] > updates
+    # The writers' histories replayed what the arenas published before the restart: not learned from.
+    assert any(kind.endswith('from before the start') for kind in resumed['dropped']), resumed
     assert resumed['steps'] >= 4000
     for k in (0, 1):  # the agents kept taking the newer models
         nodes.stop([f'agent{k}'])
@@ -511,7 +513,7 @@ def test_the_train_profile_trains_over_ros_and_stops_at_its_steps(ros_domain, tm
     assert all(p['exit'] == 0 for p in processes.values()), processes
     trainer = processes['trainer']['summary']
     assert trainer['steps'] >= 2000
-    assert trainer['policy_lag_max'] <= 2  # paced: one chunk collected while the last is learned
+    assert trainer['policy_lag_max'] == 0  # exact on-policy: each chunk learned by the model that acted
     agent = processes['agent0']['summary']
     assert agent['model_version'] > 1
     assert agent['unpaced_ticks'] == 0

@@ -1,7 +1,7 @@
 """Online training over ROS learns: the train profile's LIOM agent beats the untrained one over ROS.
 
-``liom launch train --exact-on-policy`` (env, agent and trainer node over DDS; the agent waits for
-the update learned from each chunk, so the run does not depend on timing) trains LIOM on
+``liom launch train`` (env, agent and trainer node over DDS; exact on-policy pacing: the agent
+waits for the update learned from each chunk, so the run does not depend on timing) trains LIOM on
 speaker-listener for a fixed seed and budget; then the execute profile plays the untrained and the
 trained agent, 300 episodes each on the same seed, against all ten speakers. Returns are sums of
 -distance over 25 steps: -29 untrained; the paper's LIOM reaches about -14 after 10M steps. The
@@ -32,7 +32,7 @@ def _return_over_ros(checkpoint: str, log_dir) -> float:
 @pytest.mark.timeout(900)
 def test_online_training_over_ros_improves_the_evaluation_return(ros_domain, tmp_path):
     run = tmp_path / 'run'
-    argv = ['train', '--exact-on-policy', '--seed', '0', '--steps', str(STEPS), '--run-dir', str(run)]
+    argv = ['train', '--seed', '0', '--steps', str(STEPS), '--run-dir', str(run)]
     processes = run_launch(argv, tmp_path / 'train-logs', timeout_s=600)
     trainer = processes['trainer']['summary']
     assert trainer['steps'] >= STEPS

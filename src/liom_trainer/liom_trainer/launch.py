@@ -4,7 +4,7 @@ Profiles (each arena is one env node and one agent node in namespace ``/arena_<k
 
 * ``execute``: env + agent nodes; the agent sees its local topics only (privileged topics off);
 * ``train``: env + agent nodes with the privileged topics, and one trainer node for all arenas
-  (the agents pace themselves to the trainer's model updates, see ``--exact-on-policy``; the
+  (the agents pace themselves to the trainer's model updates, see ``--pipelined``; the
   trainer uses the stable settings :data:`~liom_trainer.config.STABLE_OPTIONS`);
 * ``record``: ``execute`` or ``train`` (``--train``) plus a recorder of every LIOM topic.
 
@@ -45,9 +45,9 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
     arenas = [f'/arena_{k}' for k in range(arguments.arenas)]
     commands: dict[str, list[str]] = {}
     rollout = TrainConfig().rollout_length
-    # Pipelined: each arena collects its next chunk while the trainer learns from the last one
-    # (policy lag about 1); exact: it waits for the update learned from its last chunk (lag 0).
-    chunks_ahead = arguments.publish_every + (0 if arguments.exact_on_policy else 1)
+    # Exact on-policy: each arena waits for the update learned from its last chunk (lag 0, as
+    # in-process); pipelined: it collects the next chunk meanwhile (lag about 1).
+    chunks_ahead = arguments.publish_every + (1 if arguments.pipelined else 0)
     for index, arena in enumerate(arenas):
         env_parameters: dict[str, object] = {
             'environment': arguments.env,
@@ -187,10 +187,10 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         '--publish-every', type=int, default=1, help='train: updates between model publications'
     )
     parser.add_argument(
-        '--exact-on-policy',
+        '--pipelined',
         action='store_true',
-        help='train: each arena waits for the update learned from its last chunk (policy lag 0, '
-        'reproducible; slower than the default, which collects the next chunk meanwhile)',
+        help='train: each arena collects its next chunk while the trainer learns from the last '
+        '(policy lag about 1 update; faster than the default, exact on-policy pacing)',
     )
     parser.add_argument(
         '--run-dir', type=Path, default=Path('runs/ros'), help="train: the trainer's checkpoints"

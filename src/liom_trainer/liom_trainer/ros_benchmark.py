@@ -6,7 +6,7 @@ Prints, for speaker-listener with a paper-sized LIOM model:
   tick published, the answer received), with 1 copy;
 * lockstep environment steps/s over ROS with 1 and with 10 copies;
 * online training throughput over ROS, as ``liom launch train`` runs it (env, paced agent and
-  trainer node), pipelined (the default) and ``--exact-on-policy``, each with its policy lag, as a
+  trainer node), exact on-policy (the default) and ``--pipelined``, each with its policy lag, as a
   fraction of the in-process trainer measured in the same run;
 * the recorder's throughput and dropped messages (published minus recorded).
 """
@@ -77,7 +77,7 @@ def _training(work: Path, steps: int, exact: bool, env: dict[str, str]) -> dict[
     """``liom launch train`` (one arena of 10 copies) for ``steps``: the trainer's summary."""
     name = 'exact' if exact else 'pipelined'
     argv = ['train', '--steps', str(steps), '--run-dir', str(work / f'run_{name}')]
-    arguments = parse_launch(argv + (['--exact-on-policy'] if exact else []))
+    arguments = parse_launch(argv + ([] if exact else ['--pipelined']))
     arguments.checkpoint = initial_checkpoint(arguments)
     commands = profile_commands(arguments)
     with ProcessGroup(log_dir=work / f'training_{name}', env=env) as group:
@@ -138,8 +138,8 @@ def _run(arguments: argparse.Namespace) -> int:
     )
     one = _lockstep(work, checkpoint, 1, arguments.episodes, env)
     ten = _lockstep(work, checkpoint, 10, arguments.episodes * 10, env)
-    pipelined = _training(work, arguments.train_steps, False, env)
     exact = _training(work, arguments.train_steps, True, env)
+    pipelined = _training(work, arguments.train_steps, False, env)
     in_process = measure_training(ENV, 'liom', True, arguments.seconds).steps_per_second
     env_summary, agent, recorded = _recording(work, checkpoint, arguments.episodes * 10, env)
     expected = {f'/arena_0/{topic}': count for topic, count in env_summary['published'].items()}
@@ -155,7 +155,7 @@ def _run(arguments: argparse.Namespace) -> int:
         ('lockstep steps/s over ROS, 10 copies', f'{ten["steps_per_second"]:,.0f}'),
         (f'in-process trainer, steps/s (same run, {arguments.seconds:g} s)', f'{in_process:,.0f}'),
     ]
-    for label, trained in (('pipelined', pipelined), ('exact on-policy', exact)):
+    for label, trained in (('exact on-policy', exact), ('pipelined', pipelined)):
         rate = trained['steps'] / trained['wall_time_s']
         lag = f'policy lag mean {trained["policy_lag_mean"]:.2f}, max {trained["policy_lag_max"]}'
         rows += [
