@@ -519,3 +519,17 @@ def test_the_train_profile_trains_over_ros_and_stops_at_its_steps(ros_domain, tm
     assert agent['unpaced_ticks'] == 0
     assert (tmp_path / 'run' / 'initial_agent.npz').is_file()  # the trainer's initial model
     assert (tmp_path / 'run' / 'agent.npz').is_file()
+
+
+def test_exact_on_policy_training_over_ros_does_not_depend_on_timing(ros_domain, tmp_path):
+    from liom_agent_node.agent_model import load_execution_checkpoint
+
+    weights = []
+    for run in ('first', 'second'):
+        argv = ['train', '--copies', '2', '--steps', '3000', '--run-dir', str(tmp_path / run)]
+        processes = run_launch(argv, tmp_path / f'logs-{run}', timeout_s=180)
+        assert processes['trainer']['summary']['steps'] >= 3000
+        weights.append(load_execution_checkpoint(tmp_path / run / 'agent.npz').state_dict())
+    # Every tick acted by the same model in both runs, whatever the processes' timing.
+    for name, value in weights[0].items():
+        assert torch.equal(value, weights[1][name]), name
