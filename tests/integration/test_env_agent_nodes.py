@@ -304,10 +304,11 @@ def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, p
     probe.spin_until(lambda: env.returncode() is not None, 120, 'the env node to finish')
     env_summary = summary_line(env.output(), 'LIOM_ENV')
     assert env_summary is not None, env.output()
-    time.sleep(1.0)  # let the last messages reach the recorder
+    assert env_summary['unacknowledged'] == []  # the env left once the recorder had everything
     nodes.stop([agent.name])
     agent_summary = summary_line(agent.output(), 'LIOM_AGENT')
     assert agent_summary is not None
+    assert agent_summary['unacknowledged'] == []  # the agent left once the recorder had its answers
     nodes.signal(recorder.name, signal.SIGTERM)
     assert nodes.wait([recorder.name], timeout_s=30)[recorder.name] == 0, recorder.output()
     recorded = summary_line(recorder.output(), 'LIOM_RECORDER')

@@ -44,6 +44,7 @@ from liom_msgs_py import (
     encode_agent_embedding,
     run_node,
     topics,
+    wait_for_acknowledgements,
 )
 from liom_msgs_py.archive import ArchiveError
 
@@ -83,6 +84,16 @@ class AgentNode(Node):
         ).value
         if not isinstance(ticks_ahead, int) or ticks_ahead < 0:
             msg = f"parameter 'ticks_ahead' must be an integer >= 0, got {ticks_ahead!r}"
+            raise ValueError(msg)
+        self._flush_s = self.declare_parameter(
+            'flush_timeout_s',
+            2.0,
+            ParameterDescriptor(
+                description='at the end, longest wait for the readers to acknowledge every answer'
+            ),
+        ).value
+        if not isinstance(self._flush_s, float) or self._flush_s < 0:
+            msg = f"parameter 'flush_timeout_s' must be a number >= 0, got {self._flush_s!r}"
             raise ValueError(msg)
         if not self._model_wait_s > 0:
             msg = f"parameter 'model_wait_s' must be > 0, got {self._model_wait_s!r}"
@@ -218,6 +229,15 @@ class AgentNode(Node):
         self._dropped[kind] += 1
         self.get_logger().warning(f'dropped AgentObservation ({kind}): {reason}')
 
+    def flush(self) -> list[str]:
+        """Wait (up to ``flush_timeout_s``) until every reader acknowledged every answer.
+
+        Returns the topics still unacknowledged (see
+        :func:`~liom_msgs_py.spinning.wait_for_acknowledgements`).
+        """
+        publishers = [self._action_pub, *([self._embedding_pub] if self._embedding_pub else [])]
+        return wait_for_acknowledgements(publishers, self._flush_s)
+
     def summary(self) -> dict[str, object]:
         """What the node did, for the ``LIOM_AGENT`` line."""
         return {
@@ -233,7 +253,8 @@ def main(args: list[str] | None = None) -> int:
     """Spin until SIGINT or SIGTERM, then print one ``LIOM_AGENT`` JSON line."""
 
     def report(node: AgentNode, stopped: bool) -> int:
-        print('LIOM_AGENT ' + json.dumps(node.summary(), sort_keys=True), flush=True)
+        summary = {**node.summary(), 'unacknowledged': node.flush()}
+        print('LIOM_AGENT ' + json.dumps(summary, sort_keys=True), flush=True)
         return 0
 
     return run_node('agent_node', AgentNode, args, exit_code=report)

@@ -48,6 +48,7 @@ from liom_msgs_py import (
     encode_opponent_observation,
     run_node,
     topics,
+    wait_for_acknowledgements,
 )
 
 __all__ = ['EnvNode', 'main', 'parameter_file']
@@ -76,6 +77,9 @@ class EnvNode(Node):
             'action_timeout_s', 1.0, 'longest wait for the answers to a tick (> 0)'
         )
         self._episodes = self._integer('episodes', 0, 'stop after this many finished episodes (0: never)')
+        self._flush_s = self._number(
+            'flush_timeout_s', 4.0, 'at the end, longest wait for the readers to acknowledge every message'
+        )
         self._privileged = self._boolean(
             'publish_privileged', True, "publish the opponent's topics (off: the agent's topics only)"
         )
@@ -93,6 +97,7 @@ class EnvNode(Node):
         _require(seed >= 0, 'seed', 'an integer >= 0', seed)
         _require(self._timeout_s > 0, 'action_timeout_s', 'a number > 0', self._timeout_s)
         _require(self._episodes >= 0, 'episodes', 'an integer >= 0', self._episodes)
+        _require(self._flush_s >= 0, 'flush_timeout_s', 'a number >= 0', self._flush_s)
         _require(self._readers >= 1, 'wait_for_readers', 'an integer >= 1', self._readers)
         _require(
             self._privileged_readers >= 0,
@@ -355,6 +360,19 @@ class EnvNode(Node):
             'round_trip_ms_p99': round(float(np.percentile(latencies, 99)), 3),
         }
 
+    def flush(self) -> list[str]:
+        """Wait (up to ``flush_timeout_s``) until every reader acknowledged every message.
+
+        Returns the topics still unacknowledged at the deadline (see
+        :func:`~liom_msgs_py.spinning.wait_for_acknowledgements`).
+        """
+        unacknowledged = wait_for_acknowledgements([self._obs_pub, *(self._opp_pubs or ())], self._flush_s)
+        if unacknowledged:
+            self.get_logger().warning(
+                f'not acknowledged by every reader within {self._flush_s} s: {unacknowledged}'
+            )
+        return unacknowledged
+
     def _finish(self) -> None:
         self._timer.cancel()
         if not self.done.done():
@@ -377,7 +395,8 @@ def main(args: list[str] | None = None) -> int:
     """Run the env node; print one ``LIOM_ENV`` JSON line when it stops."""
 
     def report(node: EnvNode, stopped: bool) -> int:
-        print('LIOM_ENV ' + json.dumps(node.summary(), sort_keys=True), flush=True)
+        summary = {**node.summary(), 'unacknowledged': node.flush()}
+        print('LIOM_ENV ' + json.dumps(summary, sort_keys=True), flush=True)
         return 0
 
     return run_node('env_node', EnvNode, args, done=lambda node: node.done, exit_code=report)

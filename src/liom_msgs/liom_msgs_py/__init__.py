@@ -32,7 +32,7 @@ from liom_msgs_py.codec import (
     encode_opponent_observation,
 )
 from liom_msgs_py.errors import MessageError
-from liom_msgs_py.spinning import run_node, spin_until_stopped
+from liom_msgs_py.spinning import run_node, spin_until_stopped, wait_for_acknowledgements
 from liom_msgs_py.validation import (
     require_finite,
     require_length,
@@ -71,4 +71,5 @@ __all__ = [
     'require_unique',
     'run_node',
     'spin_until_stopped',
+    'wait_for_acknowledgements',
 ]

@@ -21,22 +21,41 @@ from __future__ import annotations
 
 import signal
 import threading
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import TypeVar
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from threadpoolctl import threadpool_limits
 
-__all__ = ['run_node', 'spin_until_stopped']
+__all__ = ['run_node', 'spin_until_stopped', 'wait_for_acknowledgements']
 
 NodeT = TypeVar('NodeT', bound=Node)
+
+
+def wait_for_acknowledgements(publishers: Sequence[Publisher], timeout_s: float) -> list[str]:
+    """Wait up to ``timeout_s`` in all until every reader acknowledged every message of ``publishers``.
+
+    A node about to exit calls this: a reliable reader whose side of the match completed late
+    receives the writers' history only by repair, which takes up to the DDS heartbeat period, and
+    an exiting process takes its history with it. Returns the topics still unacknowledged.
+    """
+    deadline = time.monotonic() + timeout_s
+    unacknowledged = []
+    for publisher in publishers:
+        remaining = Duration(nanoseconds=max(0, int((deadline - time.monotonic()) * 1e9)))
+        if not publisher.wait_for_all_acked(remaining):
+            unacknowledged.append(publisher.topic_name)
+    return unacknowledged
 
 
 def spin_until_stopped(node: Node, done: Future | None = None, poll_s: float = 0.05) -> bool:
