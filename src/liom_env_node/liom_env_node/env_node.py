@@ -77,6 +77,11 @@ class EnvNode(Node):
             'action_timeout_s', 1.0, 'longest wait for the answers to a tick (> 0)'
         )
         self._episodes = self._integer('episodes', 0, 'stop after this many finished episodes (0: never)')
+        self._settle_s = self._number(
+            'settle_s',
+            0.25,
+            'once an agent and the expected readers are matched, wait this long before a tick',
+        )
         self._flush_s = self._number(
             'flush_timeout_s', 4.0, 'at the end, longest wait for the readers to acknowledge every message'
         )
@@ -98,6 +103,7 @@ class EnvNode(Node):
         _require(self._timeout_s > 0, 'action_timeout_s', 'a number > 0', self._timeout_s)
         _require(self._episodes >= 0, 'episodes', 'an integer >= 0', self._episodes)
         _require(self._flush_s >= 0, 'flush_timeout_s', 'a number >= 0', self._flush_s)
+        _require(self._settle_s >= 0, 'settle_s', 'a number >= 0', self._settle_s)
         _require(self._readers >= 1, 'wait_for_readers', 'an integer >= 1', self._readers)
         _require(
             self._privileged_readers >= 0,
@@ -130,6 +136,7 @@ class EnvNode(Node):
         )
         self.done: Future = Future()
         self._started = False
+        self._matched_since: float | None = None
         self._sent_ns = 0
         self._ticks = 0
         self._first_tick: float | None = None
@@ -173,18 +180,27 @@ class EnvNode(Node):
     # --- lockstep ---------------------------------------------------------------------------
 
     def _agent_present(self) -> bool:
-        if self._action_sub.get_publisher_count() < 1 or self._obs_pub.get_subscription_count() < 1:
+        matched = self._action_sub.get_publisher_count() >= 1 and self._obs_pub.get_subscription_count() >= 1
+        if matched and not self._started:
+            # The first tick waits for the expected readers, so that a recorder or a trainer gets
+            # the run from its first message (the agent never reads the privileged topics).
+            matched = self._obs_pub.get_subscription_count() >= self._readers and (
+                self._opp_pubs is None
+                or all(p.get_subscription_count() >= self._privileged_readers for p in self._opp_pubs)
+            )
+        if not matched:
+            self._matched_since = None
             return False
-        if self._started:
-            return True
-        # The first tick waits for the expected readers, so that a recorder or a trainer gets the
-        # run from its first message (the agent never reads the privileged topics).
-        readers_ready = self._obs_pub.get_subscription_count() >= self._readers and (
-            self._opp_pubs is None
-            or all(p.get_subscription_count() >= self._privileged_readers for p in self._opp_pubs)
-        )
-        self._started = readers_ready
-        return readers_ready
+        # Each match completes on the other side too, asynchronously: a tick sent before the
+        # agent's reader knows this writer reaches it only by repair, after the DDS heartbeat
+        # period, which the action timeout does not cover.
+        now = time.monotonic()
+        if self._matched_since is None:
+            self._matched_since = now
+        if now - self._matched_since < self._settle_s:
+            return False
+        self._started = True
+        return True
 
     def _poll(self) -> None:
         if self._pending_tick is not None:
