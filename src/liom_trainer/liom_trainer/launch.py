@@ -29,7 +29,7 @@ from liom_trainer.config import STABLE_OPTIONS, TrainConfig
 from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
 from liom_trainer.training import build_learner
 
-__all__ = ['add_parser', 'initial_checkpoint', 'parse_launch', 'profile_commands']
+__all__ = ['add_parser', 'initial_checkpoint', 'parse_launch', 'profile_commands', 'start_order']
 
 SUMMARY_TAGS = {
     'env': 'LIOM_ENV',
@@ -93,6 +93,16 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
     return commands
 
 
+def start_order(commands: dict[str, list[str]]) -> list[str]:
+    """The profile's process names in start order.
+
+    The recorder first, so that it hears the first messages; the trainer before the agents; the
+    env nodes last.
+    """
+    order = ('recorder', 'trainer', 'agent', 'env')
+    return sorted(commands, key=lambda name: order.index(name.rstrip('0123456789')))
+
+
 def initial_checkpoint(arguments: argparse.Namespace) -> Path:
     """Write the trainer's initial model (its seed's) as the agents' checkpoint; return its path.
 
@@ -130,9 +140,7 @@ def _run(arguments: argparse.Namespace) -> int:
     codes: dict[str, int | None] = {}
     try:
         with ProcessGroup(log_dir=log_dir, grace_s=5.0) as group:
-            # The recorder first, so that it hears the first messages; the trainer before the agents.
-            order = ('recorder', 'trainer', 'agent', 'env')
-            for name in sorted(commands, key=lambda n: order.index(n.rstrip('0123456789'))):
+            for name in start_order(commands):
                 group.start(name, commands[name])
             print(f'liom launch {arguments.profile}: {", ".join(commands)} (logs in {log_dir})', flush=True)
             ends = ['trainer'] if 'trainer' in commands else [n for n in commands if n.startswith('env')]

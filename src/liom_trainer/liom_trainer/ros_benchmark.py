@@ -9,6 +9,9 @@ Prints, for speaker-listener with a paper-sized LIOM model:
   trainer node), exact on-policy (the default) and ``--pipelined``, each with its policy lag, as a
   fraction of the in-process trainer measured in the same run;
 * the recorder's throughput and dropped messages (published minus recorded).
+
+Every measurement runs a profile exactly as ``liom launch`` does (execute with 1 and 10 copies,
+train, record).
 """
 
 from __future__ import annotations
@@ -16,7 +19,6 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
@@ -24,104 +26,51 @@ from liom_agent_node.agent_model import save_execution_checkpoint
 from liom_env_node.environments import load_environment
 from liom_trainer.benchmark import measure_training
 from liom_trainer.config import TrainConfig
-from liom_trainer.launch import initial_checkpoint, parse_launch, profile_commands
-from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
+from liom_trainer.launch import SUMMARY_TAGS, initial_checkpoint, parse_launch, profile_commands, start_order
+from liom_trainer.processes import ProcessGroup, summary_line
 from liom_trainer.training import build_learner
 
 __all__ = ['add_parser']
 
 ENV = 'speaker_listener'
 
-_READERS = {'wait_for_readers': 2, 'wait_for_privileged_readers': 1}
-"""The agent plus the trainer or the recorder, from the first tick."""
 
+def _profile(
+    work: Path, name: str, argv: list[str], ends: str, env: dict[str, str]
+) -> dict[str, dict[str, Any]]:
+    """Run ``liom launch <argv>`` (logs in ``work/name``) until ``ends`` exits; every process's summary.
 
-def _run_until(group: ProcessGroup, waits_for: str, timeout_s: float) -> None:
-    group.wait([waits_for], timeout_s=timeout_s)
-    group.stop()
-
-
-def _summary(group: ProcessGroup, name: str, tag: str) -> dict[str, Any]:
-    summary = summary_line(group.processes[name].output(), tag)
-    if summary is None:
-        msg = f'{name} printed no {tag} line:\n{group.processes[name].output()[-3000:]}'
-        raise RuntimeError(msg)
-    return summary
-
-
-def _lockstep(
-    work: Path, checkpoint: Path, copies: int, episodes: int, env: dict[str, str]
-) -> dict[str, Any]:
-    with ProcessGroup(log_dir=work / f'lockstep{copies}', env=env) as group:
-        group.start(
-            'agent',
-            node_command(
-                'liom_agent_node', 'agent_node', ros_arguments('/arena_0', {'checkpoint': checkpoint})
-            ),
+    ``argv`` names no ``--checkpoint`` for execute and record: the agents run ``work/agent.npz``.
+    """
+    arguments = parse_launch(argv)
+    if arguments.checkpoint is None:
+        arguments.checkpoint = (
+            initial_checkpoint(arguments) if arguments.profile == 'train' else work / 'agent.npz'
         )
-        group.start(
-            'env',
-            node_command(
-                'liom_env_node',
-                'env_node',
-                ros_arguments(
-                    '/arena_0', {'copies': copies, 'episodes': episodes, 'publish_privileged': False}
-                ),
-            ),
-        )
-        _run_until(group, 'env', 600)
-        return _summary(group, 'env', 'LIOM_ENV')
+    commands = profile_commands(arguments)
+    with ProcessGroup(log_dir=work / name, env=env) as group:
+        for process in start_order(commands):
+            group.start(process, commands[process])
+        group.wait([ends], timeout_s=900)
+        group.stop()
+        summaries = {}
+        for process, started in group.processes.items():
+            tag = SUMMARY_TAGS[process.rstrip('0123456789')]
+            summary = summary_line(started.output(), tag)
+            if summary is None:
+                msg = f'{process} printed no {tag} line:\n{started.output()[-3000:]}'
+                raise RuntimeError(msg)
+            summaries[process] = summary
+        return summaries
 
 
 def _training(work: Path, steps: int, exact: bool, env: dict[str, str]) -> dict[str, Any]:
     """``liom launch train`` (one arena of 10 copies) for ``steps``: the trainer's summary."""
     name = 'exact' if exact else 'pipelined'
     argv = ['train', '--steps', str(steps), '--run-dir', str(work / f'run_{name}')]
-    arguments = parse_launch(argv + ([] if exact else ['--pipelined']))
-    arguments.checkpoint = initial_checkpoint(arguments)
-    commands = profile_commands(arguments)
-    with ProcessGroup(log_dir=work / f'training_{name}', env=env) as group:
-        for process in ('trainer', 'agent0', 'env0'):  # the order of liom launch
-            group.start(process, commands[process])
-        _run_until(group, 'trainer', 900)
-        return _summary(group, 'trainer', 'LIOM_TRAINER')
-
-
-def _recording(
-    work: Path, checkpoint: Path, episodes: int, env: dict[str, str]
-) -> tuple[dict[str, Any], ...]:
-    with ProcessGroup(log_dir=work / 'recording', env=env) as group:
-        group.start(
-            'recorder',
-            node_command(
-                'liom_trainer', 'recorder_node', ros_arguments(None, {'bag_dir': work, 'name': 'bench'})
-            ),
-        )
-        deadline = time.monotonic() + 60
-        while 'recording' not in group.processes['recorder'].output() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        group.start(
-            'agent',
-            node_command(
-                'liom_agent_node', 'agent_node', ros_arguments('/arena_0', {'checkpoint': checkpoint})
-            ),
-        )
-        group.start(
-            'env',
-            node_command(
-                'liom_env_node',
-                'env_node',
-                ros_arguments('/arena_0', {'copies': 10, 'episodes': episodes, **_READERS}),
-            ),
-        )
-        group.wait(['env'], timeout_s=600)
-        time.sleep(1.0)  # the last messages in flight
-        group.stop()
-        return (
-            _summary(group, 'env', 'LIOM_ENV'),
-            _summary(group, 'agent', 'LIOM_AGENT'),
-            _summary(group, 'recorder', 'LIOM_RECORDER'),
-        )
+    return _profile(work, f'training_{name}', argv + ([] if exact else ['--pipelined']), 'trainer', env)[
+        'trainer'
+    ]
 
 
 def _run(arguments: argparse.Namespace) -> int:
@@ -136,12 +85,21 @@ def _run(arguments: argparse.Namespace) -> int:
         f'discovery {env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; logs in {work}',
         flush=True,
     )
-    one = _lockstep(work, checkpoint, 1, arguments.episodes, env)
-    ten = _lockstep(work, checkpoint, 10, arguments.episodes * 10, env)
+    episodes = str(arguments.episodes)
+    one = _profile(work, 'lockstep1', ['execute', '--copies', '1', '--episodes', episodes], 'env0', env)[
+        'env0'
+    ]
+    episodes = str(arguments.episodes * 10)
+    ten = _profile(work, 'lockstep10', ['execute', '--copies', '10', '--episodes', episodes], 'env0', env)[
+        'env0'
+    ]
     exact = _training(work, arguments.train_steps, True, env)
     pipelined = _training(work, arguments.train_steps, False, env)
     in_process = measure_training(ENV, 'liom', True, arguments.seconds).steps_per_second
-    env_summary, agent, recorded = _recording(work, checkpoint, arguments.episodes * 10, env)
+    recording = _profile(
+        work, 'recording', ['record', '--episodes', episodes, '--bag-dir', str(work)], 'env0', env
+    )
+    env_summary, agent, recorded = recording['env0'], recording['agent0'], recording['recorder']
     expected = {f'/arena_0/{topic}': count for topic, count in env_summary['published'].items()}
     expected['/arena_0/agent/action'] = expected['/arena_0/agent/embedding'] = agent['ticks_answered']
     got = recorded['messages']

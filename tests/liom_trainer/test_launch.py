@@ -1,0 +1,36 @@
+"""Tests of liom_trainer.launch: the processes of each profile and their start order."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from liom_trainer.launch import parse_launch, profile_commands, start_order
+
+
+def _parameters(argv: list[str]) -> dict[str, str]:
+    values = argv[argv.index('--ros-args') + 1 :]
+    return dict(values[i + 1].split(':=', 1) for i in range(0, len(values), 2) if values[i] == '-p')
+
+
+def test_each_profile_starts_the_recorder_then_the_trainer_then_agents_then_env_nodes(tmp_path: Path) -> None:
+    arguments = parse_launch(['record', '--train', '--arenas', '2', '--checkpoint', str(tmp_path / 'a.npz')])
+    commands = profile_commands(arguments)
+    assert start_order(commands) == ['recorder', 'trainer', 'agent0', 'agent1', 'env0', 'env1']
+    env = _parameters(commands['env1'])
+    assert env['wait_for_readers'] == '3'  # agent, trainer, recorder
+    assert env['wait_for_privileged_readers'] == '2'  # LIOM's trainer, recorder
+    assert env['seed'] == '1'
+
+
+def test_execute_publishes_no_privileged_topic_and_paces_nothing(tmp_path: Path) -> None:
+    commands = profile_commands(parse_launch(['execute', '--checkpoint', str(tmp_path / 'a.npz')]))
+    assert start_order(commands) == ['agent0', 'env0']
+    assert _parameters(commands['env0'])['publish_privileged'] == 'false'
+    assert 'ticks_ahead' not in _parameters(commands['agent0'])
+
+
+def test_training_paces_the_agents_exactly_unless_pipelined(tmp_path: Path) -> None:
+    for extra, ticks in (([], '5'), (['--pipelined'], '10')):
+        commands = profile_commands(parse_launch(['train', '--checkpoint', str(tmp_path / 'a.npz'), *extra]))
+        assert _parameters(commands['agent0'])['ticks_ahead'] == ticks
+        assert _parameters(commands['trainer'])['publish_every_updates'] == '1'
