@@ -282,25 +282,27 @@ def test_an_agent_without_a_usable_checkpoint_stops_with_a_message(nodes, tmp_pa
     assert "parameter 'checkpoint' must name an execution checkpoint file" in unset.output()
 
 
-def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, probe, subscribe, tmp_path):
-    from liom_trainer.bags import message_counts, read_messages
-
+def start_recorded_arena(nodes, probe, tmp_path: Path, bag: str, **env_parameters: object):
+    """A recorder of every topic into ``tmp_path/bag``, then the agent and env node it records."""
     recorder = nodes.start(
         'recorder',
-        node_command('liom_trainer', 'recorder_node', ['-p', f'bag_dir:={tmp_path}', '-p', 'name:=run']),
+        node_command(
+            'liom_trainer', 'recorder_node', ros_arguments(None, {'bag_dir': tmp_path, 'name': bag})
+        ),
     )
     probe.spin_until(lambda: 'recording 7 topics' in recorder.output(), 30, 'the recorder to subscribe')
     agent = nodes.start(
         'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
     )
-    env = nodes.start(
-        'env',
-        node_command(
-            'liom_env_node',
-            'env_node',
-            ros_args(copies=3, episodes=12, seed=1, wait_for_readers=2, wait_for_privileged_readers=1),
-        ),
-    )
+    readers = {'wait_for_readers': 2, 'wait_for_privileged_readers': 1}  # the agent and the recorder
+    env = nodes.start('env', node_command('liom_env_node', 'env_node', ros_args(**readers, **env_parameters)))
+    return recorder, agent, env
+
+
+def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, probe, tmp_path):
+    from liom_trainer.bags import message_counts, read_messages
+
+    recorder, agent, env = start_recorded_arena(nodes, probe, tmp_path, 'run', copies=3, episodes=12, seed=1)
     probe.spin_until(lambda: env.returncode() is not None, 120, 'the env node to finish')
     env_summary = summary_line(env.output(), 'LIOM_ENV')
     assert env_summary is not None, env.output()
@@ -477,20 +479,7 @@ def test_sigterm_to_every_node_leaves_no_process_and_a_readable_bag(nodes, probe
 
     from liom_trainer.bags import message_counts
 
-    recorder = nodes.start(
-        'recorder',
-        node_command('liom_trainer', 'recorder_node', ['-p', f'bag_dir:={tmp_path}', '-p', 'name:=term']),
-    )
-    probe.spin_until(lambda: 'recording 7 topics' in recorder.output(), 30, 'the recorder')
-    nodes.start(
-        'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
-    )
-    nodes.start(
-        'env',
-        node_command(
-            'liom_env_node', 'env_node', ros_args(copies=2, wait_for_readers=2, wait_for_privileged_readers=1)
-        ),
-    )
+    start_recorded_arena(nodes, probe, tmp_path, 'term', copies=2)
     ticks = subscribe(AgentObservation, f'{ARENA}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
     probe.spin_until(lambda: len(ticks) >= 20, 60, 'twenty ticks')
     for name in ('env', 'agent', 'recorder'):
