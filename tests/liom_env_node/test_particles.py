@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -20,7 +21,23 @@ from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
 PAIRS = [
     pytest.param(SpeakerListener, BatchedSpeakerListener, id='speaker_listener'),
     pytest.param(DoubleSpeakerListener, BatchedDoubleSpeakerListener, id='double_speaker_listener'),
+    pytest.param(
+        functools.partial(SpeakerListener, cost='euclidean'),
+        functools.partial(BatchedSpeakerListener, cost='euclidean'),
+        id='speaker_listener_euclidean',
+    ),
+    pytest.param(
+        functools.partial(DoubleSpeakerListener, cost='euclidean'),
+        functools.partial(BatchedDoubleSpeakerListener, cost='euclidean'),
+        id='double_speaker_listener_euclidean',
+    ),
 ]
+
+COSTS = {
+    'squared': lambda delta: float(np.sum(np.square(delta))),
+    'euclidean': lambda delta: float(np.linalg.norm(delta)),
+}
+"""Each goal cost computed directly from one offset."""
 
 
 def public_action(env: ParticleReferenceEnv, agent: str, row: np.ndarray) -> Any:
@@ -134,8 +151,9 @@ def test_auto_reset_restarts_only_finished_copies_and_reports_their_episodes(ref
     np.testing.assert_array_equal(step.final_observation[2:], step.observation[2:])
 
 
-def test_speaker_listener_rules_as_documented():
-    env = BatchedSpeakerListener(1, seed=0)
+@pytest.mark.parametrize('cost', COSTS)
+def test_speaker_listener_rules_as_documented(cost):
+    env = BatchedSpeakerListener(1, seed=0, cost=cost)
     env.reset()
     state = env.get_state()
     listener, landmarks, goal = state.agent_position[0, 1], state.landmark_position[0], int(state.goal[0, 1])
@@ -144,12 +162,13 @@ def test_speaker_listener_rules_as_documented():
     np.testing.assert_allclose(step.observation[0, :2], [0.5, 0.0])
     np.testing.assert_allclose(step.observation[0, 2:8], (landmarks - listener).ravel(), rtol=1e-6)
     np.testing.assert_array_equal(step.observation[0, 8:], [0, 0, 0, 1, 0])
-    assert step.reward[0] == pytest.approx(-np.linalg.norm(listener - landmarks[goal]), rel=1e-6)
+    assert step.reward[0] == pytest.approx(-COSTS[cost](listener - landmarks[goal]), rel=1e-6)
     np.testing.assert_array_equal(step.opponent_observation[0], np.eye(3)[goal])
 
 
-def test_double_speaker_listener_rules_as_documented():
-    env = BatchedDoubleSpeakerListener(1, seed=1)
+@pytest.mark.parametrize('cost', COSTS)
+def test_double_speaker_listener_rules_as_documented(cost):
+    env = BatchedDoubleSpeakerListener(1, seed=1, cost=cost)
     start = env.reset()
     state = env.get_state()
     position, landmarks, goal = state.agent_position[0], state.landmark_position[0], state.goal[0]
@@ -161,8 +180,8 @@ def test_double_speaker_listener_rules_as_documented():
     step = env.step(np.array([[0, 4]]), np.array([[0, 1]]))
     np.testing.assert_array_equal(step.observation[0, 13:], np.eye(5)[1])
     np.testing.assert_array_equal(step.opponent_observation[0, 11:], np.eye(5)[4])
-    distances = [np.linalg.norm(position[i] - landmarks[goal[i]]) for i in range(2)]
-    assert step.reward[0] == pytest.approx(-np.mean(distances), rel=1e-6)
+    costs = [COSTS[cost](position[i] - landmarks[goal[i]]) for i in range(2)]
+    assert step.reward[0] == pytest.approx(-np.mean(costs), rel=1e-6)
     assert step.opponent_reward[0] == step.reward[0]
 
 
@@ -256,3 +275,10 @@ def test_reference_rejects_an_action_for_an_agent_not_in_play():
         ValueError, match=r"ghost: not an agent of this episode \(agents are \['speaker_0', 'listener_0'\]\)"
     ):
         env.step({'listener_0': 0, 'speaker_0': 0, 'ghost': 1})
+
+
+def test_an_unknown_goal_cost_is_refused():
+    with pytest.raises(ValueError, match="unknown goal cost 'manhattan': use one of squared, euclidean"):
+        BatchedSpeakerListener(1, cost='manhattan')
+    with pytest.raises(ValueError, match="unknown goal cost 'l1'"):
+        DoubleSpeakerListener(cost='l1')

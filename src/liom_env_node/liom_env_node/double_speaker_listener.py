@@ -9,7 +9,7 @@ Differences from ``mpe2.simple_reference_v3`` (from the paper, §5.1 and the des
 
 * messages are 5-dim one-hot (mpe2: 10);
 * the goal colour is observed as a one-hot vector (mpe2: its RGB shade);
-* the reward of both agents is the negative mean of the two agents' Euclidean distances to their
+* the reward of both agents is the negative mean of the two agents' **squared** distances to their
   goals (mpe2 mixes that with each agent's own term, ``local_ratio=0.5``);
 * the controlled agent also observes where the other agent is (the opponent does not);
 * actions are ``MultiDiscrete([5, 5])`` = (movement, message) instead of mpe2's joint
@@ -37,14 +37,14 @@ from mpe2.simple_reference.simple_reference import ExtendedAgent, ExtendedWorld,
 from numpy.typing import NDArray
 
 from liom_env_node.particle_reference import HORIZON, ParticleReferenceEnv
-from liom_env_node.particles import MESSAGE_SIZE, MOVEMENTS
+from liom_env_node.particles import MESSAGE_SIZE, MOVEMENTS, check_goal_cost, goal_cost
 
 __all__ = ['DoubleSpeakerListener', 'DoubleSpeakerListenerScenario']
 
 
-def _distance_to_goal(agent: ExtendedAgent) -> float:
-    """Distance from the agent ``agent`` speaks to (its ``goal_a``) to that agent's goal landmark."""
-    return float(np.sqrt(np.sum(np.square(agent.goal_a.state.p_pos - agent.goal_b.state.p_pos))))
+def _goal_cost(agent: ExtendedAgent, cost: str) -> float:
+    """Goal cost of the agent ``agent`` speaks to (its ``goal_a``): its distance to its goal landmark."""
+    return float(goal_cost(agent.goal_a.state.p_pos - agent.goal_b.state.p_pos, cost))
 
 
 class DoubleSpeakerListenerScenario(Scenario):  # type: ignore[misc]  # mpe2 ships no type information
@@ -54,6 +54,10 @@ class DoubleSpeakerListenerScenario(Scenario):  # type: ignore[misc]  # mpe2 shi
     which is why each agent observes ``goal_b``'s colour.
     """
 
+    def __init__(self, cost: str = 'squared') -> None:
+        super().__init__()
+        self.cost = check_goal_cost(cost)
+
     def make_world(self) -> ExtendedWorld:
         """Build mpe2's world with a 5-dim communication channel."""
         world = super().make_world()
@@ -61,8 +65,8 @@ class DoubleSpeakerListenerScenario(Scenario):  # type: ignore[misc]  # mpe2 shi
         return world
 
     def reward(self, agent: ExtendedAgent, world: ExtendedWorld) -> float:
-        """Return the negative mean distance of the two agents to their goals."""
-        return -float(np.mean([_distance_to_goal(speaker) for speaker in world.agents]))
+        """Return minus the mean goal cost (squared or Euclidean distance) of the two agents."""
+        return -float(np.mean([_goal_cost(speaker, self.cost) for speaker in world.agents]))
 
     def observation(self, agent: ExtendedAgent, world: ExtendedWorld) -> NDArray[np.float64]:
         """Return the layout in the module docstring; only ``agent_0`` sees the other agent."""
@@ -83,8 +87,8 @@ class DoubleSpeakerListener(ParticleReferenceEnv):
     controlled_agent = 'agent_0'
     opponent_agent = 'agent_1'
 
-    def __init__(self, max_cycles: int = HORIZON) -> None:
-        super().__init__(DoubleSpeakerListenerScenario(), 'double_speaker_listener_v0', max_cycles)
+    def __init__(self, max_cycles: int = HORIZON, cost: str = 'squared') -> None:
+        super().__init__(DoubleSpeakerListenerScenario(cost), 'double_speaker_listener_v0', max_cycles)
         self._action_space = spaces.MultiDiscrete([len(MOVEMENTS), MESSAGE_SIZE])
 
     def action_space(self, agent: str) -> spaces.Space[Any]:

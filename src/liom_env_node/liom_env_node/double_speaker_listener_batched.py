@@ -32,8 +32,8 @@ class BatchedDoubleSpeakerListener(BatchedParticleEnv):
     controlled_agent = 'agent_0'
     opponent_agent = 'agent_1'
 
-    def __init__(self, copies: int, seed: int | None = None) -> None:
-        super().__init__(copies, DOUBLE_SPEAKER_LISTENER_SPACES, seed)
+    def __init__(self, copies: int, seed: int | None = None, cost: str = 'squared') -> None:
+        super().__init__(copies, DOUBLE_SPEAKER_LISTENER_SPACES, seed, cost)
         self._joint = np.zeros((copies, 2, 2), np.int64)
         """(copies, agent, movement / message) joint action of the current step."""
 
@@ -49,7 +49,7 @@ class BatchedDoubleSpeakerListener(BatchedParticleEnv):
         integrate(self._position, self._velocity, movement_force(joint[:, :, 0]))
         self._message[...] = one_hot(joint[:, :, 1], MESSAGE_SIZE)
         self._step += 1
-        reward = -self._distances_to_goals().mean(axis=1)
+        reward = -self._goal_costs().mean(axis=1)
         terminated, truncated = self._time_limit()
         return reward, reward, terminated, truncated
 

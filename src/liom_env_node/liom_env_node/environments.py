@@ -20,6 +20,7 @@ a worked example.
 
 from __future__ import annotations
 
+import functools
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ from liom_msgs_py.archive import ArchiveError
 
 __all__ = [
     'BUILTIN_ENVIRONMENTS',
+    'EUCLIDEAN_VARIANTS',
     'EnvironmentSpec',
     'builtin_environment',
     'load_environment',
@@ -43,6 +45,10 @@ __all__ = [
 
 BUILTIN_ENVIRONMENTS = ('speaker_listener', 'double_speaker_listener', 'level_based_foraging')
 """Names of the paper's three environments."""
+
+EUCLIDEAN_VARIANTS = ('speaker_listener_euclidean', 'double_speaker_listener_euclidean')
+"""The particle tasks with the paper's wording of the reward, minus the Euclidean distance (the
+built-in ones use its square, as mpe2 and the authors' code do); same opponents."""
 
 OPPONENTS_PER_ENVIRONMENT = 10
 
@@ -115,35 +121,42 @@ def _observation_dim(space: spaces.Space[Any], agent: str) -> int:
     raise ValueError(msg)
 
 
-def _speaker_listener() -> EnvironmentSpec:
+def _speaker_listener(cost: str = 'squared') -> EnvironmentSpec:
     from liom_env_node.message_maps import speaker_listener_opponents
     from liom_env_node.speaker_listener import SpeakerListener
     from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
 
     return EnvironmentSpec(
-        name='speaker_listener',
-        make_reference=SpeakerListener,
+        name='speaker_listener' + _cost_suffix(cost),
+        make_reference=functools.partial(SpeakerListener, cost=cost),
         controlled_agent=SpeakerListener.controlled_agent,
         opponent_agent=SpeakerListener.opponent_agent,
         make_opponents=lambda: OpponentSet(speaker_listener_opponents()),
-        make_batched=BatchedSpeakerListener,
-        description='we are the listener; ten speakers with fixed colour->message maps',
+        make_batched=functools.partial(BatchedSpeakerListener, cost=cost),
+        description=f'we are the listener; ten speakers with fixed colour->message maps; {cost} distance',
     )
 
 
-def _double_speaker_listener() -> EnvironmentSpec:
+def _cost_suffix(cost: str) -> str:
+    return '' if cost == 'squared' else '_' + cost
+
+
+def _double_speaker_listener(cost: str = 'squared') -> EnvironmentSpec:
     from liom_env_node.double_speaker_listener import DoubleSpeakerListener
     from liom_env_node.double_speaker_listener_batched import BatchedDoubleSpeakerListener
     from liom_env_node.message_maps import double_speaker_listener_opponents
 
     return EnvironmentSpec(
-        name='double_speaker_listener',
-        make_reference=DoubleSpeakerListener,
+        name='double_speaker_listener' + _cost_suffix(cost),
+        make_reference=functools.partial(DoubleSpeakerListener, cost=cost),
         controlled_agent=DoubleSpeakerListener.controlled_agent,
         opponent_agent=DoubleSpeakerListener.opponent_agent,
         make_opponents=lambda: OpponentSet(double_speaker_listener_opponents()),
-        make_batched=BatchedDoubleSpeakerListener,
-        description='both speak and listen; ten fixed message maps, navigation trained in five pairs',
+        make_batched=functools.partial(BatchedDoubleSpeakerListener, cost=cost),
+        description=(
+            'both speak and listen; ten fixed message maps, navigation trained in five pairs; '
+            f'{cost} distance'
+        ),
         # agent_0's observation without the other agent's offset (indices 8, 9) is agent_1's.
         opponent_layout=(*range(8), *range(10, 18)),
     )
@@ -189,11 +202,13 @@ _BUILDERS: dict[str, Callable[[], EnvironmentSpec]] = {
     'speaker_listener': _speaker_listener,
     'double_speaker_listener': _double_speaker_listener,
     'level_based_foraging': _level_based_foraging,
+    'speaker_listener_euclidean': functools.partial(_speaker_listener, 'euclidean'),
+    'double_speaker_listener_euclidean': functools.partial(_double_speaker_listener, 'euclidean'),
 }
 
 
 def builtin_environment(name: str) -> EnvironmentSpec:
-    """Return the spec of one of the paper's environments.
+    """Return the spec of one of the paper's environments (or of a :data:`EUCLIDEAN_VARIANTS` one).
 
     Raises:
         ValueError: ``name`` is not a built-in environment.
@@ -201,7 +216,8 @@ def builtin_environment(name: str) -> EnvironmentSpec:
     try:
         return _BUILDERS[name]()
     except KeyError:
-        msg = f'unknown environment {name!r}: built-in environments are {", ".join(BUILTIN_ENVIRONMENTS)}'
+        names = ', '.join((*BUILTIN_ENVIRONMENTS, *EUCLIDEAN_VARIANTS))
+        msg = f'unknown environment {name!r}: built-in environments are {names}'
         raise ValueError(msg) from None
 
 

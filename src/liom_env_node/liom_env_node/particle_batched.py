@@ -6,7 +6,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from liom_env_node.particle_reference import HORIZON
-from liom_env_node.particles import MESSAGE_SIZE, ParticleState
+from liom_env_node.particles import MESSAGE_SIZE, ParticleState, check_goal_cost, goal_cost
 from liom_env_node.vector import BatchedEnv, EnvironmentSpaces
 
 __all__ = ['BatchedParticleEnv']
@@ -21,8 +21,11 @@ class BatchedParticleEnv(BatchedEnv):
     landmarks uniform in [-1, 1]^2, velocities and messages zero.
     """
 
-    def __init__(self, copies: int, spaces: EnvironmentSpaces, seed: int | None = None) -> None:
+    def __init__(
+        self, copies: int, spaces: EnvironmentSpaces, seed: int | None = None, cost: str = 'squared'
+    ) -> None:
         super().__init__(copies, spaces, seed)
+        self._cost = check_goal_cost(cost)
         agents = 2
         self._position = np.zeros((copies, agents, 2))
         self._velocity = np.zeros((copies, agents, 2))
@@ -78,19 +81,15 @@ class BatchedParticleEnv(BatchedEnv):
         """Turn one goal draw per copy into the (copies, agents) goal table; subclasses may draw more."""
         return np.stack([draw, draw], axis=1)
 
-    def _distance_to_goal(self, agent: int) -> NDArray[np.float64]:
-        """Euclidean distance of ``agent`` to its goal landmark, per copy."""
+    def _goal_cost(self, agent: int) -> NDArray[np.float64]:
+        """Squared or Euclidean distance (the batch's goal cost) of ``agent`` to its goal, per copy."""
         goal = self._landmark[self._rows, self._goal[:, agent]]
-        delta = self._position[:, agent] - goal
-        distance: NDArray[np.float64] = np.sqrt(np.sum(np.square(delta), axis=1))
-        return distance
+        return goal_cost(self._position[:, agent] - goal, self._cost)
 
-    def _distances_to_goals(self) -> NDArray[np.float64]:
-        """Euclidean distance of every agent to its goal landmark, (copies, agents)."""
+    def _goal_costs(self) -> NDArray[np.float64]:
+        """The goal cost of every agent, (copies, agents)."""
         goal = self._landmark[self._rows[:, None], self._goal]
-        delta = self._position - goal
-        distance: NDArray[np.float64] = np.sqrt(np.sum(np.square(delta), axis=2))
-        return distance
+        return goal_cost(self._position - goal, self._cost)
 
     def _time_limit(self) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
         """Return (terminated, truncated): these episodes only end at the horizon."""

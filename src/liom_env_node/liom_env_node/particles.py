@@ -20,10 +20,13 @@ from liom_env_node.vector import CopyBatch
 __all__ = [
     'DAMPING',
     'DT',
+    'GOAL_COSTS',
     'MESSAGE_SIZE',
     'MOVEMENTS',
     'SENSITIVITY',
     'ParticleState',
+    'check_goal_cost',
+    'goal_cost',
     'integrate',
     'movement_force',
     'one_hot',
@@ -39,6 +42,27 @@ MESSAGE_SIZE = 5
 """Length of the one-hot communication message, as in the paper (mpe2 uses 3 and 10)."""
 MOVEMENTS = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
 """Unit direction of each movement action: no-op, left (-x), right (+x), down (-y), up (+y)."""
+GOAL_COSTS = ('squared', 'euclidean')
+"""How an agent's distance to its goal becomes the reward's cost: its square (mpe2's and the
+authors' code, the default) or the distance itself (the paper's text, §5.1)."""
+
+
+def check_goal_cost(cost: str) -> str:
+    """Return ``cost`` if it is one of :data:`GOAL_COSTS`.
+
+    Raises:
+        ValueError: It is not.
+    """
+    if cost not in GOAL_COSTS:
+        msg = f'unknown goal cost {cost!r}: use one of {", ".join(GOAL_COSTS)}'
+        raise ValueError(msg)
+    return cost
+
+
+def goal_cost(delta: NDArray[np.float64], cost: str) -> NDArray[np.float64]:
+    """Squared or Euclidean length of goal offsets along the last axis (``cost``: see :data:`GOAL_COSTS`)."""
+    squared: NDArray[np.float64] = np.sum(np.square(delta), axis=-1)
+    return squared if cost == 'squared' else np.sqrt(squared)
 
 
 @dataclass(frozen=True)

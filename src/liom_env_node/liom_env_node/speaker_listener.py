@@ -9,8 +9,10 @@ and sends a message; the listener sees where the landmarks are and the message, 
 Differences from ``mpe2.simple_speaker_listener_v4`` (all from the paper, §5.1):
 
 * messages are 5-dim one-hot (mpe2: 3), so the speaker acts in ``Discrete(5)``;
-* the speaker observes the goal colour as a one-hot vector (mpe2: its RGB shade);
-* the reward is the negative **Euclidean** distance listener→goal (mpe2: its square).
+* the speaker observes the goal colour as a one-hot vector (mpe2: its RGB shade).
+
+The reward is mpe2's (and the authors' code's): the negative **squared** distance listener→goal;
+``cost='euclidean'`` makes it the distance itself, as the paper's §5.1 words it.
 
 Observations (float32):
 
@@ -31,13 +33,17 @@ from mpe2.simple_speaker_listener.simple_speaker_listener import ExtendedAgent, 
 from numpy.typing import NDArray
 
 from liom_env_node.particle_reference import HORIZON, ParticleReferenceEnv
-from liom_env_node.particles import MESSAGE_SIZE
+from liom_env_node.particles import MESSAGE_SIZE, check_goal_cost, goal_cost
 
 __all__ = ['SpeakerListener', 'SpeakerListenerScenario']
 
 
 class SpeakerListenerScenario(Scenario):  # type: ignore[misc]  # mpe2 ships no type information
-    """mpe2's speaker-listener scenario with the paper's message size, speaker view and reward."""
+    """mpe2's speaker-listener scenario with the paper's message size and speaker view."""
+
+    def __init__(self, cost: str = 'squared') -> None:
+        super().__init__()
+        self.cost = check_goal_cost(cost)
 
     def make_world(self) -> ExtendedWorld:
         """Build mpe2's world with a 5-dim communication channel."""
@@ -46,9 +52,9 @@ class SpeakerListenerScenario(Scenario):  # type: ignore[misc]  # mpe2 ships no 
         return world
 
     def reward(self, agent: ExtendedAgent, world: ExtendedWorld) -> float:
-        """Return the negative Euclidean distance from the listener to the goal landmark."""
+        """Return minus the goal cost (squared or Euclidean distance) of the listener to the goal."""
         speaker = world.agents[0]
-        return -float(np.sqrt(np.sum(np.square(speaker.goal_a.state.p_pos - speaker.goal_b.state.p_pos))))
+        return -float(goal_cost(speaker.goal_a.state.p_pos - speaker.goal_b.state.p_pos, self.cost))
 
     def observation(self, agent: ExtendedAgent, world: ExtendedWorld) -> NDArray[np.float64]:
         """Return the speaker's one-hot goal colour, or mpe2's listener observation."""
@@ -66,8 +72,8 @@ class SpeakerListener(ParticleReferenceEnv):
     controlled_agent = 'listener_0'
     opponent_agent = 'speaker_0'
 
-    def __init__(self, max_cycles: int = HORIZON) -> None:
-        super().__init__(SpeakerListenerScenario(), 'speaker_listener_v0', max_cycles)
+    def __init__(self, max_cycles: int = HORIZON, cost: str = 'squared') -> None:
+        super().__init__(SpeakerListenerScenario(cost), 'speaker_listener_v0', max_cycles)
 
     def _goals(self) -> list[int]:
         speaker = self._raw.world.agents[0]

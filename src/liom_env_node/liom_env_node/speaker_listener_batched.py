@@ -32,8 +32,8 @@ class BatchedSpeakerListener(BatchedParticleEnv):
     controlled_agent = 'listener_0'
     opponent_agent = 'speaker_0'
 
-    def __init__(self, copies: int, seed: int | None = None) -> None:
-        super().__init__(copies, SPEAKER_LISTENER_SPACES, seed)
+    def __init__(self, copies: int, seed: int | None = None, cost: str = 'squared') -> None:
+        super().__init__(copies, SPEAKER_LISTENER_SPACES, seed, cost)
 
     def _advance(
         self, action: NDArray[np.int64], opponent_action: NDArray[np.int64]
@@ -42,7 +42,7 @@ class BatchedSpeakerListener(BatchedParticleEnv):
         integrate(self._position[:, _LISTENER], self._velocity[:, _LISTENER], movement_force(action[:, 0]))
         self._message[:, _SPEAKER] = one_hot(opponent_action[:, 0], MESSAGE_SIZE)
         self._step += 1
-        reward = -self._distance_to_goal(_LISTENER)
+        reward = -self._goal_cost(_LISTENER)
         terminated, truncated = self._time_limit()
         return reward, reward, terminated, truncated
 

@@ -11,7 +11,13 @@ from liom_trainer.methods import method
 
 __all__ = ['LATENT_DIMS', 'STABLE_OPTIONS', 'TrainConfig', 'command_line_options', 'field_help']
 
-LATENT_DIMS = {'speaker_listener': 15, 'double_speaker_listener': 20, 'level_based_foraging': 15}
+LATENT_DIMS = {
+    'speaker_listener': 15,
+    'speaker_listener_euclidean': 15,
+    'double_speaker_listener': 20,
+    'double_speaker_listener_euclidean': 20,
+    'level_based_foraging': 15,
+}
 """The paper's latent size per environment; other environments get 15."""
 
 
