@@ -11,7 +11,7 @@ import torch
 
 from liom_env_node.environments import builtin_environment
 from liom_trainer.config import TrainConfig
-from liom_trainer.gradients import ActingRecord
+from liom_trainer.gradients import ActingRecord, Noise
 from liom_trainer.learner import Chunk, Learner, chunk_arrays
 from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor, RolloutCollector
@@ -39,11 +39,25 @@ def _learner_and_chunk(env: str, method_name: str, **options: object) -> tuple[L
     start = torch.from_numpy(rng.random(chunk.episode_start.shape) < 0.3)
     done = torch.from_numpy(rng.random(chunk.done.shape) < 0.3)
     truncation = torch.from_numpy(rng.normal(size=chunk.done.shape).astype(np.float32)) * done
-    return learner, replace(chunk, episode_start=start, done=done, truncation_value=truncation)
+    return learner, replace(
+        chunk, episode_start=start, done=done, truncation_value=truncation, truncated=done
+    )
 
 
 def _gradients(learner: Learner) -> list[torch.Tensor]:
     return [flat.grad.clone() for flat in learner.optimizer.flat if flat.grad is not None]
+
+
+def _hand(learner: Learner, chunk: Chunk, record: ActingRecord | None, noise: Noise | None) -> np.ndarray:
+    """The hand gradient into the learner's buffers; its metrics."""
+    assert learner.hand_gradients is not None
+
+    def targets(value: np.ndarray, next_value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        advantage, returns, _ = learner.a2c_targets(chunk, value, next_value)
+        return advantage, returns
+
+    learner.optimizer.zero_grad()
+    return learner.hand_gradients.compute(chunk_arrays(chunk), record, noise, targets)
 
 
 @pytest.mark.parametrize('env', ['speaker_listener', 'double_speaker_listener', 'level_based_foraging'])
@@ -55,13 +69,7 @@ def test_hand_gradient_equals_autograd(env, method_name):
     total, expected_metrics = learner.loss(chunk, noise)
     total.backward()
     expected = _gradients(learner)
-    learner.optimizer.zero_grad()
-    metrics = learner.gradients.compute(
-        chunk_arrays(chunk),
-        None,
-        noise,
-        lambda value, next_value: learner.a2c_targets(chunk, value, next_value),
-    )
+    metrics = _hand(learner, chunk, None, noise)
     hand = _gradients(learner)
     assert len(hand) == (1 if method_name == 'nom' else 2)
     for want, got in zip(expected, hand, strict=True):
@@ -76,6 +84,10 @@ def test_hand_gradient_equals_autograd(env, method_name):
         {'normalize_advantage': True},
         {'value_coef': 0.25, 'entropy_coef': 0.05},
         {'mmd_weight': 3.0, 'mmd_scale': 2.0},
+        {'return_normalization': False, 'bootstrap_truncated': False},
+        {'action_reconstruction_weight': 0.3},
+        {'latent_sampling': False},
+        {'separate_vae_clipping': True, 'init': 'torch'},
     ],
 )
 def test_hand_gradient_follows_the_loss_options(options):
@@ -84,26 +96,14 @@ def test_hand_gradient_follows_the_loss_options(options):
     learner.optimizer.zero_grad()
     learner.loss(chunk, noise)[0].backward()
     expected = _gradients(learner)
-    learner.optimizer.zero_grad()
-    learner.gradients.compute(
-        chunk_arrays(chunk),
-        None,
-        noise,
-        lambda value, next_value: learner.a2c_targets(chunk, value, next_value),
-    )
+    _hand(learner, chunk, None, noise)
     for want, got in zip(expected, _gradients(learner), strict=True):
         torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))
 
 
 def _gradients_from(learner: Learner, chunk: Chunk, record: ActingRecord | None) -> list[torch.Tensor]:
     noise = learner.draw_noise(chunk.action.shape[0] * chunk.action.shape[1])
-    learner.optimizer.zero_grad()
-    learner.gradients.compute(
-        chunk_arrays(chunk),
-        record,
-        noise,
-        lambda value, next_value: learner.a2c_targets(chunk, value, next_value),
-    )
+    _hand(learner, chunk, record, noise)
     return _gradients(learner)
 
 
@@ -137,9 +137,41 @@ def test_a_record_from_other_weights_is_not_used():
     # (A deep copy: the optimiser would otherwise share its moment tensors with the original.)
     twin.optimizer.optimizer.load_state_dict(copy.deepcopy(learner.optimizer.optimizer.state_dict()))
     twin.generator.set_state(learner.generator.get_state())
+    twin.return_statistics = learner.return_statistics
     # A stale record that would give garbage if it were used.
     garbage = chunk.acting._replace(policy_output=np.zeros_like(chunk.acting.policy_output))
     learner.update(replace(chunk, acting=garbage))
     twin.update(replace(chunk, acting=None))
     for mine, theirs in zip(learner.model.parameters(), twin.model.parameters(), strict=True):
         torch.testing.assert_close(mine, theirs, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize('method_name', ['liom', 'nom'])
+def test_an_autograd_update_takes_the_step_of_the_hand_gradient(method_name):
+    hand, chunk = _learner_and_chunk('speaker_listener', method_name)
+    twin, _ = _learner_and_chunk('speaker_listener', method_name, gradients='autograd')
+    assert twin.hand_gradients is None
+    generator = hand.generator.get_state()
+    twin.generator.set_state(generator)
+    hand_metrics = hand.update(chunk)
+    twin_metrics = twin.update(chunk)
+    np.testing.assert_allclose(twin_metrics, hand_metrics, rtol=1e-4, atol=1e-6)
+    for mine, theirs in zip(hand.model.parameters(), twin.model.parameters(), strict=True):
+        torch.testing.assert_close(theirs, mine, rtol=1e-4, atol=1e-6)
+    assert hand.return_statistics is not None
+    assert twin.return_statistics is not None
+    np.testing.assert_allclose(twin.return_statistics.to_array(), hand.return_statistics.to_array(), rtol=1e-5)
+    # Every update so far added its chunk's returns: three to warm up, this one.
+    assert hand.return_statistics.count == 4 * chunk.reward.numel()
+
+
+def test_an_option_the_hand_gradient_lacks_is_refused_by_hand_and_taken_by_autograd():
+    with pytest.raises(ValueError, match=r'gradients=hand does not cover this configuration \(sigma_max'):
+        _collector('speaker_listener', 'liom', sigma_max=0.5, gradients='hand')
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom', sigma_max=0.5)
+    assert learner.hand_gradients is None
+    encoder = learner.model.encoder
+    assert encoder is not None
+    before = [p.detach().clone() for p in encoder.parameters()]
+    learner.update(chunk)
+    assert any(not torch.equal(b, p) for b, p in zip(before, encoder.parameters(), strict=True))

@@ -145,6 +145,7 @@ def test_learner_solves_a_contextual_bandit(episode_length):
                 torch.from_numpy(reward.astype(np.float32)),
                 torch.from_numpy(done),
                 torch.zeros(steps, copies),
+                torch.zeros(steps, copies, dtype=torch.bool),
                 torch.zeros(steps, copies, 1),
                 torch.zeros(steps, copies, 1, dtype=torch.int64),
                 None,

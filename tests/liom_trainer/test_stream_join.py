@@ -53,6 +53,7 @@ def assert_chunks_equal(ours: Chunk, theirs: Chunk, privileged: bool) -> None:
         'reward',
         'done',
         'truncation_value',
+        'truncated',
         'opponent_observation',
         'opponent_action',
     ):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import os
 import signal
 import subprocess
@@ -21,7 +22,7 @@ from liom_env_node.environments import builtin_environment
 from liom_msgs_py.archive import ArchiveError
 from liom_trainer.checkpoint import load_training_checkpoint, save_training_checkpoint
 from liom_trainer.cli import config_from_arguments, main, train_parser
-from liom_trainer.config import STABLE_OPTIONS, TrainConfig, command_line_options
+from liom_trainer.config import PRESETS, TrainConfig, command_line_options, preset_values
 from liom_trainer.training import CSV_COLUMNS, build_learner, train
 
 
@@ -141,8 +142,8 @@ def test_resuming_continues_exactly_like_an_uninterrupted_run(tmp_path):
 
 def test_another_configuration_in_the_same_directory_is_refused(tmp_path):
     train(_small(total_steps=1000), tmp_path, progress_stream=None, log=lambda _: None)
-    with pytest.raises(ValueError, match=r'entropy_coef: 0\.001 vs 0\.01'):
-        train(_small(total_steps=2000, entropy_coef=0.01), tmp_path, progress_stream=None)
+    with pytest.raises(ValueError, match=r'entropy_coef: 0\.01 vs 0\.001'):
+        train(_small(total_steps=2000, entropy_coef=0.001), tmp_path, progress_stream=None)
 
 
 def test_a_killed_run_resumes_from_its_checkpoint_and_continues_the_same_csv(tmp_path):
@@ -193,12 +194,30 @@ def test_train_help_describes_every_configuration_field(capsys):
     assert 'Adam learning rate of encoder and decoder' in out
 
 
-def test_the_stable_options_as_command_line_flags_give_those_settings():
+@pytest.mark.parametrize('preset', PRESETS)
+@pytest.mark.parametrize('env', ['speaker_listener', 'level_based_foraging'])
+def test_a_preset_sets_its_values_and_flags_given_with_it_win(preset, env):
     parser = argparse.ArgumentParser()
     train_parser(parser)
-    flags = command_line_options({**STABLE_OPTIONS, 'normalize_advantage': False})
-    assert '--no-normalize-advantage' in flags
-    config = config_from_arguments(parser.parse_args(flags))
-    for name, value in STABLE_OPTIONS.items():
+    config = config_from_arguments(parser.parse_args(['--preset', preset, '--env', env]))
+    assert config.preset == preset
+    for name, value in preset_values(preset, env).items():
         assert getattr(config, name) == value, name
-    assert config != TrainConfig()
+    unset = {f.name for f in dataclasses.fields(TrainConfig)} - set(preset_values(preset, env))
+    for name in unset - {'preset', 'env'}:
+        assert getattr(config, name) == getattr(TrainConfig(), name), name
+    flags = command_line_options({'entropy_coef': 0.05, 'return_normalization': False, 'seed': 3})
+    changed = config_from_arguments(parser.parse_args(['--preset', preset, '--env', env, *flags]))
+    assert (changed.entropy_coef, changed.return_normalization, changed.seed) == (0.05, False, 3)
+    assert changed.preset == preset
+
+
+def test_the_presets_differ_where_the_docs_say():
+    paper = TrainConfig.from_preset('paper')
+    authors = TrainConfig.from_preset('authors')
+    assert (paper.entropy_coef, paper.value_coef, paper.return_normalization) == (1e-3, 1.0, False)
+    assert (authors.entropy_coef, authors.value_coef, authors.return_normalization) == (1e-2, 0.5, True)
+    assert TrainConfig.from_preset('authors', env='level_based_foraging').entropy_coef == 1e-3
+    assert TrainConfig.from_preset('default') == TrainConfig()
+    with pytest.raises(ValueError, match="unknown preset 'mine': use one of default, paper, authors"):
+        TrainConfig.from_preset('mine')

@@ -10,14 +10,17 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 
 from liom_agent_node.agent_model import load_weights, model_weights
 from liom_msgs_py.archive import ArchiveError, read_archive, write_archive
 from liom_trainer.config import TrainConfig
 from liom_trainer.learner import Learner
+from liom_trainer.normalization import ReturnStatistics
 
 __all__ = [
     'TRAINING_CHECKPOINT',
@@ -56,9 +59,11 @@ def save_training_checkpoint(
     path: Path, config: TrainConfig, learner: Learner, progress: TrainingProgress
 ) -> None:
     """Atomically write a training checkpoint."""
-    arrays = {}
+    arrays: dict[str, NDArray[Any]] = {}
     for prefix, module in learner.modules().items():
         arrays.update({f'{prefix}.{name}': value for name, value in model_weights(module).items()})
+    if learner.return_statistics is not None:
+        arrays['returns.statistics'] = learner.return_statistics.to_array()
     state = learner.optimizer.optimizer.state_dict()['state']
     for index, entry in state.items():
         for key, value in entry.items():
@@ -93,6 +98,14 @@ def load_training_checkpoint(path: Path, learner: Learner) -> TrainingProgress:
     for prefix, module in learner.modules().items():
         head = f'{prefix}.'
         load_weights(module, {k[len(head) :]: v for k, v in arrays.items() if k.startswith(head)}, str(path))
+    if learner.return_statistics is not None:
+        if 'returns.statistics' not in arrays:
+            msg = f'{path}: no return statistics, but this learner normalises returns'
+            raise ArchiveError(msg)
+        try:
+            learner.return_statistics = ReturnStatistics.from_array(arrays['returns.statistics'])
+        except ValueError as error:
+            raise ArchiveError(f'{path}: {error}') from error
     optimizer = learner.optimizer.optimizer
     state_dict = optimizer.state_dict()
     groups = len(learner.optimizer.flat)

@@ -18,7 +18,7 @@ from typing import Any
 
 from liom_msgs_py.archive import ArchiveError
 from liom_trainer import benchmark, curves, launch, offline, opponent_training, ros_benchmark
-from liom_trainer.config import TrainConfig, field_help
+from liom_trainer.config import PRESETS, TrainConfig, field_help
 
 __all__ = ['config_from_arguments', 'main', 'train_parser']
 
@@ -27,17 +27,23 @@ _SHORT_NAMES = {'total_steps': 'steps'}
 
 
 def _add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    # Options left out take the preset's value, so none has an argparse default of its own.
     for f in dataclasses.fields(TrainConfig):
         flag = '--' + _SHORT_NAMES.get(f.name, f.name).replace('_', '-')
         default = f.default
-        kwargs: dict[str, Any] = {'dest': f.name, 'help': f'{field_help(f.name)} (default: {default})'}
+        kwargs: dict[str, Any] = {
+            'dest': f.name,
+            'help': f'{field_help(f.name)} (default preset: {default})',
+            'default': argparse.SUPPRESS,
+        }
+        if f.name == 'preset':
+            kwargs['choices'] = PRESETS
         if isinstance(default, bool):
             kwargs['action'] = argparse.BooleanOptionalAction
-            kwargs['default'] = default
         elif isinstance(default, tuple):
-            kwargs.update(nargs='*', type=int, default=list(default))
+            kwargs.update(nargs='*', type=int)
         else:
-            kwargs.update(type=type(default), default=default)
+            kwargs['type'] = type(default)
         parser.add_argument(flag, **kwargs)
 
 
@@ -54,14 +60,19 @@ def train_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_arguments(arguments: argparse.Namespace) -> TrainConfig:
-    """The :class:`TrainConfig` the parsed options describe.
+    """The :class:`TrainConfig` the parsed options describe: ``--preset``'s values, then each option given.
 
     Raises:
         ValueError: An option has a bad value.
     """
-    values = {f.name: getattr(arguments, f.name) for f in dataclasses.fields(TrainConfig)}
-    values['opponent_ids'] = tuple(values['opponent_ids'])
-    return TrainConfig(**values)
+    given = {
+        f.name: getattr(arguments, f.name)
+        for f in dataclasses.fields(TrainConfig)
+        if hasattr(arguments, f.name)
+    }
+    if 'opponent_ids' in given:
+        given['opponent_ids'] = tuple(given['opponent_ids'])
+    return TrainConfig.from_preset(given.pop('preset', 'default'), **given)
 
 
 def _train(arguments: argparse.Namespace) -> int:

@@ -1,4 +1,10 @@
-"""Training configuration: the paper's hyperparameters (Appendix D) as defaults, one line per field."""
+"""Training configuration, one line per field, and the named presets it can start from.
+
+The field defaults are the ``default`` preset: the paper's hyperparameters (Appendix D) with the
+changes our runs justify (``results/README.md``). ``paper`` is the paper's text as written and
+``authors`` the paper plus each choice of the authors' public code (GitHub ``uoe-agents/LIAM``);
+every value a preset sets is listed, with its source, in the trainer README ("Presets").
+"""
 
 from __future__ import annotations
 
@@ -9,7 +15,16 @@ from typing import Any
 
 from liom_trainer.methods import method
 
-__all__ = ['LATENT_DIMS', 'STABLE_OPTIONS', 'TrainConfig', 'command_line_options', 'field_help']
+__all__ = [
+    'GRADIENTS',
+    'INITIALISATIONS',
+    'LATENT_DIMS',
+    'PRESETS',
+    'TrainConfig',
+    'command_line_options',
+    'field_help',
+    'preset_values',
+]
 
 LATENT_DIMS = {
     'speaker_listener': 15,
@@ -20,9 +35,54 @@ LATENT_DIMS = {
 }
 """The paper's latent size per environment; other environments get 15."""
 
+PRESETS = ('default', 'paper', 'authors')
+"""Named starting points of a configuration (see :func:`preset_values`)."""
 
-STABLE_OPTIONS: dict[str, Any] = {'reward_scale': 0.1, 'bootstrap_truncated': True, 'mmd_weight': 3.0}
-"""The changes beyond the paper's settings that keep training stable on speaker-listener (trainer README)."""
+INITIALISATIONS = ('torch', 'orthogonal')
+"""Initial weights of the actor-critic: torch's default, or orthogonal (trunk gain sqrt 2, policy
+logits 0.01, value 1, zero biases)."""
+
+GRADIENTS = ('auto', 'hand', 'autograd')
+"""How the update's gradient is computed: the NumPy hand gradient where it covers the
+configuration, else autograd (auto); always one of them (hand refuses what it does not cover)."""
+
+_PAPER: dict[str, Any] = {
+    'entropy_coef': 1e-3,
+    'value_coef': 1.0,
+    'return_normalization': False,
+    'reward_scale': 1.0,
+    'bootstrap_truncated': False,
+    'init': 'torch',
+    'mmd_weight': 1.0,
+    'separate_vae_clipping': False,
+}
+"""Appendix D as written (where the paper is silent: the field's default)."""
+
+
+def preset_values(preset: str, env: str) -> dict[str, Any]:
+    """The field values ``preset`` sets for ``env`` (fields it leaves at their defaults omitted).
+
+    Raises:
+        ValueError: ``preset`` is not one of :data:`PRESETS`.
+    """
+    if preset == 'default':
+        return {}
+    if preset == 'paper':
+        return dict(_PAPER)
+    if preset == 'authors':
+        return {
+            **_PAPER,
+            # run_tests.py: 0.01 for double speaker-listener; lb_foraging/agent.py: 0.001.
+            'entropy_coef': 1e-3 if env == 'level_based_foraging' else 1e-2,
+            # agent.py: value_loss_coef 0.5 times the 0.5 squared error.
+            'value_coef': 0.5,
+            # double_speaker_listener/storage.py: value targets normalised by running statistics.
+            'return_normalization': True,
+            # agent.py: the encoder and the decoder are clipped to 0.5 each.
+            'separate_vae_clipping': True,
+        }
+    msg = f'unknown preset {preset!r}: use one of {", ".join(PRESETS)}'
+    raise ValueError(msg)
 
 
 def command_line_options(options: dict[str, Any]) -> list[str]:
@@ -46,6 +106,9 @@ class TrainConfig:
     """Everything that decides a training run; stored with its checkpoints."""
 
     env: str = _option('speaker_listener', 'environment: a built-in name or package.module:attribute')
+    preset: str = _option(
+        'default', 'named settings the other values started from: default, paper or authors'
+    )
     method: str = _option('liom', 'learner: liom, fiom, nom, liom_obs_act, liom_obs_rew or liom_act_rew')
     seed: int = _option(0, 'seed of the environments, opponents, initial weights and sampling')
     total_steps: int = _option(10_000_000, 'environment steps to train for, summed over the parallel copies')
@@ -56,22 +119,37 @@ class TrainConfig:
     )
     gamma: float = _option(0.99, 'discount factor')
     reward_scale: float = _option(1.0, 'the A2C loss sees rewards times this (returns are logged unscaled)')
+    return_normalization: bool = _option(
+        True, 'the value head predicts returns standardised by their running mean and std'
+    )
     bootstrap_truncated: bool = _option(
-        False, 'bootstrap time-limit truncations from V(last observation) rather than ending the return there'
+        True, 'bootstrap time-limit truncations from V(last observation) rather than ending the return there'
     )
     gae_lambda: float = _option(0.95, 'lambda of generalised advantage estimation')
-    entropy_coef: float = _option(1e-3, 'entropy bonus beta in the A2C loss (8)')
-    value_coef: float = _option(1.0, 'weight of the 1/2 squared value error in the A2C loss (8)')
+    entropy_coef: float = _option(1e-2, 'entropy bonus beta in the A2C loss (8)')
+    value_coef: float = _option(0.5, 'weight of the 1/2 squared value error in the A2C loss (8)')
     normalize_advantage: bool = _option(False, 'standardise advantages over each update batch')
     a2c_learning_rate: float = _option(3e-4, 'Adam learning rate of the actor-critic')
     vae_learning_rate: float = _option(7e-4, 'Adam learning rate of encoder and decoder (VAE loss 9)')
     max_grad_norm: float = _option(0.5, 'gradient-norm clip, applied to actor-critic and VAE separately')
+    separate_vae_clipping: bool = _option(False, 'clip the encoder and the decoder each on its own')
     adam_eps: float = _option(1e-8, "Adam's epsilon (torch's default; the paper does not give one)")
+    init: str = _option('orthogonal', 'initial actor-critic weights: torch or orthogonal')
+    gradients: str = _option('auto', 'update gradient: auto, hand (NumPy, fast) or autograd (any option)')
     hidden_size: int = _option(128, 'width of every hidden layer')
     lstm_size: int = _option(128, 'width of the encoder LSTM')
     latent_dim: int = _option(0, "size of z; 0 = the paper's size for the environment (15, 20, 15; else 15)")
     mmd_weight: float = _option(1.0, 'lambda, the weight of the MMD term in the VAE loss (9)')
     mmd_scale: float = _option(0.0, 'Gaussian-kernel 2*sigma^2 of the MMD; 0 = the latent size')
+    action_reconstruction_weight: float = _option(
+        1.0, "weight of the decoder's action term in the VAE loss (9)"
+    )
+    latent_sampling: bool = _option(
+        True, 'the decoder reads z sampled from q(z) (reparameterised); off: its mean'
+    )
+    sigma_max: float = _option(
+        0.0, 'upper bound on the std of q(z) in the VAE loss; 0 = none (autograd only)'
+    )
     eval_every_episodes: int = _option(1000, 'evaluate after every this many training episodes')
     eval_episodes: int = _option(100, 'episodes per evaluation (embedding mean, stochastic policy)')
     opponent_ids: tuple[int, ...] = _option((), 'opponent ids to train and evaluate against; empty = all')
@@ -80,6 +158,11 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         method(self.method)
+        preset_values(self.preset, self.env)
+        for name, allowed in (('init', INITIALISATIONS), ('gradients', GRADIENTS)):
+            if getattr(self, name) not in allowed:
+                msg = f'{name} must be one of {", ".join(allowed)}, got {getattr(self, name)!r}'
+                raise ValueError(msg)
         positive = (
             'total_steps',
             'num_envs',
@@ -100,10 +183,28 @@ class TrainConfig:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 msg = f'{name} must lie in [0, 1], got {getattr(self, name)}'
                 raise ValueError(msg)
-        for name in ('entropy_coef', 'mmd_weight', 'mmd_scale', 'latent_dim', 'stagger_steps'):
+        for name in (
+            'entropy_coef',
+            'mmd_weight',
+            'mmd_scale',
+            'latent_dim',
+            'stagger_steps',
+            'action_reconstruction_weight',
+            'sigma_max',
+        ):
             if getattr(self, name) < 0:
                 msg = f'{name} must not be negative, got {getattr(self, name)}'
                 raise ValueError(msg)
+
+    @classmethod
+    def from_preset(cls, preset: str = 'default', **values: Any) -> TrainConfig:
+        """The configuration ``preset`` gives for ``values['env']``, with ``values`` applied over it.
+
+        Raises:
+            ValueError: The preset is unknown or a value is bad.
+        """
+        env = values.get('env', cls.env)
+        return cls(**{**preset_values(preset, env), **values, 'preset': preset})
 
     @property
     def latent_size(self) -> int:

@@ -17,7 +17,32 @@ from liom_trainer.methods import Method
 from liom_trainer.rollout import ArenaActor
 from liom_trainer.statistics import confidence_interval
 
-__all__ = ['Evaluation', 'evaluate']
+__all__ = ['DETERMINISTIC_PROBABILITY', 'Evaluation', 'evaluate', 'policy_entropy_and_determinism']
+
+DETERMINISTIC_PROBABILITY = 0.99
+"""A state is played deterministically when one action has more than this probability."""
+
+
+def policy_entropy_and_determinism(
+    logits: NDArray[np.float32], sizes: tuple[int, ...]
+) -> tuple[float, float]:
+    """Mean entropy and share of deterministic rows of a batch of policy logits.
+
+    The entropy is summed over action components; a row is deterministic when every component
+    puts more than :data:`DETERMINISTIC_PROBABILITY` on one action.
+    """
+    entropy = np.zeros(len(logits))
+    deterministic = np.ones(len(logits), np.bool_)
+    offset = 0
+    for size in sizes:
+        part = logits[:, offset : offset + size].astype(np.float64)
+        log_p = part - part.max(axis=1, keepdims=True)
+        log_p -= np.log(np.exp(log_p).sum(axis=1, keepdims=True))
+        p = np.exp(log_p)
+        entropy -= (p * log_p).sum(axis=1)
+        deterministic &= p.max(axis=1) > DETERMINISTIC_PROBABILITY
+        offset += size
+    return float(entropy.mean()), float(deterministic.mean())
 
 
 @dataclass(frozen=True)
@@ -28,6 +53,10 @@ class Evaluation:
     opponent_ids: NDArray[np.int64]
     opponent_returns: NDArray[np.float64]
     """The opponent's own return in the same episodes (the paper's Table 1 reports it)."""
+    entropy: float
+    """Mean policy entropy over every state the evaluation visited."""
+    deterministic_share: float
+    """Share of those states on which the policy is deterministic (see :data:`DETERMINISTIC_PROBABILITY`)."""
 
     @property
     def mean(self) -> float:
@@ -53,12 +82,23 @@ def evaluate(arena: Arena, model: AgentModel, method: Method, seed: int) -> Eval
     opponent_ids = np.zeros(copies, np.int64)
     opponent_returns = np.zeros(copies)
     finished = np.zeros(copies, np.bool_)
+    entropy_sum, deterministic_sum, states = 0.0, 0.0, 0
     while not finished.all():
         acted = actor.step()
+        live = ~finished
+        entropy, deterministic = policy_entropy_and_determinism(
+            acted.acting.logits[live], model.config.action_sizes
+        )
+        count = int(live.sum())
+        entropy_sum += entropy * count
+        deterministic_sum += deterministic * count
+        states += count
         result = acted.arena.result
         first = result.done & ~finished
         returns[first] = result.episode_return[first]
         opponent_ids[first] = acted.arena.opponent_id[first]
         opponent_returns[first] = result.opponent_episode_return[first]
         finished |= result.done
-    return Evaluation(returns, opponent_ids, opponent_returns)
+    return Evaluation(
+        returns, opponent_ids, opponent_returns, entropy_sum / states, deterministic_sum / states
+    )

@@ -28,7 +28,15 @@ from liom_trainer.config import TrainConfig
 from liom_trainer.decoder import OpponentDecoder
 from liom_trainer.time_major import stack_steps
 
-__all__ = ['ActingRecord', 'AdvantageFn', 'ChunkArrays', 'HandGradients', 'Noise', 'record_acting']
+__all__ = [
+    'ActingRecord',
+    'AdvantageFn',
+    'ChunkArrays',
+    'HandGradients',
+    'Noise',
+    'hand_gradient_gap',
+    'record_acting',
+]
 
 Array = NDArray[np.float32]
 
@@ -55,6 +63,13 @@ class Noise(NamedTuple):
     """eps of the reparameterisation z = mu + sigma * eps."""
     prior: Array
     """Samples of the prior N(0, I) for the MMD."""
+
+
+def hand_gradient_gap(config: TrainConfig) -> str | None:
+    """What in ``config`` this module's gradient does not compute (``None``: it covers it all)."""
+    if config.sigma_max > 0:
+        return 'sigma_max bounds log sigma^2 with a clamp'
+    return None
 
 
 def _grad(parameter: Tensor) -> Array:
@@ -302,8 +317,11 @@ class HandGradients:
         action_pass = self.action_net.forward(np.concatenate([opponent_observation, z], axis=1))
         dist = _categoricals(action_pass[-1], self.opponent_action_sizes)
         action_term = -float(_chosen(dist.log_probs, opponent_action).mean())
+        action_weight = np.float32(self.config.action_reconstruction_weight * inv_rows)
         d_action_input = self.action_net.backward(
-            _minus_one_hot_plus_probs(dist.probs, opponent_action) * inv_rows, action_pass, input_grad=True
+            _minus_one_hot_plus_probs(dist.probs, opponent_action) * action_weight,
+            action_pass,
+            input_grad=True,
         )
         assert d_action_input is not None
         dz += d_action_input[:, opponent_observation.shape[1] :]
@@ -321,7 +339,11 @@ class HandGradients:
         d_hidden = self.hidden.backward(d_features, record.hidden.reshape(rows, -1))
         assert d_hidden is not None
         self._lstm_backward(chunk, record, d_hidden.reshape(record.hidden.shape))
-        total = observation_term + action_term + self.config.mmd_weight * mmd
+        total = (
+            observation_term
+            + self.config.action_reconstruction_weight * action_term
+            + self.config.mmd_weight * mmd
+        )
         return np.array([observation_term, action_term, mmd, total], np.float32)
 
     def _mmd(self, z: Array, prior: Array) -> tuple[float, Array]:

@@ -5,7 +5,7 @@ Profiles (each arena is one env node and one agent node in namespace ``/arena_<k
 * ``execute``: env + agent nodes; the agent sees its local topics only (privileged topics off);
 * ``train``: env + agent nodes with the privileged topics, and one trainer node for all arenas
   (the agents pace themselves to the trainer's model updates, see ``--pipelined``; the
-  trainer uses the stable settings :data:`~liom_trainer.config.STABLE_OPTIONS`);
+  trainer starts from ``--preset``'s settings);
 * ``record``: ``execute`` or ``train`` (``--train``) plus a recorder of every LIOM topic.
 
 The run ends when the env nodes have played ``--episodes`` episodes (execute) or the trainer has
@@ -25,7 +25,7 @@ from types import FrameType
 
 from liom_agent_node.agent_model import save_execution_checkpoint
 from liom_env_node.environments import load_environment
-from liom_trainer.config import STABLE_OPTIONS, TrainConfig
+from liom_trainer.config import PRESETS, TrainConfig
 from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
 from liom_trainer.training import build_learner
 
@@ -84,7 +84,7 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
             'run_dir': str(arguments.run_dir),
             'total_steps': arguments.steps,
             'publish_every_updates': arguments.publish_every,
-            **STABLE_OPTIONS,
+            'preset': arguments.preset,
         }
         commands['trainer'] = node_command('liom_trainer', 'trainer_node', ros_arguments(None, trainer))
     if arguments.profile == 'record':
@@ -109,7 +109,9 @@ def initial_checkpoint(arguments: argparse.Namespace) -> Path:
     The agents of a training run act with the trainer's models from the first tick; this file
     only gives them the model's shapes and the weights the trainer starts from.
     """
-    config = TrainConfig(env=arguments.env, method=arguments.method, seed=arguments.seed)
+    config = TrainConfig.from_preset(
+        arguments.preset, env=arguments.env, method=arguments.method, seed=arguments.seed
+    )
     spec = load_environment(config.env)
     path = Path(arguments.run_dir) / 'initial_agent.npz'
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -191,6 +193,9 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument('--train', action='store_true', help='record: record a training run instead')
     parser.add_argument('--method', default='liom', choices=['liom', 'nom'], help='train: learner')
     parser.add_argument('--steps', type=int, default=200_000, help='train: environment steps to train for')
+    parser.add_argument(
+        '--preset', default='default', choices=PRESETS, help="train: the trainer's settings (trainer README)"
+    )
     parser.add_argument(
         '--publish-every', type=int, default=1, help='train: updates between model publications'
     )

@@ -6,11 +6,15 @@ recomputes the encoder over the chunk from its initial state (truncated BPTT), r
 (9). The two losses touch disjoint parameters (no RL gradient reaches the encoder, no VAE gradient
 reaches the policy), so one backward pass gives each its own gradient; each set is clipped to its
 own norm and stepped with its own learning rate by one fused Adam.
+
+The gradient is computed by hand in NumPy (:mod:`liom_trainer.gradients`, an accelerator) where
+that covers the configuration, else by autograd on :meth:`Learner.loss`, the definition.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -22,11 +26,19 @@ from liom_agent_node.distributions import MultiCategorical
 from liom_agent_node.encoder import EncoderOutput, EncoderState
 from liom_trainer.config import TrainConfig
 from liom_trainer.decoder import OpponentDecoder
-from liom_trainer.gradients import ActingRecord, ChunkArrays, HandGradients, Noise
+from liom_trainer.gradients import (
+    ActingRecord,
+    AdvantageFn,
+    ChunkArrays,
+    HandGradients,
+    Noise,
+    hand_gradient_gap,
+)
 from liom_trainer.losses import a2c_loss, generalized_advantages, vae_loss
+from liom_trainer.normalization import ReturnStatistics
 from liom_trainer.optimizer import FlatAdam, ParameterGroup
 
-__all__ = ['METRICS', 'Chunk', 'Learner', 'chunk_arrays']
+__all__ = ['METRICS', 'A2CTargets', 'Chunk', 'Learner', 'chunk_arrays']
 
 Array = NDArray[np.float32]
 
@@ -59,7 +71,10 @@ class Chunk:
     done: Tensor
     """The episode ended with step t (terminated or truncated), (T, E) bool."""
     truncation_value: Tensor
-    """V(final observation) where step t truncated the episode and it is bootstrapped, else 0; (T, E)."""
+    """V(final observation) where step t truncated the episode and it is bootstrapped, else 0; (T, E).
+    In the value head's units: normalised returns when the learner normalises them."""
+    truncated: Tensor
+    """Step t truncated its episode and is bootstrapped from ``truncation_value``, (T, E) bool."""
     opponent_observation: Tensor
     """o-1,t, the decoder's target and its action head's input, (T, E, opponent_observation_dim)."""
     opponent_action: Tensor
@@ -69,6 +84,17 @@ class Chunk:
     acting: ActingRecord | None = None
     """The acting forward pass of steps 0..T-1, if the data source recorded it (in-process rollouts);
     the update reuses it when it was computed with the current weights."""
+
+
+class A2CTargets(NamedTuple):
+    """What the A2C loss (8) regresses and weights, for one chunk."""
+
+    advantage: Array
+    """GAE advantage, (T, E), in the value head's units."""
+    returns: Array
+    """The value target of each step, (T, E), in the value head's units."""
+    statistics: ReturnStatistics | None
+    """The return statistics after this chunk (``None`` without return normalisation)."""
 
 
 class Learner:
@@ -92,10 +118,25 @@ class Learner:
             ParameterGroup(list(model.policy.parameters()), config.a2c_learning_rate, config.max_grad_norm)
         ]
         if model.encoder is not None and decoder is not None:
-            vae_parameters = [*model.encoder.parameters(), *decoder.parameters()]
-            groups.append(ParameterGroup(vae_parameters, config.vae_learning_rate, config.max_grad_norm))
+            vae_parts = (
+                [list(model.encoder.parameters()), list(decoder.parameters())]
+                if config.separate_vae_clipping
+                else [[*model.encoder.parameters(), *decoder.parameters()]]
+            )
+            groups += [
+                ParameterGroup(part, config.vae_learning_rate, config.max_grad_norm) for part in vae_parts
+            ]
         self.optimizer = FlatAdam(groups, eps=config.adam_eps)
-        self.gradients = HandGradients(model, decoder, config)
+        self.return_statistics = ReturnStatistics() if config.return_normalization else None
+        """Running statistics of the value targets (``None``: the critic predicts raw returns)."""
+        gap = hand_gradient_gap(config)
+        if config.gradients == 'hand' and gap is not None:
+            msg = f'gradients=hand does not cover this configuration ({gap}); use auto or autograd'
+            raise ValueError(msg)
+        self.hand_gradients = (
+            HandGradients(model, decoder, config) if config.gradients != 'autograd' and gap is None else None
+        )
+        """The NumPy gradient, or ``None`` when autograd computes every update."""
 
     def modules(self) -> dict[str, nn.Module]:
         """The trained modules by checkpoint prefix."""
@@ -122,27 +163,50 @@ class Learner:
         shape = (rows, self.model.config.latent_dim)
         epsilon = torch.randn(shape, generator=self.generator).numpy()
         prior = torch.randn(shape, generator=self.generator).numpy()
+        if not self.config.latent_sampling:
+            epsilon[...] = 0.0  # z = mu; drawn all the same, so the prior draws stay the same stream
         return Noise(epsilon, prior)
 
-    def a2c_targets(self, chunk: Chunk, value: Array, next_value: Array) -> tuple[Array, Array]:
-        """GAE advantages and value targets (returns) of the chunk, given V of steps 0..T-1 and of T."""
+    def a2c_targets(self, chunk: Chunk, value: Array, next_value: Array) -> A2CTargets:
+        """GAE advantages and value targets of the chunk, given the value head's V of steps 0..T-1 and T.
+
+        With return normalisation the head's values are first mapped back to reward units; the
+        targets are the returns standardised by the statistics updated with them, and the
+        advantage is that target minus the head's value (the authors' ``storage.py``). The
+        statistics are returned, not stored: :meth:`update` keeps them once the step is taken.
+        """
         config = self.config
+        statistics = self.return_statistics
+        truncation_value = chunk.truncation_value.numpy()
+        raw_value, raw_next_value = value, next_value
+        if statistics is not None:
+            raw_value, raw_next_value = statistics.restore(value), statistics.restore(next_value)
+            truncation_value = np.where(chunk.truncated.numpy(), statistics.restore(truncation_value), 0.0)
         # A time-limit truncation is bootstrapped from the value of the episode's last observation.
-        reward = (chunk.reward * config.reward_scale + config.gamma * chunk.truncation_value).numpy()
-        advantage = generalized_advantages(
-            reward, value, next_value, chunk.done.numpy(), config.gamma, config.gae_lambda
+        reward = chunk.reward.numpy() * config.reward_scale + config.gamma * truncation_value.astype(
+            np.float32
         )
-        returns = advantage + value
+        advantage = generalized_advantages(
+            reward, raw_value, raw_next_value, chunk.done.numpy(), config.gamma, config.gae_lambda
+        )
+        returns = advantage + raw_value
+        if statistics is not None:
+            statistics = statistics.updated(returns)
+            returns = statistics.standardise(returns)
+            advantage = returns - value
         if config.normalize_advantage:
             advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
-        return advantage, returns
+        return A2CTargets(advantage.astype(np.float32), returns.astype(np.float32), statistics)
 
-    def loss(self, chunk: Chunk, noise: Noise | None) -> tuple[Tensor, Tensor]:
+    def loss(
+        self, chunk: Chunk, noise: Noise | None, targets: AdvantageFn | None = None
+    ) -> tuple[Tensor, Tensor]:
         """(8) + (9) with autograd, and the :data:`METRICS`: the definition the update follows.
 
-        :meth:`update` computes this loss's gradient by hand (:mod:`liom_trainer.gradients`);
-        this form states it with the modules themselves and is what the hand gradient is tested
-        against.
+        This form states the loss with the modules themselves: :meth:`update` differentiates it
+        with autograd where the hand gradient (:mod:`liom_trainer.gradients`) does not cover the
+        configuration, and the hand gradient is tested against it. ``targets`` maps the values
+        to the A2C targets (default: :meth:`a2c_targets`).
         """
         config = self.config
         steps, copies = chunk.action.shape[:2]
@@ -152,7 +216,12 @@ class Learner:
         )
         logits, _ = logits.split([steps, 1])
         value, next_value = all_values.split([steps, 1])
-        advantage, returns = self.a2c_targets(chunk, value.detach().numpy(), next_value.detach().numpy()[0])
+        if targets is None:
+            advantage, returns, _ = self.a2c_targets(
+                chunk, value.detach().numpy(), next_value.detach().numpy()[0]
+            )
+        else:
+            advantage, returns = targets(value.detach().numpy(), next_value.detach().numpy()[0])
         rl = a2c_loss(
             MultiCategorical(logits, self.model.config.action_sizes),
             chunk.action,
@@ -169,6 +238,8 @@ class Learner:
             rows = steps * copies
             mean = embedding.mean[:steps].reshape(rows, -1)
             log_variance = embedding.log_variance[:steps].reshape(rows, -1)
+            if config.sigma_max > 0:
+                log_variance = log_variance.clamp(max=2.0 * float(np.log(config.sigma_max)))
             z = mean + torch.exp(0.5 * log_variance) * torch.from_numpy(noise.epsilon)  # reparameterisation
             opponent_observation = chunk.opponent_observation.reshape(rows, -1)
             vae = vae_loss(
@@ -180,6 +251,7 @@ class Learner:
                 torch.from_numpy(noise.prior),
                 config.mmd_weight,
                 config.mmd_scale or None,
+                config.action_reconstruction_weight,
             )
             total = total + vae.total
             vae_terms = (vae.observation_reconstruction, vae.action_reconstruction, vae.mmd, vae.total)
@@ -193,17 +265,26 @@ class Learner:
         """
         steps, copies = chunk.action.shape[:2]
         noise = self.draw_noise(steps * copies)
-        record = chunk.acting
-        if record is not None and record.model_revision != self.model.revision:
-            record = None  # computed with other weights
-        metrics = self.gradients.compute(
-            chunk_arrays(chunk),
-            record,
-            noise,
-            lambda value, next_value: self.a2c_targets(chunk, value, next_value),
-        )
+        kept: list[ReturnStatistics | None] = [None]
+
+        def targets(value: Array, next_value: Array) -> tuple[Array, Array]:
+            advantage, returns, kept[0] = self.a2c_targets(chunk, value, next_value)
+            return advantage, returns
+
+        if self.hand_gradients is not None:
+            record = chunk.acting
+            if record is not None and record.model_revision != self.model.revision:
+                record = None  # computed with other weights
+            metrics = self.hand_gradients.compute(chunk_arrays(chunk), record, noise, targets)
+        else:
+            self.optimizer.zero_grad()
+            total, terms = self.loss(chunk, noise, targets)
+            total.backward()
+            metrics = terms.numpy().astype(np.float64)
         if train_policy:
             self.optimizer.step()
+            if self.return_statistics is not None:
+                self.return_statistics = kept[0]
         else:
             self.optimizer.step(skip=(0,))  # group 0 is the actor-critic
         self.model.weights_changed()

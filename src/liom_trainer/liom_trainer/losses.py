@@ -121,11 +121,11 @@ def vae_loss(
     prior_samples: Tensor,
     mmd_weight: float,
     mmd_scale: float | None = None,
+    action_weight: float = 1.0,
 ) -> VAELoss:
-    """Reconstruction of o-1 and a-1 plus lambda * MMD, averaged over the batch rows."""
+    """Reconstruction of o-1 and (weighted) a-1 plus lambda * MMD, averaged over the batch rows."""
     observation_term = 0.5 * (reconstructed_observation - opponent_observation).pow(2).sum(-1).mean()
     action_term = -action_distribution.log_prob(opponent_action).mean()
     mmd_term = mmd(z, prior_samples, mmd_scale)
-    return VAELoss(
-        observation_term + action_term + mmd_weight * mmd_term, observation_term, action_term, mmd_term
-    )
+    total = observation_term + action_weight * action_term + mmd_weight * mmd_term
+    return VAELoss(total, observation_term, action_term, mmd_term)

@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 from liom_trainer.bags import message_counts
-from liom_trainer.config import STABLE_OPTIONS, command_line_options
 from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
 
 __all__ = ['main']
@@ -39,7 +38,6 @@ def _train(runs: Path, steps: int) -> None:
             '0',
             '--steps',
             str(steps),
-            *command_line_options(STABLE_OPTIONS),
         ]
         argv += ['--run-dir', str(runs / method), '--no-progress']
         log = (runs / f'{method}.log').open('w')

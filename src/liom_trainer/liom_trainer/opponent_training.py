@@ -377,6 +377,7 @@ def train_pair(
             outputs: list[list[ActingOutput]] = [[], []]
             starts: list[NDArray[np.bool_]] = []
             dones: list[NDArray[np.bool_]] = []
+            truncated: list[NDArray[np.bool_]] = []
             revisions = [seat.learner.model.revision for seat in seats]
             for _ in range(config.rollout_length):
                 seen = views(current)
@@ -394,6 +395,7 @@ def train_pair(
                     truncation[index].append(value)
                 starts.append(start)
                 dones.append(result.done)
+                truncated.append(result.truncated)
                 start = result.done
                 current = result
             seen = views(current)
@@ -407,6 +409,7 @@ def train_pair(
                         reward=torch.from_numpy(stack_steps(rewards[index])),
                         done=torch.from_numpy(stack_steps(dones)),
                         truncation_value=torch.from_numpy(stack_steps(truncation[index])),
+                        truncated=torch.from_numpy(stack_steps(truncated)),
                         # NOM learns no opponent model: no targets.
                         opponent_observation=torch.zeros((config.rollout_length, config.num_envs, 0)),
                         opponent_action=torch.zeros(

@@ -64,6 +64,8 @@ class ActingStep:
     """The episode of each copy ended with this step: it finished, or the actor cut it (stagger)."""
     truncation_value: Array
     """V(final observation) where the episode was truncated (time limit or cut), else 0."""
+    truncated: NDArray[np.bool_]
+    """The episode was truncated here and is bootstrapped from ``truncation_value``."""
 
 
 class ArenaActor:
@@ -184,8 +186,8 @@ class ArenaActor:
                 self._opponent_observation = restarted.opponent_observation
                 done = done | cut
         truncation_value = np.zeros(self.copies, np.float32)
-        truncated = (result.truncated | (done & ~result.done)) if self.bootstrap_truncated else None
-        if truncated is not None and truncated.any():
+        truncated = (result.truncated | (done & ~result.done)) & self.bootstrap_truncated
+        if truncated.any():
             truncation_value[truncated] = self._final_value(truncated, result, arena_step, action, out)
         acted = ActingStep(
             encoder_input,
@@ -197,6 +199,7 @@ class ArenaActor:
             arena_step,
             done,
             truncation_value,
+            truncated,
         )
         self._previous_action = one_hot_codes(action, self.action_sizes)
         self._previous_reward = result.reward.copy()  # zeroed in place below
@@ -271,6 +274,7 @@ class RolloutCollector:
         rewards: list[Array] = []
         dones: list[NDArray[np.bool_]] = []
         truncation_values: list[Array] = []
+        truncated: list[NDArray[np.bool_]] = []
         opponent_observations: list[Array] = []
         opponent_actions: list[NDArray[np.int64]] = []
         self.finished_returns = []
@@ -288,6 +292,7 @@ class RolloutCollector:
             rewards.append(result.reward)
             dones.append(acted.done)
             truncation_values.append(acted.truncation_value)
+            truncated.append(acted.truncated)
             opponent_observations.append(acted.opponent_observation)
             opponent_actions.append(acted.arena.opponent_action)
             if result.done.any():
@@ -305,6 +310,7 @@ class RolloutCollector:
             reward=torch.from_numpy(stack_steps(rewards)),
             done=torch.from_numpy(stack_steps(dones)),
             truncation_value=torch.from_numpy(stack_steps(truncation_values)),
+            truncated=torch.from_numpy(stack_steps(truncated)),
             opponent_observation=torch.from_numpy(stack_steps(opponent_observations)),
             opponent_action=torch.from_numpy(stack_steps(opponent_actions)),
             initial_state=initial_state,

@@ -296,7 +296,7 @@ class ArenaStream:
         )
         previous_action = np.stack([c.previous_action for c in copies]).astype(np.float32)  # type: ignore[misc]
         previous_reward = np.array([c.previous_reward for c in copies], np.float32)
-        observations, starts, encoder_inputs, truncation = [], [], [], []
+        observations, starts, encoder_inputs, truncation, bootstrapped = [], [], [], [], []
         state = (hidden, cell)
         for t in range(self.steps):
             step = [row[t] for row in rows]
@@ -316,8 +316,8 @@ class ArenaStream:
             action = np.stack([s.action for s in step])
             previous_action = one_hot_codes(action, sizes)
             previous_reward = np.array([s.reward for s in step], np.float32)
-            truncated = np.array([s.done and s.truncated for s in step])
-            if self.bootstrap_truncated and truncated.any():
+            truncated = np.array([s.done and s.truncated for s in step]) & self.bootstrap_truncated
+            if truncated.any():
                 last = np.stack([s.last_observation for s in step])[truncated]
                 inputs = None
                 if has_encoder and config.local_inputs is not None:
@@ -329,6 +329,7 @@ class ArenaStream:
             observations.append(observation)
             starts.append(start)
             truncation.append(value)
+            bootstrapped.append(truncated)
         last_step = [row[-1] for row in rows]
         end = np.array([s.done for s in last_step])
         bootstrap_observation = np.stack([s.last_observation for s in last_step])
@@ -362,6 +363,7 @@ class ArenaStream:
             ),
             done=torch.from_numpy(np.array([[row[t].done for row in rows] for t in range(self.steps)])),
             truncation_value=torch.from_numpy(stack_steps(truncation)),
+            truncated=torch.from_numpy(stack_steps(bootstrapped)),
             opponent_observation=torch.from_numpy(
                 stack_steps(column('opponent_observation')).astype(np.float32)
             ),

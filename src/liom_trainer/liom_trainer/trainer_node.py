@@ -88,12 +88,21 @@ class TrainerNode(Node):
         """Declare the parameters, build or resume the learner, subscribe, publish the first model."""
         super().__init__('trainer_node')
         values: dict[str, Any] = {}
+        # The preset (for its environment) gives every other parameter its default.
+        for name in ('env', 'preset'):
+            values[name] = self.declare_parameter(
+                name, getattr(TrainConfig, name), ParameterDescriptor(description=field_help(name))
+            ).value
+        try:
+            base = TrainConfig.from_preset(values['preset'], env=values['env'])
+        except ValueError as error:
+            msg = f'bad training parameter: {error}'
+            raise ValueError(msg) from error
         for f in dataclasses.fields(TrainConfig):
-            if f.name == 'opponent_ids':
+            if f.name in ('opponent_ids', 'env', 'preset'):
                 continue  # the env nodes choose their opponents
-            default = f.default
             values[f.name] = self.declare_parameter(
-                f.name, default, ParameterDescriptor(description=field_help(f.name))
+                f.name, getattr(base, f.name), ParameterDescriptor(description=field_help(f.name))
             ).value
         arenas = list(
             self.declare_parameter(

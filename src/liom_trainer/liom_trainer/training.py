@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from liom_agent_node.agent_model import AgentModel, AgentModelConfig, save_execution_checkpoint
+from liom_agent_node.policy import ActorCritic
 from liom_env_node.arena import Arena
 from liom_env_node.environments import EnvironmentSpec, load_environment
 from liom_env_node.pettingzoo_vector import make_vector_env
@@ -54,6 +55,7 @@ __all__ = [
     'build_learner',
     'configure_compute',
     'model_config',
+    'orthogonal_init',
     'segment_seeds',
     'train',
 ]
@@ -67,6 +69,8 @@ CSV_COLUMNS = (
     'eval_return_ci95',
     'eval_episodes',
     'eval_opponent_return_mean',
+    'eval_entropy',
+    'eval_deterministic_share',
     'train_return_mean',
     *METRICS,
     'steps_per_second',
@@ -156,6 +160,8 @@ def build_learner(config: TrainConfig, spec: EnvironmentSpec, spaces: Environmen
     with torch.random.fork_rng():
         torch.manual_seed(config.seed)
         model = AgentModel(shapes)
+        if config.init == 'orthogonal':
+            orthogonal_init(model.policy)
         decoder = (
             OpponentDecoder(
                 shapes.latent_dim,
@@ -167,6 +173,34 @@ def build_learner(config: TrainConfig, spec: EnvironmentSpec, spaces: Environmen
             else None
         )
     return Learner(model, decoder, config, torch.Generator().manual_seed(config.seed))
+
+
+def orthogonal_init(policy: ActorCritic) -> None:
+    """Orthogonal weights and zero biases for the actor-critic (``init='orthogonal'``).
+
+    Gains as in common A2C/PPO practice: sqrt 2 for the ReLU trunk, 0.01 for the logits (a
+    near-uniform first policy whose logits start small) and 1 for the value. The QR factorisation
+    behind it runs on one thread: its rounding depends on the thread count (measured: 1e-6 apart
+    between one and two threads), and a seed must give the same weights on any machine.
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _orthogonal(policy)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _orthogonal(policy: ActorCritic) -> None:
+    with torch.no_grad():
+        for layer in policy.trunk:
+            if isinstance(layer, torch.nn.Linear):
+                torch.nn.init.orthogonal_(layer.weight, gain=float(np.sqrt(2.0)))
+                layer.bias.zero_()
+        logits = policy.head.out_features - 1
+        torch.nn.init.orthogonal_(policy.head.weight[:logits], gain=0.01)
+        torch.nn.init.orthogonal_(policy.head.weight[logits:], gain=1.0)
+        policy.head.bias.zero_()
 
 
 def build_arena(config: TrainConfig, spec: EnvironmentSpec, copies: int, seed: int) -> Arena:
@@ -254,6 +288,8 @@ def train(
             'eval_return_ci95': result.ci95,
             'eval_episodes': len(result.returns),
             'eval_opponent_return_mean': float(result.opponent_returns.mean()),
+            'eval_entropy': result.entropy,
+            'eval_deterministic_share': result.deterministic_share,
             'train_return_mean': float(np.mean(train_returns)) if train_returns else float('nan'),
             **dict(zip(METRICS, metrics, strict=True)),
             'steps_per_second': rate,
