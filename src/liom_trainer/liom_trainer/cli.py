@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from liom_msgs_py.archive import ArchiveError
-from liom_trainer import benchmark, curves, launch, offline, opponent_training, ros_benchmark
+from liom_trainer import benchmark, curves, launch, offline, opponent_training, ros_benchmark, summary
 from liom_trainer.config import PRESETS, TrainConfig, field_help
 
 __all__ = ['config_from_arguments', 'main', 'train_parser']
@@ -102,6 +102,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     launch.add_parser(commands)
     offline.add_parser(commands)
     ros_benchmark.add_parser(commands)
+    summary.add_parser(commands)
     arguments = parser.parse_args(argv)
     try:
         return int(arguments.run(arguments))

@@ -1,0 +1,105 @@
+"""``liom summary``: one table row per group of runs, from their ``evaluation.csv`` files.
+
+A group is a directory holding one run directory per seed (``<group>/seed<k>/evaluation.csv``).
+Each row gives the last evaluation that every seed of the group has reached: the return's mean
+and Student-t 95% CI over seeds, the VAE's observation term, the policy entropy and the share of
+states played deterministically (for collapse), and the preset the runs used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from liom_trainer.statistics import confidence_interval
+
+__all__ = ['GroupSummary', 'add_parser', 'format_table', 'summarise']
+
+
+@dataclass(frozen=True)
+class GroupSummary:
+    """The figures of one group of seeds at their last common step."""
+
+    name: str
+    seeds: int
+    step: int
+    return_mean: float
+    return_ci95: float
+    observation_term: float
+    entropy: float
+    deterministic_share: float
+    preset: str
+    per_seed: tuple[float, ...]
+
+
+def _rows(run: Path) -> list[dict[str, str]]:
+    with (run / 'evaluation.csv').open(newline='') as stream:
+        return list(csv.DictReader(stream))
+
+
+def summarise(group: Path) -> GroupSummary:
+    """Summarise the seeds under ``group``.
+
+    Raises:
+        ValueError: ``group`` holds no run with an evaluation after the initial one.
+    """
+    runs = sorted(path.parent for path in group.glob('seed*/evaluation.csv'))
+    tables = [rows for rows in (_rows(run) for run in runs) if len(rows) > 1]
+    if not tables:
+        msg = f'{group}: no seed*/evaluation.csv with an evaluation after step 0'
+        raise ValueError(msg)
+    step = min(int(rows[-1]['step']) for rows in tables)
+    # The last row of each seed at or before the common step (LBF seeds evaluate at different steps).
+    last = [[row for row in rows if int(row['step']) <= step][-1] for rows in tables]
+
+    def column(name: str) -> np.ndarray:
+        return np.array([float(row.get(name) or 'nan') for row in last])
+
+    returns = column('eval_return_mean')
+    configs = [json.loads((run / 'config.json').read_text()) for run in runs if (run / 'config.json').exists()]
+    presets = sorted({str(config.get('preset', 'none')) for config in configs})
+    return GroupSummary(
+        name=str(group),
+        seeds=len(tables),
+        step=step,
+        return_mean=float(returns.mean()),
+        return_ci95=float(confidence_interval(returns)) if len(returns) > 1 else float('nan'),
+        observation_term=float(column('observation_reconstruction').mean()),
+        entropy=float(column('eval_entropy').mean()),
+        deterministic_share=float(column('eval_deterministic_share').mean()),
+        preset='/'.join(presets) or 'none',
+        per_seed=tuple(float(r) for r in returns),
+    )
+
+
+def format_table(summaries: list[GroupSummary]) -> str:
+    """A Markdown table of ``summaries``."""
+    lines = [
+        '| runs | preset | seeds | step | return (mean +- 95% CI) | per seed | observation term '
+        '| entropy | deterministic share |',
+        '|---|---|---:|---:|---:|---|---:|---:|---:|',
+    ]
+    for s in summaries:
+        seeds = ', '.join(f'{r:.2f}' for r in s.per_seed)
+        lines.append(
+            f'| {s.name} | {s.preset} | {s.seeds} | {s.step:,} | {s.return_mean:.2f} +- {s.return_ci95:.2f} '
+            f'| {seeds} | {s.observation_term:.3f} | {s.entropy:.3f} | {s.deterministic_share:.3f} |'
+        )
+    return '\n'.join(lines)
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    print(format_table([summarise(group) for group in arguments.groups]))
+    return 0
+
+
+def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``liom summary``."""
+    parser = commands.add_parser('summary', help='a table of groups of seeds: return, VAE term, collapse')
+    parser.add_argument('groups', type=Path, nargs='+', help='directories holding seed<k>/ run directories')
+    parser.set_defaults(run=_run)
