@@ -16,9 +16,9 @@ export LIOM=$root/.venv/bin/liom
 mkdir -p "$RUNS"
 start=$(date +%s)
 grep -v '^\s*#' "$grid" | grep -v '^\s*$' | while read -r variant env method flags; do
-    for seed in ${SEEDS:-0 1 2}; do echo "$variant $env $method $seed $flags"; done
+    for seed in ${SEEDS:-0 1 2}; do echo "$variant $env $method $seed${flags:+ $flags}"; done
 done | xargs -P "${JOBS:-2}" -L 1 bash -c '
-    variant=$0 env=$1 method=$2 seed=$3; shift 4
+    variant=$0 env=$1 method=$2 seed=$3; shift 3
     mkdir -p "$RUNS/$variant"
     "$LIOM" train --env "$env" --method "$method" --seed "$seed" --steps "$STEPS" "$@" \
         --run-dir "$RUNS/$variant/seed$seed" --no-progress >"$RUNS/$variant/seed$seed.log" 2>&1

@@ -160,7 +160,9 @@ def test_an_autograd_update_takes_the_step_of_the_hand_gradient(method_name):
         torch.testing.assert_close(theirs, mine, rtol=1e-4, atol=1e-6)
     assert hand.return_statistics is not None
     assert twin.return_statistics is not None
-    np.testing.assert_allclose(twin.return_statistics.to_array(), hand.return_statistics.to_array(), rtol=1e-5)
+    np.testing.assert_allclose(
+        twin.return_statistics.to_array(), hand.return_statistics.to_array(), rtol=1e-5
+    )
     # Every update so far added its chunk's returns: three to warm up, this one.
     assert hand.return_statistics.count == 4 * chunk.reward.numel()
 

@@ -123,7 +123,7 @@ class TrainConfig:
         True, 'the value head predicts returns standardised by their running mean and std'
     )
     bootstrap_truncated: bool = _option(
-        True, 'bootstrap time-limit truncations from V(last observation) rather than ending the return there'
+        False, 'bootstrap time-limit truncations from V(last observation) rather than ending the return there'
     )
     gae_lambda: float = _option(0.95, 'lambda of generalised advantage estimation')
     entropy_coef: float = _option(1e-2, 'entropy bonus beta in the A2C loss (8)')
@@ -159,6 +159,14 @@ class TrainConfig:
     def __post_init__(self) -> None:
         method(self.method)
         preset_values(self.preset, self.env)
+        if self.return_normalization and self.bootstrap_truncated:
+            # Measured: every speaker-listener seed diverged to NaN by 800k steps (trainer README).
+            msg = (
+                'return_normalization and bootstrap_truncated do not go together: bootstrapping '
+                'every time limit makes the value targets depend on the statistics that standardise '
+                'them without end, and the statistics diverge; turn one of them off'
+            )
+            raise ValueError(msg)
         for name, allowed in (('init', INITIALISATIONS), ('gradients', GRADIENTS)):
             if getattr(self, name) not in allowed:
                 msg = f'{name} must be one of {", ".join(allowed)}, got {getattr(self, name)!r}'

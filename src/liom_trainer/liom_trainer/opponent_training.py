@@ -103,6 +103,8 @@ class OpponentTrainingConfig:
     entropy_coef: float = _option(1e-3, 'entropy bonus beta of each actor-critic')
     reward_scale: float = _option(1.0, 'the A2C loss sees rewards times this')
     gamma: float = _option(0.99, 'discount factor')
+    preset: str = _option('paper', "liom train preset of each agent's other A2C settings")
+    bootstrap_truncated: bool = _option(True, 'bootstrap time limits from V(last observation)')
     eval_every_steps: int = _option(200_000, 'evaluate the deployed form after every this many steps')
     eval_episodes: int = _option(200, 'episodes per evaluation')
 
@@ -135,8 +137,9 @@ class OpponentTrainingConfig:
         return cls(**{'env': env, **RECOMMENDED[env], **changes})
 
     def learner_config(self, seed: int) -> TrainConfig:
-        """The A2C settings of one agent (NOM; bootstrapped time limits, as ``liom train`` recommends)."""
-        return TrainConfig(
+        """The A2C settings of one agent: NOM from :attr:`preset` with these fields' values."""
+        return TrainConfig.from_preset(
+            self.preset,
             env=self.env,
             method='nom',
             seed=seed,
@@ -147,7 +150,7 @@ class OpponentTrainingConfig:
             entropy_coef=self.entropy_coef,
             reward_scale=self.reward_scale,
             gamma=self.gamma,
-            bootstrap_truncated=True,
+            bootstrap_truncated=self.bootstrap_truncated,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -184,13 +187,17 @@ PAIR_PLANS = {
 """The paper's pairs: five navigating pairs, three foraging pairs."""
 
 RECOMMENDED: dict[str, dict[str, Any]] = {
-    # Shared reward of -distance: scaled down as for speaker-listener; entropy at the top of the
-    # paper's range keeps both navigators exploring until they read each other's messages.
+    # Shared reward of -squared distance: with the paper's A2C settings one pair of five diverged
+    # (team return -98, random play -39); the authors' normalised returns keep the critic's
+    # scale. Entropy at the top of the paper's range keeps both navigators exploring until they
+    # read each other's messages.
     'double_speaker_listener': {
         'total_steps': 3_000_000,
         'a2c_learning_rate': 3e-4,
         'entropy_coef': 0.01,
-        'reward_scale': 0.1,
+        'reward_scale': 1.0,
+        'preset': 'authors',
+        'bootstrap_truncated': False,
     },
     # Sparse food shares of at most 1 per episode: unscaled; 0.01 entropy kept it near uniform.
     'level_based_foraging': {
