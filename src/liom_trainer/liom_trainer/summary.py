@@ -61,7 +61,8 @@ def summarise(group: Path) -> GroupSummary:
         return np.array([float(row.get(name) or 'nan') for row in last])
 
     returns = column('eval_return_mean')
-    configs = [json.loads(path.read_text()) for path in (run / 'config.json' for run in runs) if path.exists()]
+    paths = [run / 'config.json' for run in runs]
+    configs = [json.loads(path.read_text()) for path in paths if path.exists()]
     presets = sorted({str(config.get('preset', 'none')) for config in configs})
     return GroupSummary(
         name=str(group),
