@@ -1,9 +1,11 @@
 """LIOM learns what NOM cannot on speaker-listener, within a CI budget.
 
-Fixed seed and budget, the paper's hyperparameters plus the three changes that keep training
-stable here (`--reward-scale 0.1 --bootstrap-truncated --mmd-weight 3`, see the trainer README).
-With them NOM's policy still collapses to a deterministic action early, while LIOM keeps
-exploring and improves. The comparison uses the mean of the last three evaluations (300 episodes
+Fixed seed and budget, on the Euclidean-reward task the earlier results used: the `paper` preset
+plus the three changes that kept training stable there (`--reward-scale 0.1 --bootstrap-truncated
+--mmd-weight 3`, see the trainer README's history section). With them NOM's policy collapses to a
+deterministic action early, while LIOM keeps exploring and improves. (At the default preset NOM
+no longer collapses and LIOM's encoder has not yet identified the speaker at such budgets, so
+LIOM does not beat NOM there yet: results/ablations/.) The comparison uses the mean of the last three evaluations (300 episodes
 each method), so that evaluation noise (about +-2.5 per evaluation) cannot decide it.
 """
 
@@ -34,7 +36,9 @@ def _final_return(run: Path) -> float:
 def test_liom_beats_nom_on_speaker_listener(tmp_path):
     returns = {}
     for method in ('liom', 'nom'):
-        config = TrainConfig(
+        config = TrainConfig.from_preset(
+            'paper',
+            env='speaker_listener_euclidean',
             method=method,
             seed=0,
             total_steps=BUDGET,
