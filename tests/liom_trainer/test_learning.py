@@ -5,8 +5,9 @@ plus the three changes that kept training stable there (`--reward-scale 0.1 --bo
 --mmd-weight 3`, see the trainer README's history section). With them NOM's policy collapses to a
 deterministic action early, while LIOM keeps exploring and improves. (At the default preset NOM
 no longer collapses and LIOM's encoder has not yet identified the speaker at such budgets, so
-LIOM does not beat NOM there yet: results/ablations/.) The comparison uses the mean of the last three evaluations (300 episodes
-each method), so that evaluation noise (about +-2.5 per evaluation) cannot decide it.
+LIOM does not beat NOM there yet: results/ablations/.) The comparison uses the mean of the last
+three evaluations (300 episodes each method), so that evaluation noise (about +-2.5 per
+evaluation) cannot decide it.
 """
 
 from __future__ import annotations

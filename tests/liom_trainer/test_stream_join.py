@@ -98,7 +98,9 @@ def assert_same_loss(learner, ours: Chunk, theirs: Chunk) -> None:
     ],
 )
 def test_chunks_joined_from_messages_equal_the_in_process_rollout(env: str, name: str, shuffle: bool) -> None:
-    config = TrainConfig(env=env, method=name, num_envs=3, bootstrap_truncated=True)
+    config = TrainConfig(
+        env=env, method=name, num_envs=3, bootstrap_truncated=True, return_normalization=False
+    )
     spec = builtin_environment(env)
     learner = build_learner(config, spec, spec.spaces())
     actor = ArenaActor(

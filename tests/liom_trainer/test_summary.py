@@ -1,0 +1,61 @@
+"""``liom summary``: the table of a group of seeds, from their evaluation files."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from liom_trainer.cli import main
+from liom_trainer.statistics import confidence_interval
+from liom_trainer.summary import summarise
+from liom_trainer.training import CSV_COLUMNS
+
+
+def _write_run(run, rows, preset='default'):
+    run.mkdir(parents=True)
+    (run / 'config.json').write_text(json.dumps({'preset': preset}))
+    with (run / 'evaluation.csv').open('w', newline='') as stream:
+        writer = csv.DictWriter(stream, CSV_COLUMNS)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({column: row.get(column, 'nan') for column in CSV_COLUMNS})
+
+
+def _row(step, value, observation=0.3, entropy=1.0, share=0.0):
+    return {
+        'step': step,
+        'eval_return_mean': value,
+        'observation_reconstruction': observation,
+        'eval_entropy': entropy,
+        'eval_deterministic_share': share,
+    }
+
+
+def test_each_seed_counts_at_the_last_step_all_seeds_reached(tmp_path, capsys):
+    _write_run(
+        tmp_path / 'g' / 'seed0', [_row(0, -40), _row(500, -20, 0.2, 1.2), _row(900, -10, 0.1, 0.8, 0.5)]
+    )
+    _write_run(tmp_path / 'g' / 'seed1', [_row(0, -40), _row(480, -30, 0.4, 1.0, 0.25)])
+    summary = summarise(tmp_path / 'g')
+    assert summary.seeds == 2
+    assert summary.step == 480
+    assert summary.per_seed == (-40.0, -30.0)  # seed 0's last row at or before step 480 is step 0
+    assert summary.return_mean == pytest.approx(-35.0)
+    assert summary.return_ci95 == pytest.approx(confidence_interval(np.array([-40.0, -30.0])))
+    assert summary.entropy == pytest.approx(1.0)
+    assert summary.deterministic_share == pytest.approx(0.125)
+    assert summary.preset == 'default'
+    assert main(['summary', str(tmp_path / 'g')]) == 0
+    table = capsys.readouterr().out
+    assert '| 2 | 480 | -35.00 +- ' in table
+
+
+def test_a_group_without_evaluations_is_refused(tmp_path, capsys):
+    _write_run(tmp_path / 'g' / 'seed0', [_row(0, -40)])
+    with pytest.raises(ValueError, match=r'no seed\*/evaluation\.csv with an evaluation after step 0'):
+        summarise(tmp_path / 'g')
+    assert main(['summary', str(tmp_path / 'empty')]) == 2
+    assert 'liom summary: error:' in capsys.readouterr().err
