@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Usage: bash results/paper_budget.sh [ENV ...]   (default: all three environments, in order)
+# The paper's budget: LIOM, FIOM and NOM, 5 seeds, STEPS (default 10,000,000) environment steps
+# per run, at PRESET (default: default) plus OPTIONS (default: none). Resumable across sessions:
+# rerun the same command and every unfinished run continues from its last checkpoint (finished
+# ones are skipped). JOBS (default 2) trainings at a time, one torch thread each. After each
+# environment, every run's evaluation.csv and config.json are copied to
+# results/paper_budget/<env>/<method>/seed<k>/, and the curves and the summary table are drawn
+# from them (results/paper_budget/<env>.{csv,png,md}), including runs still unfinished.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+export STEPS=${STEPS:-10000000}
+export PRESET=${PRESET:-default}
+export OPTIONS=${OPTIONS:-}
+export LIOM=$root/.venv/bin/liom
+out=$root/results/paper_budget
+for env in ${@:-speaker_listener double_speaker_listener level_based_foraging}; do
+    export ENV=$env RUNS=$root/runs/paper_budget/$env
+    mkdir -p "$RUNS" "$out"
+    start=$(date +%s)
+    for seed in 0 1 2 3 4; do for method in liom fiom nom; do echo "$method $seed"; done; done |
+        xargs -P "${JOBS:-2}" -L 1 bash -c '
+            # shellcheck disable=SC2086 # OPTIONS is a list of flags
+            "$LIOM" train --env "$ENV" --preset "$PRESET" --method "$0" --seed "$1" --steps "$STEPS" \
+                $OPTIONS --run-dir "$RUNS/$0/seed$1" --no-progress >>"$RUNS/$0-seed$1.log" 2>&1
+            echo "$ENV $0 seed $1: $(tail -n 1 "$RUNS/$0-seed$1.log")"'
+    echo "$env: runs done in $(($(date +%s) - start)) s (this invocation)"
+    for run in "$RUNS"/*/seed*; do
+        copy=$out/$env/${run#"$RUNS"/}
+        mkdir -p "$copy"
+        cp "$run/evaluation.csv" "$run/config.json" "$copy/"
+    done
+    "$LIOM" curves --runs "$out/$env" --method liom fiom nom --out "$out/$env" \
+        --title "${env//_/-}, preset $PRESET, 5 seeds, $STEPS steps"
+    (cd "$root" && "$LIOM" summary results/paper_budget/"$env"/{liom,fiom,nom}) | tee "$out/$env.md"
+done
