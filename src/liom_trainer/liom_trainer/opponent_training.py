@@ -391,18 +391,19 @@ def train_pair(
                 chosen = [seat.act(view) for seat, view in zip(seats, seen, strict=True)]
                 result = env.step(chosen[0][1], chosen[1][1])
                 final = (result.final_observation[:, layout], result.final_opponent_observation)
+                bootstrapped = result.truncated & config.bootstrap_truncated
                 for index, seat in enumerate(seats):
                     observed[index].append(seen[index])
                     actions[index].append(chosen[index][0])
                     outputs[index].append(chosen[index][2])
                     rewards[index].append(result.reward if index == 0 else result.opponent_reward)
                     value = np.zeros(config.num_envs, np.float32)
-                    if result.truncated.any():
-                        value[result.truncated] = seat.value(final[index][result.truncated])
+                    if bootstrapped.any():
+                        value[bootstrapped] = seat.value(final[index][bootstrapped])
                     truncation[index].append(value)
                 starts.append(start)
                 dones.append(result.done)
-                truncated.append(result.truncated)
+                truncated.append(bootstrapped)
                 start = result.done
                 current = result
             seen = views(current)
