@@ -146,10 +146,12 @@ def test_a_record_from_other_weights_is_not_used():
         torch.testing.assert_close(mine, theirs, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize('method_name', ['liom', 'nom'])
-def test_an_autograd_update_takes_the_step_of_the_hand_gradient(method_name):
-    hand, chunk = _learner_and_chunk('speaker_listener', method_name)
-    twin, _ = _learner_and_chunk('speaker_listener', method_name, gradients='autograd')
+@pytest.mark.parametrize(
+    ('method_name', 'options'), [('liom', {}), ('nom', {}), ('liom', {'vae_replay': 2})]
+)
+def test_an_autograd_update_takes_the_step_of_the_hand_gradient(method_name, options):
+    hand, chunk = _learner_and_chunk('speaker_listener', method_name, **options)
+    twin, _ = _learner_and_chunk('speaker_listener', method_name, gradients='autograd', **options)
     assert twin.hand_gradients is None
     generator = hand.generator.get_state()
     twin.generator.set_state(generator)
@@ -177,3 +179,35 @@ def test_an_option_the_hand_gradient_lacks_is_refused_by_hand_and_taken_by_autog
     before = [p.detach().clone() for p in encoder.parameters()]
     learner.update(chunk)
     assert any(not torch.equal(b, p) for b, p in zip(before, encoder.parameters(), strict=True))
+
+
+def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd():
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay=3)
+    assert len(learner.vae_history) == 3  # the three warm-up updates' chunks
+    vae_chunk = learner.vae_batch(chunk)
+    assert vae_chunk.action.shape[1] == 4 * chunk.action.shape[1]
+    torch.testing.assert_close(vae_chunk.encoder_input[:, : chunk.action.shape[1]], chunk.encoder_input)
+    noise = learner.draw_noise(vae_chunk.action.shape[0] * vae_chunk.action.shape[1])
+    learner.optimizer.zero_grad()
+    total, expected_metrics = learner.loss(chunk, noise, None, vae_chunk)
+    total.backward()
+    expected = _gradients(learner)
+    assert learner.hand_gradients is not None
+
+    def targets(value: np.ndarray, next_value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        advantage, returns, _ = learner.a2c_targets(chunk, value, next_value)
+        return advantage, returns
+
+    learner.optimizer.zero_grad()
+    metrics = learner.hand_gradients.compute(
+        chunk_arrays(chunk), None, noise, targets, chunk_arrays(vae_chunk)
+    )
+    for want, got in zip(expected, _gradients(learner), strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))
+    np.testing.assert_allclose(metrics, expected_metrics.numpy(), rtol=1e-4, atol=1e-6)
+
+
+def test_without_vae_replay_the_vae_batch_is_the_chunk_and_nothing_is_kept():
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom')
+    assert learner.vae_batch(chunk) is chunk
+    assert len(learner.vae_history) == 0

@@ -150,6 +150,10 @@ class TrainConfig:
     sigma_max: float = _option(
         0.0, 'upper bound on the std of q(z) in the VAE loss; 0 = none (autograd only)'
     )
+    vae_replay: int = _option(
+        0, 'earlier chunks added to each VAE batch (0: the current chunk only, as Algorithm 1)'
+    )
+    vae_replay_capacity: int = _option(500, 'most recent chunks the VAE batches are drawn from')
     eval_every_episodes: int = _option(1000, 'evaluate after every this many training episodes')
     eval_episodes: int = _option(100, 'episodes per evaluation (embedding mean, stochastic policy)')
     opponent_ids: tuple[int, ...] = _option((), 'opponent ids to train and evaluate against; empty = all')
@@ -178,6 +182,7 @@ class TrainConfig:
             'hidden_size',
             'lstm_size',
             'eval_every_episodes',
+            'vae_replay_capacity',
         )
         for name in (*positive, 'eval_episodes', 'torch_threads'):
             if getattr(self, name) < 1:
@@ -199,6 +204,7 @@ class TrainConfig:
             'stagger_steps',
             'action_reconstruction_weight',
             'sigma_max',
+            'vae_replay',
         ):
             if getattr(self, name) < 0:
                 msg = f'{name} must not be negative, got {getattr(self, name)}'

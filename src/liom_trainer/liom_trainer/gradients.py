@@ -205,6 +205,7 @@ class HandGradients:
         record: ActingRecord | None,
         noise: Noise | None,
         advantages: AdvantageFn,
+        vae_chunk: ChunkArrays | None = None,
     ) -> NDArray[np.float64]:
         """Write the loss's gradient into every parameter's gradient buffer; return the metrics.
 
@@ -215,6 +216,8 @@ class HandGradients:
             noise: The VAE loss's random draws (``None`` without an opponent model).
             advantages: Maps (values of steps 0..T-1, value of step T) to (advantage, returns),
                 the A2C targets; shared with the autograd loss.
+            vae_chunk: The chunk the VAE loss is computed on, if not ``chunk`` (its forward pass
+                is recomputed; ``noise`` is drawn for its rows).
 
         Returns:
             :data:`~liom_trainer.learner.METRICS` as float64.
@@ -260,7 +263,11 @@ class HandGradients:
         self.policy.backward(d_out, layers, input_grad=False)
 
         if self.encoder is not None and noise is not None:
-            metrics[3:] = self._vae(chunk, record, noise, rows)
+            if vae_chunk is None:
+                metrics[3:] = self._vae(chunk, record, noise, rows)
+            else:
+                vae_rows = vae_chunk.action.shape[0] * vae_chunk.action.shape[1]
+                metrics[3:] = self._vae(vae_chunk, self.replay(vae_chunk), noise, vae_rows)
         return metrics
 
     def replay(self, chunk: ChunkArrays) -> ActingRecord:

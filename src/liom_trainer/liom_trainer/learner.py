@@ -13,6 +13,7 @@ that covers the configuration, else by autograd on :meth:`Learner.loss`, the def
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -38,7 +39,7 @@ from liom_trainer.losses import a2c_loss, generalized_advantages, vae_loss
 from liom_trainer.normalization import ReturnStatistics
 from liom_trainer.optimizer import FlatAdam, ParameterGroup
 
-__all__ = ['METRICS', 'A2CTargets', 'Chunk', 'Learner', 'chunk_arrays']
+__all__ = ['METRICS', 'A2CTargets', 'Chunk', 'Learner', 'chunk_arrays', 'concatenate_copies']
 
 Array = NDArray[np.float32]
 
@@ -127,6 +128,8 @@ class Learner:
                 ParameterGroup(part, config.vae_learning_rate, config.max_grad_norm) for part in vae_parts
             ]
         self.optimizer = FlatAdam(groups, eps=config.adam_eps)
+        self.vae_history: deque[Chunk] = deque(maxlen=config.vae_replay_capacity)
+        """Recent chunks the VAE batches draw from (``vae_replay``); see :meth:`vae_batch`."""
         self.return_statistics = ReturnStatistics() if config.return_normalization else None
         """Running statistics of the value targets (``None``: the critic predicts raw returns)."""
         gap = hand_gradient_gap(config)
@@ -198,15 +201,40 @@ class Learner:
             advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
         return A2CTargets(advantage.astype(np.float32), returns.astype(np.float32), statistics)
 
+    def vae_batch(self, chunk: Chunk) -> Chunk:
+        """The chunk the VAE loss (9) is computed on: ``chunk``, and ``vae_replay`` earlier ones.
+
+        The earlier chunks are drawn uniformly (with replacement, by the learner's generator)
+        from the last ``vae_replay_capacity`` chunks and appended as more copies. Algorithm 1
+        computes (9) on the current chunk alone; its 5 steps of 10 copies hold about 10 distinct
+        situations, so consecutive updates see nearly the same data (see the trainer README,
+        "When LIOM's encoder learns who the opponent is"). The encoder state each earlier chunk
+        starts from is the one acting had then. The VAE loss does not depend on the policy, so
+        earlier data is as valid a target as the current chunk's.
+        """
+        if self.config.vae_replay == 0 or self.model.encoder is None:
+            return chunk
+        earlier = list(self.vae_history)
+        self.vae_history.append(chunk)
+        if not earlier:
+            return chunk
+        picks = torch.randint(len(earlier), (self.config.vae_replay,), generator=self.generator)
+        return concatenate_copies([chunk, *(earlier[int(i)] for i in picks)])
+
     def loss(
-        self, chunk: Chunk, noise: Noise | None, targets: AdvantageFn | None = None
+        self,
+        chunk: Chunk,
+        noise: Noise | None,
+        targets: AdvantageFn | None = None,
+        vae_chunk: Chunk | None = None,
     ) -> tuple[Tensor, Tensor]:
         """(8) + (9) with autograd, and the :data:`METRICS`: the definition the update follows.
 
         This form states the loss with the modules themselves: :meth:`update` differentiates it
         with autograd where the hand gradient (:mod:`liom_trainer.gradients`) does not cover the
         configuration, and the hand gradient is tested against it. ``targets`` maps the values
-        to the A2C targets (default: :meth:`a2c_targets`).
+        to the A2C targets (default: :meth:`a2c_targets`); (9) is computed on ``vae_chunk``
+        (default: ``chunk``), ``noise`` drawn for its rows.
         """
         config = self.config
         steps, copies = chunk.action.shape[:2]
@@ -234,6 +262,9 @@ class Learner:
         total = rl.total
         zero = torch.zeros(())
         vae_terms = (zero, zero, zero, zero)
+        if vae_chunk is not None and vae_chunk is not chunk:
+            chunk, embedding = vae_chunk, self.embed(vae_chunk)
+            copies = chunk.action.shape[1]
         if embedding is not None and self.decoder is not None and noise is not None:
             rows = steps * copies
             mean = embedding.mean[:steps].reshape(rows, -1)
@@ -263,7 +294,8 @@ class Learner:
         With ``train_policy`` false only the opponent model (encoder and decoder) moves: training
         it offline from recorded data, whose actions another policy chose.
         """
-        steps, copies = chunk.action.shape[:2]
+        vae_chunk = self.vae_batch(chunk)
+        steps, copies = vae_chunk.action.shape[:2]
         noise = self.draw_noise(steps * copies)
         kept: list[ReturnStatistics | None] = [None]
 
@@ -275,10 +307,11 @@ class Learner:
             record = chunk.acting
             if record is not None and record.model_revision != self.model.revision:
                 record = None  # computed with other weights
-            metrics = self.hand_gradients.compute(chunk_arrays(chunk), record, noise, targets)
+            vae = None if vae_chunk is chunk else chunk_arrays(vae_chunk)
+            metrics = self.hand_gradients.compute(chunk_arrays(chunk), record, noise, targets, vae)
         else:
             self.optimizer.zero_grad()
-            total, terms = self.loss(chunk, noise, targets)
+            total, terms = self.loss(chunk, noise, targets, vae_chunk)
             total.backward()
             metrics = terms.numpy().astype(np.float64)
         if train_policy:
@@ -303,4 +336,32 @@ def chunk_arrays(chunk: Chunk) -> ChunkArrays:
         initial_state=None
         if chunk.initial_state is None
         else (chunk.initial_state.hidden.numpy(), chunk.initial_state.cell.numpy()),
+    )
+
+
+def concatenate_copies(chunks: list[Chunk]) -> Chunk:
+    """Chunks of the same length side by side, as one chunk of all their copies (no acting record)."""
+
+    def joined(name: str) -> Tensor:
+        return torch.cat([getattr(chunk, name) for chunk in chunks], dim=1)
+
+    first = chunks[0]
+    state = first.initial_state
+    return Chunk(
+        encoder_input=None if first.encoder_input is None else joined('encoder_input'),
+        observation=joined('observation'),
+        episode_start=joined('episode_start'),
+        action=joined('action'),
+        reward=joined('reward'),
+        done=joined('done'),
+        truncation_value=joined('truncation_value'),
+        truncated=joined('truncated'),
+        opponent_observation=joined('opponent_observation'),
+        opponent_action=joined('opponent_action'),
+        initial_state=None
+        if state is None
+        else EncoderState(
+            torch.cat([c.initial_state.hidden for c in chunks if c.initial_state is not None]),
+            torch.cat([c.initial_state.cell for c in chunks if c.initial_state is not None]),
+        ),
     )
