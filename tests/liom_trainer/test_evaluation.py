@@ -27,3 +27,23 @@ def test_evaluation_reports_the_opponents_own_return(env: str, shared: bool) -> 
     else:
         assert (result.opponent_returns >= 0).all()
         assert not np.array_equal(result.opponent_returns, result.returns)
+
+
+def test_entropy_and_deterministic_share_against_a_direct_computation():
+    from liom_trainer.evaluation import policy_entropy_and_determinism
+
+    logits = np.array(
+        [[0.0, 0.0, 0.0, 0.0, 0.0], [20.0, 0.0, 0.0, 0.0, 0.0], [3.0, 1.0, 0.0, 0.0, 0.0]], np.float32
+    )
+    entropy, share = policy_entropy_and_determinism(logits, (5,))
+    p = np.exp(logits.astype(np.float64))
+    p /= p.sum(axis=1, keepdims=True)
+    direct = -(p * np.log(p)).sum(axis=1)
+    assert entropy == pytest.approx(direct.mean(), rel=1e-6)
+    assert share == pytest.approx(1 / 3)  # only the second row puts more than 99% on one action
+    # Two components: a row is deterministic only when both are.
+    both, share_both = policy_entropy_and_determinism(
+        np.concatenate([logits, logits[[1, 1, 0]]], axis=1), (5, 5)
+    )
+    assert share_both == pytest.approx(1 / 3)
+    assert both == pytest.approx(entropy + direct[[1, 1, 0]].mean(), rel=1e-6)

@@ -146,9 +146,7 @@ def test_a_record_from_other_weights_is_not_used():
         torch.testing.assert_close(mine, theirs, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize(
-    ('method_name', 'options'), [('liom', {}), ('nom', {}), ('liom', {'vae_replay': 2})]
-)
+@pytest.mark.parametrize(('method_name', 'options'), [('liom', {}), ('nom', {}), ('liom', {'vae_replay': 2})])
 def test_an_autograd_update_takes_the_step_of_the_hand_gradient(method_name, options):
     hand, chunk = _learner_and_chunk('speaker_listener', method_name, **options)
     twin, _ = _learner_and_chunk('speaker_listener', method_name, gradients='autograd', **options)
