@@ -184,6 +184,7 @@ def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd():
     assert len(learner.vae_history) == 3  # the three warm-up updates' chunks
     vae_chunk = learner.vae_batch(chunk)
     assert vae_chunk.action.shape[1] == 4 * chunk.action.shape[1]
+    assert vae_chunk.encoder_input is not None
     torch.testing.assert_close(vae_chunk.encoder_input[:, : chunk.action.shape[1]], chunk.encoder_input)
     noise = learner.draw_noise(vae_chunk.action.shape[0] * vae_chunk.action.shape[1])
     learner.optimizer.zero_grad()
