@@ -53,7 +53,7 @@ def _hand(learner: Learner, chunk: Chunk, record: ActingRecord | None, noise: No
     assert learner.hand_gradients is not None
 
     def targets(value: np.ndarray, next_value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        advantage, returns, _ = learner.a2c_targets(chunk, value, next_value)
+        advantage, returns, _, _ = learner.a2c_targets(chunk, value, next_value)
         return advantage, returns
 
     learner.optimizer.zero_grad()
@@ -194,7 +194,7 @@ def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd():
     assert learner.hand_gradients is not None
 
     def targets(value: np.ndarray, next_value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        advantage, returns, _ = learner.a2c_targets(chunk, value, next_value)
+        advantage, returns, _, _ = learner.a2c_targets(chunk, value, next_value)
         return advantage, returns
 
     learner.optimizer.zero_grad()

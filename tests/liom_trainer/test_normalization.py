@@ -69,7 +69,7 @@ def test_normalised_targets_follow_the_authors_recipe():
     rng = np.random.default_rng(0)
     value = rng.normal(size=(5, 4)).astype(np.float32)
     next_value = rng.normal(size=4).astype(np.float32)
-    advantage, returns, updated = learner.a2c_targets(chunk, value, next_value)
+    advantage, returns, updated, _ = learner.a2c_targets(chunk, value, next_value)
     # Directly: values back to reward units, GAE on the rewards, returns standardised afterwards.
     std = np.sqrt(statistics.variance + 1e-8)
     raw = value * std + statistics.mean
@@ -139,3 +139,59 @@ def test_orthogonal_initialisation_is_orthogonal_and_the_same_on_any_thread_coun
     assert not policy.head.bias.any()
     torch_init = build_learner(TrainConfig(seed=5, init='torch'), spec, spec.spaces()).model.policy
     assert torch_init.head.bias.abs().sum() > 0
+
+
+def test_reward_scaler_divides_by_the_std_of_each_copys_discounted_return():
+    from liom_trainer.normalization import RewardScaler
+
+    rng = np.random.default_rng(1)
+    rewards = [rng.normal(-1.0, 0.5, size=(5, 3)).astype(np.float32) for _ in range(3)]
+    starts = [np.zeros((5, 3), np.bool_) for _ in range(3)]
+    starts[0][0] = True
+    starts[1][2, 1] = True  # copy 1 starts an episode inside the second chunk
+    scaler = RewardScaler()
+    for reward, start in zip(rewards, starts, strict=True):
+        scaler = scaler.updated(reward, start, 0.9)
+    # Directly: one running G per copy over the 15 steps, restarted where an episode starts.
+    reward, start = np.concatenate(rewards), np.concatenate(starts)
+    running, steps = np.zeros(3), []
+    for t in range(15):
+        running = 0.9 * running * ~start[t] + reward[t]
+        steps.append(running.copy())
+    seen = np.concatenate(steps)
+    assert scaler.statistics.count == seen.size
+    assert scaler.scale == pytest.approx(np.sqrt(seen.var() + 1e-8), rel=1e-5)
+    assert scaler.discounted is not None
+    np.testing.assert_allclose(scaler.discounted, running, rtol=1e-6)
+    restarted = scaler.restarted()
+    assert restarted.discounted is None
+    assert restarted.statistics == scaler.statistics
+
+
+def test_reward_normalisation_scales_the_targets_and_goes_with_bootstrapping(tmp_path):
+    from liom_trainer.checkpoint import TrainingProgress, load_training_checkpoint, save_training_checkpoint
+
+    config = TrainConfig(
+        num_envs=3, return_normalization=False, reward_normalization=True, bootstrap_truncated=True
+    )
+    spec = builtin_environment(config.env)
+    learner = build_learner(config, spec, spec.spaces())
+    actor = ArenaActor(build_arena(config, spec, 3, 2), learner.model, method(config.method), True)
+    actor.reset(2)
+    collector = RolloutCollector(actor, config.rollout_length)
+    learner.update(collector.collect())
+    chunk = collector.collect()
+    scaler = learner.reward_scaler
+    assert scaler is not None
+    zero = np.zeros((5, 3), np.float32)
+    advantage, _, _, updated = learner.a2c_targets(chunk, zero, np.zeros(3, np.float32))
+    assert updated is not None
+    assert updated.statistics.count == scaler.statistics.count + chunk.reward.numel()
+    reward = (chunk.reward.numpy() / updated.scale).astype(np.float32)
+    expected = generalized_advantages(reward, zero, np.zeros(3, np.float32), chunk.done.numpy(), 0.99, 0.95)
+    np.testing.assert_allclose(advantage, expected, rtol=1e-5, atol=1e-6)
+    save_training_checkpoint(tmp_path / 'c.npz', config, learner, TrainingProgress(30, 0, 1, 0, 1, 0.0))
+    twin = build_learner(config, spec, spec.spaces())
+    load_training_checkpoint(tmp_path / 'c.npz', twin)
+    assert twin.reward_scaler is not None
+    assert twin.reward_scaler.statistics == scaler.statistics

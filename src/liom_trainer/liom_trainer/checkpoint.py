@@ -20,7 +20,7 @@ from liom_agent_node.agent_model import load_weights, model_weights
 from liom_msgs_py.archive import ArchiveError, read_archive, write_archive
 from liom_trainer.config import TrainConfig
 from liom_trainer.learner import Learner
-from liom_trainer.normalization import ReturnStatistics
+from liom_trainer.normalization import ReturnStatistics, RewardScaler
 
 __all__ = [
     'TRAINING_CHECKPOINT',
@@ -64,6 +64,9 @@ def save_training_checkpoint(
         arrays.update({f'{prefix}.{name}': value for name, value in model_weights(module).items()})
     if learner.return_statistics is not None:
         arrays['returns.statistics'] = learner.return_statistics.to_array()
+    if learner.reward_scaler is not None:
+        # Checkpoints are written where episodes restart: only the statistics are state.
+        arrays['rewards.statistics'] = learner.reward_scaler.statistics.to_array()
     state = learner.optimizer.optimizer.state_dict()['state']
     for index, entry in state.items():
         for key, value in entry.items():
@@ -104,6 +107,14 @@ def load_training_checkpoint(path: Path, learner: Learner) -> TrainingProgress:
             raise ArchiveError(msg)
         try:
             learner.return_statistics = ReturnStatistics.from_array(arrays['returns.statistics'])
+        except ValueError as error:
+            raise ArchiveError(f'{path}: {error}') from error
+    if learner.reward_scaler is not None:
+        if 'rewards.statistics' not in arrays:
+            msg = f'{path}: no reward statistics, but this learner normalises rewards'
+            raise ArchiveError(msg)
+        try:
+            learner.reward_scaler = RewardScaler(ReturnStatistics.from_array(arrays['rewards.statistics']))
         except ValueError as error:
             raise ArchiveError(f'{path}: {error}') from error
     optimizer = learner.optimizer.optimizer

@@ -122,6 +122,9 @@ class TrainConfig:
     return_normalization: bool = _option(
         True, 'the value head predicts returns standardised by their running mean and std'
     )
+    reward_normalization: bool = _option(
+        False, "rewards divided by the running std of each copy's discounted return"
+    )
     bootstrap_truncated: bool = _option(
         False, 'bootstrap time-limit truncations from V(last observation) rather than ending the return there'
     )

@@ -36,7 +36,7 @@ from liom_trainer.gradients import (
     hand_gradient_gap,
 )
 from liom_trainer.losses import a2c_loss, generalized_advantages, vae_loss
-from liom_trainer.normalization import ReturnStatistics
+from liom_trainer.normalization import ReturnStatistics, RewardScaler
 from liom_trainer.optimizer import FlatAdam, ParameterGroup
 
 __all__ = ['METRICS', 'A2CTargets', 'Chunk', 'Learner', 'chunk_arrays', 'concatenate_copies']
@@ -96,6 +96,8 @@ class A2CTargets(NamedTuple):
     """The value target of each step, (T, E), in the value head's units."""
     statistics: ReturnStatistics | None
     """The return statistics after this chunk (``None`` without return normalisation)."""
+    scaler: RewardScaler | None
+    """The reward scaler after this chunk (``None`` without reward normalisation)."""
 
 
 class Learner:
@@ -131,6 +133,8 @@ class Learner:
         self.vae_history: deque[Chunk] = deque(maxlen=config.vae_replay_capacity)
         """Recent chunks the VAE batches draw from (``vae_replay``); see :meth:`vae_batch`."""
         self.return_statistics = ReturnStatistics() if config.return_normalization else None
+        self.reward_scaler = RewardScaler() if config.reward_normalization else None
+        """Scale of the rewards the A2C loss sees (``None``: ``reward_scale`` alone)."""
         """Running statistics of the value targets (``None``: the critic predicts raw returns)."""
         gap = hand_gradient_gap(config)
         if config.gradients == 'hand' and gap is not None:
@@ -185,12 +189,15 @@ class Learner:
         if statistics is not None:
             raw_value, raw_next_value = statistics.restore(value), statistics.restore(next_value)
             truncation_value = np.where(chunk.truncated.numpy(), statistics.restore(truncation_value), 0.0)
+        reward: Array = chunk.reward.numpy() * np.float32(config.reward_scale)
+        scaler = self.reward_scaler
+        if scaler is not None:
+            scaler = scaler.updated(reward, chunk.episode_start.numpy()[:-1], config.gamma)
+            reward = reward / np.float32(scaler.scale)
         # A time-limit truncation is bootstrapped from the value of the episode's last observation.
-        reward = chunk.reward.numpy() * config.reward_scale + config.gamma * truncation_value.astype(
-            np.float32
-        )
+        bootstrapped: Array = (reward + config.gamma * truncation_value).astype(np.float32)
         advantage = generalized_advantages(
-            reward, raw_value, raw_next_value, chunk.done.numpy(), config.gamma, config.gae_lambda
+            bootstrapped, raw_value, raw_next_value, chunk.done.numpy(), config.gamma, config.gae_lambda
         )
         returns = advantage + raw_value
         if statistics is not None:
@@ -199,7 +206,17 @@ class Learner:
             advantage = returns - value
         if config.normalize_advantage:
             advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
-        return A2CTargets(advantage.astype(np.float32), returns.astype(np.float32), statistics)
+        return A2CTargets(advantage.astype(np.float32), returns.astype(np.float32), statistics, scaler)
+
+    def restart_episodes(self) -> None:
+        """Forget what spans episodes, for a data source that starts every copy afresh.
+
+        The VAE replay's chunks and the reward scaler's running returns go; statistics stay.
+        The in-process trainer calls it at each segment, so a resumed run is exact.
+        """
+        self.vae_history.clear()
+        if self.reward_scaler is not None:
+            self.reward_scaler = self.reward_scaler.restarted()
 
     def vae_batch(self, chunk: Chunk) -> Chunk:
         """The chunk the VAE loss (9) is computed on: ``chunk``, and ``vae_replay`` earlier ones.
@@ -245,7 +262,7 @@ class Learner:
         logits, _ = logits.split([steps, 1])
         value, next_value = all_values.split([steps, 1])
         if targets is None:
-            advantage, returns, _ = self.a2c_targets(
+            advantage, returns, _, _ = self.a2c_targets(
                 chunk, value.detach().numpy(), next_value.detach().numpy()[0]
             )
         else:
@@ -297,11 +314,11 @@ class Learner:
         vae_chunk = self.vae_batch(chunk)
         steps, copies = vae_chunk.action.shape[:2]
         noise = self.draw_noise(steps * copies)
-        kept: list[ReturnStatistics | None] = [None]
+        kept: list[A2CTargets] = []
 
         def targets(value: Array, next_value: Array) -> tuple[Array, Array]:
-            advantage, returns, kept[0] = self.a2c_targets(chunk, value, next_value)
-            return advantage, returns
+            kept.append(self.a2c_targets(chunk, value, next_value))
+            return kept[-1].advantage, kept[-1].returns
 
         if self.hand_gradients is not None:
             record = chunk.acting
@@ -316,8 +333,7 @@ class Learner:
             metrics = terms.numpy().astype(np.float64)
         if train_policy:
             self.optimizer.step()
-            if self.return_statistics is not None:
-                self.return_statistics = kept[0]
+            self.return_statistics, self.reward_scaler = kept[-1].statistics, kept[-1].scaler
         else:
             self.optimizer.step(skip=(0,))  # group 0 is the actor-critic
         self.model.weights_changed()

@@ -1,4 +1,4 @@
-"""Running statistics of the value targets: the critic learns standardised returns.
+"""Running statistics for the critic: standardised value targets, or rewards scaled by return std.
 
 The authors' code (``double_speaker_listener/storage.py`` of GitHub ``uoe-agents/LIAM``) keeps a
 running mean and variance of the returns of every chunk: the value head predicts returns in
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['ReturnStatistics']
+__all__ = ['ReturnStatistics', 'RewardScaler']
 
 _EPSILON = 1e-8
 """Added to the variance before its square root: a constant return stream divides by nothing."""
@@ -77,3 +77,41 @@ class ReturnStatistics:
             msg = f'return statistics must be (count >= 0, mean, variance >= 0), got {flat.tolist()}'
             raise ValueError(msg)
         return cls(float(flat[0]), float(flat[1]), float(flat[2]))
+
+
+@dataclass(frozen=True)
+class RewardScaler:
+    """Rewards divided by the running std of each copy's discounted return (no values involved).
+
+    Each copy keeps G_t = gamma G_{t-1} + r_t, restarted at its episodes' first steps; the
+    standard deviation of every G seen so far scales the rewards the A2C loss sees. Unlike
+    standardising the value targets, the scale depends on the rewards alone, so it can be used
+    with bootstrapped time limits (the scheme of common A2C/PPO reward normalisation).
+    """
+
+    statistics: ReturnStatistics = ReturnStatistics()
+    discounted: NDArray[np.float64] | None = None
+    """G of each copy after the last chunk (``None``: no chunk yet, or episodes restarted)."""
+
+    @property
+    def scale(self) -> float:
+        """What rewards are divided by."""
+        return self.statistics.std
+
+    def updated(
+        self, reward: NDArray[np.float32], episode_start: NDArray[np.bool_], gamma: float
+    ) -> RewardScaler:
+        """The scaler after a chunk's rewards, (T, E), with ``episode_start`` (T, E) marking first steps."""
+        copies = reward.shape[1]
+        running = self.discounted
+        if running is None or running.shape != (copies,):
+            running = np.zeros(copies)
+        values = np.empty(reward.shape, np.float64)
+        for t in range(reward.shape[0]):
+            running = gamma * running * ~episode_start[t] + reward[t]
+            values[t] = running
+        return RewardScaler(self.statistics.updated(values.astype(np.float32)), running)
+
+    def restarted(self) -> RewardScaler:
+        """The scaler with every copy's G dropped (all episodes begin anew; statistics kept)."""
+        return RewardScaler(self.statistics, None)

@@ -322,8 +322,7 @@ def train(
         arena_seed, noise_seed, _ = segment_seeds(config.seed, segment)
         actor.reset(arena_seed, stagger=config.stagger_steps)
         learner.generator.manual_seed(noise_seed)
-        # Like every random stream, the VAE's replay restarts with each segment: resuming is exact.
-        learner.vae_history.clear()
+        learner.restart_episodes()  # fresh episodes in every copy; also what makes resuming exact
         next_evaluation = (episodes // config.eval_every_episodes + 1) * config.eval_every_episodes
         metrics = np.zeros(len(METRICS))
         metrics_count = 0
