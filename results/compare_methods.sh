@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Usage: bash results/compare_methods.sh ENV
-# Reproduce results/ENV.{csv,png}: LIOM, FIOM and NOM on ENV, 5 seeds, STEPS environment steps per
-# run, the paper's hyperparameters plus OPTIONS (per-environment defaults below: the changes that
-# make training stable here, see src/liom_trainer/README.md; OPTIONS= for none).
+# Reproduce the earlier results/ENV.{csv,png}: LIOM, FIOM and NOM on ENV, 5 seeds, STEPS environment
+# steps per run, the paper preset plus OPTIONS (per-environment defaults below: the changes that
+# made training stable then; OPTIONS= for none), on the Euclidean-reward particle tasks those
+# results used (speaker_listener_euclidean, double_speaker_listener_euclidean). The paper-budget
+# runs at the current presets are results/paper_budget.sh.
 # Resumable: rerunning continues every unfinished run from its last checkpoint. Two trainings run
 # at a time by default (JOBS=2; one torch thread each, for a 2-core machine). Each run's
 # evaluation.csv and config.json are copied to results/ENV/ so the curves can be redrawn from the repo.
@@ -16,6 +18,9 @@ case $ENV in
     level_based_foraging) steps=2000000 options='--bootstrap-truncated --mmd-weight 3' ;;
     *) echo "compare_methods.sh: unknown environment $ENV" >&2; exit 2 ;;
 esac
+task=$ENV
+case $ENV in *speaker_listener) task=${ENV}_euclidean ;; esac
+export TASK=$task
 export STEPS=${STEPS:-$steps}
 export OPTIONS=${OPTIONS-$options}
 export RUNS=${RUNS:-$root/runs/$ENV}
@@ -26,7 +31,7 @@ start=$(date +%s)
 for seed in 0 1 2 3 4; do for method in liom fiom nom; do echo "$method $seed"; done; done |
     xargs -P "$jobs" -L 1 bash -c '
         # shellcheck disable=SC2086 # OPTIONS is a list of flags
-        "$LIOM" train --env "$ENV" --method "$0" --seed "$1" --steps "$STEPS" $OPTIONS \
+        "$LIOM" train --env "$TASK" --preset paper --method "$0" --seed "$1" --steps "$STEPS" $OPTIONS \
             --run-dir "$RUNS/$0/seed$1" --no-progress >"$RUNS/$0-seed$1.log" 2>&1
         tail -n 1 "$RUNS/$0-seed$1.log"'
 echo "all runs done in $(($(date +%s) - start)) s (this invocation)"
