@@ -17,6 +17,13 @@ from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor, RolloutCollector
 from liom_trainer.training import build_arena, build_learner
 
+_NORMALISED_TARGETS = {
+    'return_normalization': True,
+    'reward_normalization': False,
+    'bootstrap_truncated': False,
+}
+"""The authors' normalised value targets (the default preset scales rewards instead)."""
+
 
 def _collector(env: str, method_name: str, **options: object) -> tuple[Learner, RolloutCollector]:
     config = TrainConfig(env=env, method=method_name, seed=3, **options)  # type: ignore[arg-type]
@@ -84,7 +91,8 @@ def test_hand_gradient_equals_autograd(env, method_name):
         {'normalize_advantage': True},
         {'value_coef': 0.25, 'entropy_coef': 0.05},
         {'mmd_weight': 3.0, 'mmd_scale': 2.0},
-        {'return_normalization': False, 'bootstrap_truncated': False},
+        {'reward_normalization': False, 'bootstrap_truncated': False},
+        _NORMALISED_TARGETS,
         {'action_reconstruction_weight': 0.3},
         {'latent_sampling': False},
         {'separate_vae_clipping': True, 'init': 'torch'},
@@ -137,7 +145,9 @@ def test_a_record_from_other_weights_is_not_used():
     # (A deep copy: the optimiser would otherwise share its moment tensors with the original.)
     twin.optimizer.optimizer.load_state_dict(copy.deepcopy(learner.optimizer.optimizer.state_dict()))
     twin.generator.set_state(learner.generator.get_state())
-    twin.return_statistics = learner.return_statistics
+    twin.return_statistics, twin.reward_scaler = learner.return_statistics, learner.reward_scaler
+    twin.vae_history.clear()
+    twin.vae_history.extend(learner.vae_history)
     # A stale record that would give garbage if it were used.
     garbage = chunk.acting._replace(policy_output=np.zeros_like(chunk.acting.policy_output))
     learner.update(replace(chunk, acting=garbage))
@@ -146,7 +156,21 @@ def test_a_record_from_other_weights_is_not_used():
         torch.testing.assert_close(mine, theirs, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize(('method_name', 'options'), [('liom', {}), ('nom', {}), ('liom', {'vae_replay': 2})])
+_NORMALISED_TARGETS = {
+    'return_normalization': True,
+    'reward_normalization': False,
+    'bootstrap_truncated': False,
+}
+
+
+@pytest.mark.parametrize(
+    ('method_name', 'options'),
+    [
+        ('liom', _NORMALISED_TARGETS),
+        ('nom', _NORMALISED_TARGETS),
+        ('liom', {'vae_replay': 2, **_NORMALISED_TARGETS}),
+    ],
+)
 def test_an_autograd_update_takes_the_step_of_the_hand_gradient(method_name, options):
     hand, chunk = _learner_and_chunk('speaker_listener', method_name, **options)
     twin, _ = _learner_and_chunk('speaker_listener', method_name, gradients='autograd', **options)
@@ -207,6 +231,6 @@ def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd():
 
 
 def test_without_vae_replay_the_vae_batch_is_the_chunk_and_nothing_is_kept():
-    learner, chunk = _learner_and_chunk('speaker_listener', 'liom')
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay=0)
     assert learner.vae_batch(chunk) is chunk
     assert len(learner.vae_history) == 0

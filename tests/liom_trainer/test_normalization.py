@@ -51,7 +51,9 @@ def test_bad_stored_statistics_are_refused(values, match):
 
 
 def test_normalised_targets_follow_the_authors_recipe():
-    config = TrainConfig(num_envs=4, bootstrap_truncated=False)
+    config = TrainConfig(
+        num_envs=4, return_normalization=True, reward_normalization=False, bootstrap_truncated=False
+    )
     spec = builtin_environment(config.env)
     learner = build_learner(config, spec, spec.spaces())
     actor = ArenaActor(build_arena(config, spec, 4, 1), learner.model, method(config.method))
@@ -92,7 +94,7 @@ def test_normalised_targets_follow_the_authors_recipe():
 def test_the_update_keeps_the_statistics_of_its_chunk_and_a_checkpoint_restores_them(tmp_path):
     from liom_trainer.checkpoint import TrainingProgress, load_training_checkpoint, save_training_checkpoint
 
-    config = TrainConfig(num_envs=3)
+    config = TrainConfig(num_envs=3, return_normalization=True, bootstrap_truncated=False)
     spec = builtin_environment(config.env)
     learner = build_learner(config, spec, spec.spaces())
     actor = ArenaActor(build_arena(config, spec, 3, 2), learner.model, method(config.method))

@@ -50,11 +50,13 @@ _PAPER: dict[str, Any] = {
     'entropy_coef': 1e-3,
     'value_coef': 1.0,
     'return_normalization': False,
+    'reward_normalization': False,
     'reward_scale': 1.0,
     'bootstrap_truncated': False,
     'init': 'torch',
     'mmd_weight': 1.0,
     'separate_vae_clipping': False,
+    'vae_replay': 0,
 }
 """Appendix D as written (where the paper is silent: the field's default)."""
 
@@ -120,13 +122,13 @@ class TrainConfig:
     gamma: float = _option(0.99, 'discount factor')
     reward_scale: float = _option(1.0, 'the A2C loss sees rewards times this (returns are logged unscaled)')
     return_normalization: bool = _option(
-        True, 'the value head predicts returns standardised by their running mean and std'
+        False, 'the value head predicts returns standardised by their running mean and std'
     )
     reward_normalization: bool = _option(
-        False, "rewards divided by the running std of each copy's discounted return"
+        True, "rewards divided by the running std of each copy's discounted return"
     )
     bootstrap_truncated: bool = _option(
-        False, 'bootstrap time-limit truncations from V(last observation) rather than ending the return there'
+        True, 'bootstrap time-limit truncations from V(last observation) rather than ending the return there'
     )
     gae_lambda: float = _option(0.95, 'lambda of generalised advantage estimation')
     entropy_coef: float = _option(1e-2, 'entropy bonus beta in the A2C loss (8)')
@@ -154,7 +156,7 @@ class TrainConfig:
         0.0, 'upper bound on the std of q(z) in the VAE loss; 0 = none (autograd only)'
     )
     vae_replay: int = _option(
-        0, 'earlier chunks added to each VAE batch (0: the current chunk only, as Algorithm 1)'
+        3, 'earlier chunks added to each VAE batch (0: the current chunk only, as Algorithm 1)'
     )
     vae_replay_capacity: int = _option(500, 'most recent chunks the VAE batches are drawn from')
     eval_every_episodes: int = _option(1000, 'evaluate after every this many training episodes')
