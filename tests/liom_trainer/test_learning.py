@@ -50,3 +50,28 @@ def test_liom_beats_nom_on_speaker_listener(tmp_path):
         train(config, tmp_path / method, progress_stream=None, log=lambda _: None)
         returns[method] = _final_return(tmp_path / method)
     assert returns['liom'] > returns['nom'] + MARGIN, returns
+
+
+ENCODER_BUDGET = 1_000_000
+UNINFORMED = 1.0 / 3.0
+"""The observation term of a decoder that knows nothing of the goal colour (one-hot of three)."""
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+def test_at_the_default_preset_liom_s_encoder_identifies_the_speakers_colour(tmp_path):
+    """The decoder reconstructs the speaker's private colour from LIOM's local history alone.
+
+    At the default preset (VAE replay of earlier chunks) seeds 0-2 reached observation terms of
+    0.071-0.085 by 1M steps (results/ablations/sl_vae_batch.md); with Algorithm 1's single-chunk
+    VAE batch they stayed at 0.325. Asserted: below 0.2, the issue's bar, averaged over the last
+    three evaluations' training updates.
+    """
+    config = TrainConfig(method='liom', seed=0, total_steps=ENCODER_BUDGET)
+    train(config, tmp_path / 'liom', progress_stream=None, log=lambda _: None)
+    with (tmp_path / 'liom' / 'evaluation.csv').open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    first = float(rows[1]['observation_reconstruction'])
+    final = float(np.mean([float(r['observation_reconstruction']) for r in rows[-3:]]))
+    assert first > 0.9 * UNINFORMED, first
+    assert final < 0.2, final
