@@ -14,7 +14,7 @@ that covers the configuration, else by autograd on :meth:`Learner.loss`, the def
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -133,9 +133,9 @@ class Learner:
         self.vae_history: deque[Chunk] = deque(maxlen=config.vae_replay_capacity)
         """Recent chunks the VAE batches draw from (``vae_replay``); see :meth:`vae_batch`."""
         self.return_statistics = ReturnStatistics() if config.return_normalization else None
+        """Running statistics of the value targets (``None``: the critic predicts raw returns)."""
         self.reward_scaler = RewardScaler() if config.reward_normalization else None
         """Scale of the rewards the A2C loss sees (``None``: ``reward_scale`` alone)."""
-        """Running statistics of the value targets (``None``: the critic predicts raw returns)."""
         gap = hand_gradient_gap(config)
         if config.gradients == 'hand' and gap is not None:
             msg = f'gradients=hand does not cover this configuration ({gap}); use auto or autograd'
@@ -232,7 +232,7 @@ class Learner:
         if self.config.vae_replay == 0 or self.model.encoder is None:
             return chunk
         earlier = list(self.vae_history)
-        self.vae_history.append(chunk)
+        self.vae_history.append(replace(chunk, acting=None))  # the acting record is not needed again
         if not earlier:
             return chunk
         picks = torch.randint(len(earlier), (self.config.vae_replay,), generator=self.generator)
@@ -254,7 +254,7 @@ class Learner:
         (default: ``chunk``), ``noise`` drawn for its rows.
         """
         config = self.config
-        steps, copies = chunk.action.shape[:2]
+        steps = chunk.action.shape[0]
         embedding = self.embed(chunk)
         logits, all_values = self.model.policy.logits_and_value(
             self.model.policy_input(chunk.observation, embedding)
@@ -279,22 +279,22 @@ class Learner:
         total = rl.total
         zero = torch.zeros(())
         vae_terms = (zero, zero, zero, zero)
+        vae_source, vae_embedding = chunk, embedding
         if vae_chunk is not None and vae_chunk is not chunk:
-            chunk, embedding = vae_chunk, self.embed(vae_chunk)
-            copies = chunk.action.shape[1]
-        if embedding is not None and self.decoder is not None and noise is not None:
-            rows = steps * copies
-            mean = embedding.mean[:steps].reshape(rows, -1)
-            log_variance = embedding.log_variance[:steps].reshape(rows, -1)
+            vae_source, vae_embedding = vae_chunk, self.embed(vae_chunk)
+        if vae_embedding is not None and self.decoder is not None and noise is not None:
+            rows = steps * vae_source.action.shape[1]
+            mean = vae_embedding.mean[:steps].reshape(rows, -1)
+            log_variance = vae_embedding.log_variance[:steps].reshape(rows, -1)
             if config.sigma_max > 0:
                 log_variance = log_variance.clamp(max=2.0 * float(np.log(config.sigma_max)))
             z = mean + torch.exp(0.5 * log_variance) * torch.from_numpy(noise.epsilon)  # reparameterisation
-            opponent_observation = chunk.opponent_observation.reshape(rows, -1)
+            opponent_observation = vae_source.opponent_observation.reshape(rows, -1)
             vae = vae_loss(
                 self.decoder.observation(z),
                 opponent_observation,
                 self.decoder.action(opponent_observation, z),
-                chunk.opponent_action.reshape(rows, -1),
+                vae_source.opponent_action.reshape(rows, -1),
                 z,
                 torch.from_numpy(noise.prior),
                 config.mmd_weight,

@@ -86,7 +86,9 @@ class RewardScaler:
     Each copy keeps G_t = gamma G_{t-1} + r_t, restarted at its episodes' first steps; the
     standard deviation of every G seen so far scales the rewards the A2C loss sees. Unlike
     standardising the value targets, the scale depends on the rewards alone, so it can be used
-    with bootstrapped time limits (the scheme of common A2C/PPO reward normalisation).
+    with bootstrapped time limits (the scheme of common A2C/PPO reward normalisation). One G is
+    kept per column of the chunks: a trainer fed by several arenas of the same width continues
+    one arena's G with another's rewards, which only perturbs the scale estimate.
     """
 
     statistics: ReturnStatistics = ReturnStatistics()
