@@ -59,19 +59,23 @@ UNINFORMED = 1.0 / 3.0
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-def test_at_the_default_preset_liom_s_encoder_identifies_the_speakers_colour(tmp_path):
-    """The decoder reconstructs the speaker's private colour from LIOM's local history alone.
+def test_at_the_default_preset_liom_models_the_speaker_and_beats_nom(tmp_path):
+    """The decoder reconstructs the speaker's private colour from LIOM's local history alone,
+    and LIOM's return is above NOM's, within 1M steps at the default preset.
 
-    At the default preset (VAE replay of earlier chunks) seeds 0-2 reached observation terms of
-    0.071-0.085 by 1M steps (results/ablations/sl_vae_batch.md); with Algorithm 1's single-chunk
-    VAE batch they stayed at 0.325. Asserted: below 0.2, the issue's bar, averaged over the last
-    three evaluations' training updates.
+    Seeds 0-2 reached observation terms of 0.070-0.085 by 1M steps, and LIOM led NOM by 1.7, 3.2
+    and 2.1 (mean of the last three evaluations; results/ablations/sl_stability.md); with
+    Algorithm 1's single-chunk VAE batch the term stayed at 0.325 and LIOM was level with NOM.
+    Asserted: a term below 0.2 (the issue's bar) and LIOM above NOM, for seed 0.
     """
-    config = TrainConfig(method='liom', seed=0, total_steps=ENCODER_BUDGET)
-    train(config, tmp_path / 'liom', progress_stream=None, log=lambda _: None)
+    for method in ('liom', 'nom'):
+        config = TrainConfig(method=method, seed=0, total_steps=ENCODER_BUDGET)
+        train(config, tmp_path / method, progress_stream=None, log=lambda _: None)
     with (tmp_path / 'liom' / 'evaluation.csv').open(newline='') as stream:
         rows = list(csv.DictReader(stream))
     first = float(rows[1]['observation_reconstruction'])
     final = float(np.mean([float(r['observation_reconstruction']) for r in rows[-3:]]))
     assert first > 0.9 * UNINFORMED, first
     assert final < 0.2, final
+    returns = {method: _final_return(tmp_path / method) for method in ('liom', 'nom')}
+    assert returns['liom'] > returns['nom'], returns
