@@ -60,8 +60,9 @@ UNINFORMED = 1.0 / 3.0
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_at_the_default_preset_liom_models_the_speaker_and_beats_nom(tmp_path):
-    """The decoder reconstructs the speaker's private colour from LIOM's local history alone,
-    and LIOM's return is above NOM's, within 1M steps at the default preset.
+    """At the default preset LIOM learns its opponent model and beats NOM within 1M steps.
+
+    The decoder reconstructs the speaker's private colour from LIOM's local history alone.
 
     Seeds 0-2 reached observation terms of 0.070-0.085 by 1M steps, and LIOM led NOM by 1.7, 3.2
     and 2.1 (mean of the last three evaluations; results/ablations/sl_stability.md); with
