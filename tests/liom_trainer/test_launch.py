@@ -34,3 +34,18 @@ def test_training_paces_the_agents_exactly_unless_pipelined(tmp_path: Path) -> N
         commands = profile_commands(parse_launch(['train', '--checkpoint', str(tmp_path / 'a.npz'), *extra]))
         assert _parameters(commands['agent0'])['ticks_ahead'] == ticks
         assert _parameters(commands['trainer'])['publish_every_updates'] == '1'
+
+
+def test_the_trainer_gets_the_preset_and_its_initial_model_follows_it(tmp_path: Path) -> None:
+    from liom_agent_node.agent_model import load_execution_checkpoint
+    from liom_trainer.launch import initial_checkpoint
+
+    arguments = parse_launch(['train', '--preset', 'authors', '--run-dir', str(tmp_path), '--method', 'nom'])
+    assert _parameters(profile_commands(arguments)['trainer'])['preset'] == 'authors'
+    model = load_execution_checkpoint(initial_checkpoint(arguments))
+    # The authors keep torch's initialisation: non-zero biases (orthogonal init zeroes them).
+    assert model.policy.head.bias.abs().sum() > 0
+    default = load_execution_checkpoint(
+        initial_checkpoint(parse_launch(['train', '--run-dir', str(tmp_path / 'd')]))
+    )
+    assert not default.policy.head.bias.any()
