@@ -197,3 +197,30 @@ def test_reward_normalisation_scales_the_targets_and_goes_with_bootstrapping(tmp
     load_training_checkpoint(tmp_path / 'c.npz', twin)
     assert twin.reward_scaler is not None
     assert twin.reward_scaler.statistics == scaler.statistics
+
+
+@pytest.mark.parametrize(
+    ('options', 'match'),
+    [
+        (
+            {'return_normalization': True, 'reward_normalization': False, 'bootstrap_truncated': False},
+            'returns',
+        ),
+        ({'reward_normalization': True}, 'rewards'),
+    ],
+)
+def test_a_checkpoint_without_the_statistics_a_learner_needs_is_refused(tmp_path, options, match):
+    from liom_msgs_py.archive import ArchiveError
+    from liom_trainer.checkpoint import TrainingProgress, load_training_checkpoint, save_training_checkpoint
+
+    spec = builtin_environment('speaker_listener')
+    plain = TrainConfig(return_normalization=False, reward_normalization=False)
+    save_training_checkpoint(
+        tmp_path / 'c.npz',
+        plain,
+        build_learner(plain, spec, spec.spaces()),
+        TrainingProgress(0, 0, 0, 0, 0, 0.0),
+    )
+    learner = build_learner(TrainConfig(**options), spec, spec.spaces())
+    with pytest.raises(ArchiveError, match=f'no {match} statistics, but this learner normalises {match}'):
+        load_training_checkpoint(tmp_path / 'c.npz', learner)

@@ -102,21 +102,9 @@ def load_training_checkpoint(path: Path, learner: Learner) -> TrainingProgress:
         head = f'{prefix}.'
         load_weights(module, {k[len(head) :]: v for k, v in arrays.items() if k.startswith(head)}, str(path))
     if learner.return_statistics is not None:
-        if 'returns.statistics' not in arrays:
-            msg = f'{path}: no return statistics, but this learner normalises returns'
-            raise ArchiveError(msg)
-        try:
-            learner.return_statistics = ReturnStatistics.from_array(arrays['returns.statistics'])
-        except ValueError as error:
-            raise ArchiveError(f'{path}: {error}') from error
+        learner.return_statistics = _statistics(arrays, 'returns', path)
     if learner.reward_scaler is not None:
-        if 'rewards.statistics' not in arrays:
-            msg = f'{path}: no reward statistics, but this learner normalises rewards'
-            raise ArchiveError(msg)
-        try:
-            learner.reward_scaler = RewardScaler(ReturnStatistics.from_array(arrays['rewards.statistics']))
-        except ValueError as error:
-            raise ArchiveError(f'{path}: {error}') from error
+        learner.reward_scaler = RewardScaler(_statistics(arrays, 'rewards', path))
     optimizer = learner.optimizer.optimizer
     state_dict = optimizer.state_dict()
     groups = len(learner.optimizer.flat)
@@ -147,3 +135,19 @@ def load_training_checkpoint(path: Path, learner: Learner) -> TrainingProgress:
     except (KeyError, TypeError) as error:
         msg = f'{path}: bad progress record in checkpoint: {error}'
         raise ArchiveError(msg) from error
+
+
+def _statistics(arrays: dict[str, NDArray[Any]], what: str, path: Path) -> ReturnStatistics:
+    """The running statistics stored as ``<what>.statistics``.
+
+    Raises:
+        ArchiveError: They are missing (the learner normalises ``what``) or malformed.
+    """
+    key = f'{what}.statistics'
+    if key not in arrays:
+        msg = f'{path}: no {what} statistics, but this learner normalises {what}'
+        raise ArchiveError(msg)
+    try:
+        return ReturnStatistics.from_array(arrays[key])
+    except ValueError as error:
+        raise ArchiveError(f'{path}: {error}') from error
