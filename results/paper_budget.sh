@@ -3,7 +3,8 @@
 # The paper's budget: LIOM, FIOM and NOM, 5 seeds, STEPS (default 10,000,000) environment steps
 # per run, at PRESET (default: default) plus OPTIONS (default: none). Resumable across sessions:
 # rerun the same command and every unfinished run continues from its last checkpoint (finished
-# ones are skipped). JOBS (default 2) trainings at a time, one torch thread each. After each
+# ones are skipped), also from a fresh checkout: unfinished runs are committed with their
+# checkpoint. JOBS (default 2) trainings at a time, one torch thread each. After each
 # environment, every run's evaluation.csv and config.json are copied to
 # results/paper_budget/<env>/<method>/seed<k>/, and the curves and the summary table are drawn
 # from them (results/paper_budget/<env>.{csv,png,md}), including runs still unfinished.
@@ -17,6 +18,17 @@ out=$root/results/paper_budget
 for env in ${@:-speaker_listener double_speaker_listener level_based_foraging}; do
     export ENV=$env RUNS=$root/runs/paper_budget/$env
     mkdir -p "$RUNS" "$out"
+    # A run this clone has not trained yet continues from its committed checkpoint, if any
+    # (unfinished runs are committed with theirs, so a fresh checkout resumes the grid).
+    for saved in "$out/$env"/*/seed*/checkpoint.npz; do
+        [ -e "$saved" ] || continue
+        from=$(dirname "$saved")
+        run=$RUNS/${from#"$out/$env"/}
+        if [ ! -e "$run/checkpoint.npz" ]; then
+            mkdir -p "$run"
+            cp "$from/checkpoint.npz" "$from/evaluation.csv" "$from/config.json" "$run/"
+        fi
+    done
     start=$(date +%s)
     for seed in 0 1 2 3 4; do for method in liom fiom nom; do echo "$method $seed"; done; done |
         xargs -P "${JOBS:-2}" -L 1 bash -c '
@@ -29,6 +41,11 @@ for env in ${@:-speaker_listener double_speaker_listener level_based_foraging}; 
         copy=$out/$env/${run#"$RUNS"/}
         mkdir -p "$copy"
         cp "$run/evaluation.csv" "$run/config.json" "$copy/"
+        if [ "$(tail -n 1 "$run/evaluation.csv" | cut -d, -f1)" -lt "$STEPS" ]; then
+            cp "$run/checkpoint.npz" "$copy/"
+        else
+            rm -f "$copy/checkpoint.npz"
+        fi
     done
     "$LIOM" curves --runs "$out/$env" --method liom fiom nom --out "$out/$env" \
         --title "${env//_/-}, preset $PRESET, 5 seeds, $STEPS steps"
