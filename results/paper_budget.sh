@@ -4,7 +4,8 @@
 # per run, at PRESET (default: default) plus OPTIONS (default: none). Resumable across sessions:
 # rerun the same command and every unfinished run continues from its last checkpoint (finished
 # ones are skipped), also from a fresh checkout: unfinished runs are committed with their
-# checkpoint. JOBS (default 2) trainings at a time, one torch thread each. After each
+# checkpoint. JOBS (default 2) trainings at a time, one torch thread each; METHODS (default
+# "liom fiom nom") picks which methods this invocation trains. After each
 # environment, every run's evaluation.csv and config.json are copied to
 # results/paper_budget/<env>/<method>/seed<k>/, and the curves and the summary table are drawn
 # from them (results/paper_budget/<env>.{csv,png,md}), including runs still unfinished.
@@ -13,6 +14,7 @@ root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 export STEPS=${STEPS:-10000000}
 export PRESET=${PRESET:-default}
 export OPTIONS=${OPTIONS:-}
+methods=${METHODS:-liom fiom nom}
 export LIOM=$root/.venv/bin/liom
 out=$root/results/paper_budget
 for env in ${@:-speaker_listener double_speaker_listener level_based_foraging}; do
@@ -30,7 +32,7 @@ for env in ${@:-speaker_listener double_speaker_listener level_based_foraging}; 
         fi
     done
     start=$(date +%s)
-    for seed in 0 1 2 3 4; do for method in liom fiom nom; do echo "$method $seed"; done; done |
+    for seed in 0 1 2 3 4; do for method in $methods; do echo "$method $seed"; done; done |
         xargs -P "${JOBS:-2}" -L 1 bash -c '
             # shellcheck disable=SC2086 # OPTIONS is a list of flags
             "$LIOM" train --env "$ENV" --preset "$PRESET" --method "$0" --seed "$1" --steps "$STEPS" \

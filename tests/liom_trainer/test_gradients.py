@@ -156,13 +156,6 @@ def test_a_record_from_other_weights_is_not_used():
         torch.testing.assert_close(mine, theirs, rtol=0, atol=0)
 
 
-_NORMALISED_TARGETS = {
-    'return_normalization': True,
-    'reward_normalization': False,
-    'bootstrap_truncated': False,
-}
-
-
 @pytest.mark.parametrize(
     ('method_name', 'options'),
     [
@@ -234,3 +227,15 @@ def test_without_vae_replay_the_vae_batch_is_the_chunk_and_nothing_is_kept():
     learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay=0)
     assert learner.vae_batch(chunk) is chunk
     assert len(learner.vae_history) == 0
+
+
+def test_the_batched_encoder_replay_equals_acting_step_by_step():
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom')
+    hand = learner.hand_gradients
+    assert hand is not None
+    arrays = chunk_arrays(chunk)
+    stepwise = hand.replay(arrays)
+    batched = hand.replay_encoder(arrays)
+    for name, got in batched._asdict().items():
+        want = getattr(stepwise, name)
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6, err_msg=name)

@@ -20,7 +20,7 @@ from torch import Tensor, nn
 
 from liom_agent_node.agent_model import AgentModel
 
-__all__ = ['ActingOutput', 'ActingTrace', 'NumpyActing', 'one_hot_codes', 'reset_rows']
+__all__ = ['ActingOutput', 'ActingTrace', 'EncoderStep', 'NumpyActing', 'one_hot_codes', 'reset_rows']
 
 Array = NDArray[np.float32]
 
@@ -45,6 +45,21 @@ class ActingTrace(NamedTuple):
     """Input of each actor-critic layer: [o1, mu(z)] and the two hidden layers' outputs."""
     policy_output: Array
     """The actor-critic's last layer: logits then value, (batch, sum(action_sizes) + 1)."""
+
+
+class EncoderStep(NamedTuple):
+    """The encoder's values on one step for a batch."""
+
+    gates: Array
+    """LSTM gate activations sigmoid(i), sigmoid(f), tanh(g), sigmoid(o), (batch, 4 lstm_size)."""
+    cell: Array
+    """LSTM cell state after the step, (batch, lstm_size)."""
+    hidden: Array
+    """LSTM hidden state (output) after the step."""
+    features: Array
+    """The linear+ReLU layer, (batch, hidden_size)."""
+    gaussian: Array
+    """[mu, log sigma^2], (batch, 2 latent_dim)."""
 
 
 class ActingOutput(NamedTuple):
@@ -115,41 +130,14 @@ class NumpyActing:
 
         ``state`` is only read; with ``trace`` the caller must not modify it in place afterwards.
         """
-        mean: Array | None = None
-        log_variance: Array | None = None
-        hidden: Array | None = None
-        cell: Array | None = None
-        squashed: Array | None = None
-        features: Array | None = None
-        gaussian: Array | None = None
+        encoded: EncoderStep | None = None
         policy_input = observation
         if self.encoder is not None:
             if encoder_input is None or state is None:
                 msg = 'a model with an opponent encoder needs its per-step input and state'
                 raise ValueError(msg)
-            e = self.encoder
-            size = self.lstm_size
-            gates = encoder_input @ e['w_ih']
-            gates += state[0] @ e['w_hh']
-            gates += e['b_ih']
-            gates += e['b_hh']
-            # sigmoid(x) = 1/2 + 1/2 tanh(x / 2) for i, f, o and tanh for g, in place on all gates
-            # at once; the tanh form cannot overflow.
-            gates *= self._gate_scale
-            np.tanh(gates, out=gates)
-            gates *= self._gate_scale
-            gates += self._gate_offset
-            squashed = gates
-            candidate = squashed[:, 2 * size : 3 * size]
-            cell = squashed[:, size : 2 * size] * state[1] + squashed[:, :size] * candidate
-            hidden = squashed[:, 3 * size :] * np.tanh(cell)
-            features = hidden @ e['w_hidden']
-            features += e['b_hidden']
-            np.maximum(features, np.float32(0.0), out=features)
-            gaussian = features @ e['w_gaussian']
-            gaussian += e['b_gaussian']
-            mean, log_variance = gaussian[:, : self.latent_dim], gaussian[:, self.latent_dim :]
-            policy_input = np.concatenate([observation, mean], axis=1)
+            encoded = self.encoder_step(encoder_input, state)
+            policy_input = np.concatenate([observation, encoded.gaussian[:, : self.latent_dim]], axis=1)
         (w1, b1), (w2, b2), (w3, b3) = self.policy
         first: Array = policy_input @ w1
         first += b1
@@ -163,9 +151,74 @@ class NumpyActing:
         if trace:
             previous = (None, None) if state is None else state
             recorded = ActingTrace(
-                previous[0], previous[1], squashed, features, gaussian, (policy_input, first, second), out
+                previous[0],
+                previous[1],
+                None if encoded is None else encoded.gates,
+                None if encoded is None else encoded.features,
+                None if encoded is None else encoded.gaussian,
+                (policy_input, first, second),
+                out,
             )
-        return ActingOutput(out[:, :-1], out[:, -1], mean, log_variance, hidden, cell, recorded)
+        if encoded is None:
+            return ActingOutput(out[:, :-1], out[:, -1], None, None, None, None, recorded)
+        latent = self.latent_dim
+        return ActingOutput(
+            out[:, :-1],
+            out[:, -1],
+            encoded.gaussian[:, :latent],
+            encoded.gaussian[:, latent:],
+            encoded.hidden,
+            encoded.cell,
+            recorded,
+        )
+
+    def encoder_step(self, encoder_input: Array, state: tuple[Array, Array]) -> EncoderStep:
+        """The encoder alone on one step: LSTM cell, linear+ReLU, Gaussian head (needs an encoder).
+
+        ``state`` is only read.
+        """
+        e = self.encoder_weights()
+        gates = encoder_input @ e['w_ih']
+        gates += state[0] @ e['w_hh']
+        gates += e['b_ih']
+        gates += e['b_hh']
+        cell, hidden = self.lstm_cell(gates, state[1])
+        features, gaussian = self.encoder_heads(hidden)
+        return EncoderStep(gates, cell, hidden, features, gaussian)
+
+    def lstm_cell(self, gates: Array, previous_cell: Array) -> tuple[Array, Array]:
+        """The LSTM cell from its gates' pre-activations: (cell, hidden); ``gates`` activated in place."""
+        size = self.lstm_size
+        # sigmoid(x) = 1/2 + 1/2 tanh(x / 2) for i, f, o and tanh for g, in place on all gates
+        # at once; the tanh form cannot overflow.
+        gates *= self._gate_scale
+        np.tanh(gates, out=gates)
+        gates *= self._gate_scale
+        gates += self._gate_offset
+        candidate = gates[..., 2 * size : 3 * size]
+        cell = gates[..., size : 2 * size] * previous_cell + gates[..., :size] * candidate
+        hidden = gates[..., 3 * size :] * np.tanh(cell)
+        return cell, hidden
+
+    def encoder_heads(self, hidden: Array) -> tuple[Array, Array]:
+        """The encoder's linear+ReLU layer and Gaussian head on LSTM outputs.
+
+        Returns (features, [mu, log sigma^2]).
+        """
+        e = self.encoder_weights()
+        features: Array = hidden @ e['w_hidden']
+        features += e['b_hidden']
+        np.maximum(features, np.float32(0.0), out=features)
+        gaussian: Array = features @ e['w_gaussian']
+        gaussian += e['b_gaussian']
+        return features, gaussian
+
+    def encoder_weights(self) -> dict[str, Array]:
+        """The encoder's parameter views by name, matrices as (in, out) (needs an encoder)."""
+        if self.encoder is None:
+            msg = 'the model has no opponent encoder'
+            raise ValueError(msg)
+        return self.encoder
 
 
 def reset_rows(state: tuple[Array, Array], keep: NDArray[np.bool_]) -> tuple[Array, Array]:

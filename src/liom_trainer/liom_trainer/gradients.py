@@ -32,6 +32,7 @@ __all__ = [
     'ActingRecord',
     'AdvantageFn',
     'ChunkArrays',
+    'EncoderPass',
     'HandGradients',
     'Noise',
     'hand_gradient_gap',
@@ -216,8 +217,9 @@ class HandGradients:
             noise: The VAE loss's random draws (``None`` without an opponent model).
             advantages: Maps (values of steps 0..T-1, value of step T) to (advantage, returns),
                 the A2C targets; shared with the autograd loss.
-            vae_chunk: The chunk the VAE loss is computed on, if not ``chunk`` (its forward pass
-                is recomputed; ``noise`` is drawn for its rows).
+            vae_chunk: The chunk the VAE loss is computed on, if not ``chunk``: ``chunk``'s copies
+                first, then earlier ones, whose encoder pass is recomputed (``noise`` is drawn
+                for all its rows).
 
         Returns:
             :data:`~liom_trainer.learner.METRICS` as float64.
@@ -263,11 +265,15 @@ class HandGradients:
         self.policy.backward(d_out, layers, input_grad=False)
 
         if self.encoder is not None and noise is not None:
+            encoded = _encoder_pass(record)
             if vae_chunk is None:
-                metrics[3:] = self._vae(chunk, record, noise, rows)
+                vae_chunk = chunk
             else:
-                vae_rows = vae_chunk.action.shape[0] * vae_chunk.action.shape[1]
-                metrics[3:] = self._vae(vae_chunk, self.replay(vae_chunk), noise, vae_rows)
+                # The batch's first copies are this chunk's, whose encoder pass is at hand: only
+                # the earlier chunks' encoder runs again, with the current weights.
+                encoded = _join_copies(encoded, self.replay_encoder(_copies_from(vae_chunk, copies)))
+            vae_rows = vae_chunk.action.shape[0] * vae_chunk.action.shape[1]
+            metrics[3:] = self._vae(vae_chunk, encoded, noise, vae_rows)
         return metrics
 
     def replay(self, chunk: ChunkArrays) -> ActingRecord:
@@ -287,6 +293,36 @@ class HandGradients:
                 state = (out.hidden, out.cell)
         return record_acting(outputs, self.model.revision)
 
+    def replay_encoder(self, chunk: ChunkArrays) -> EncoderPass:
+        """Recompute the encoder alone over a chunk's steps 0..T-1 from its initial state.
+
+        Only the recurrence goes step by step: the input products and the heads take all
+        steps in one product each.
+        """
+        if chunk.encoder_input is None or chunk.initial_state is None:
+            msg = 'the chunk has no encoder input or initial state for the opponent model'
+            raise ValueError(msg)
+        acting = self.acting
+        weights = acting.encoder_weights()
+        steps = chunk.action.shape[0]
+        keep = ~chunk.episode_start[:steps, :, None]
+        gates = chunk.encoder_input[:steps] @ weights['w_ih']
+        gates += weights['b_ih'] + weights['b_hh']
+        previous_hidden = np.empty((steps, *chunk.initial_state[0].shape), np.float32)
+        previous_cell = np.empty_like(previous_hidden)
+        cell = np.empty_like(previous_hidden)
+        hidden = np.empty_like(previous_hidden)
+        state_hidden, state_cell = chunk.initial_state
+        for t in range(steps):
+            # The state is zeroed before each episode's first step: no history crosses an episode.
+            np.multiply(state_hidden, keep[t], out=previous_hidden[t])
+            np.multiply(state_cell, keep[t], out=previous_cell[t])
+            gates[t] += previous_hidden[t] @ weights['w_hh']
+            cell[t], hidden[t] = acting.lstm_cell(gates[t], previous_cell[t])
+            state_hidden, state_cell = hidden[t], cell[t]
+        features, gaussian = acting.encoder_heads(hidden)
+        return EncoderPass(previous_hidden, previous_cell, gates, cell, hidden, features, gaussian)
+
     def _bootstrap_value(self, chunk: ChunkArrays, record: ActingRecord) -> Array:
         """V(s_T) of the step after the chunk, with the current weights, (E,)."""
         steps = chunk.action.shape[0]
@@ -298,11 +334,8 @@ class HandGradients:
         value: Array = self.acting.step(step_input, chunk.observation[steps], state).value
         return value
 
-    def _vae(self, chunk: ChunkArrays, record: ActingRecord, noise: Noise, rows: int) -> Array:
+    def _vae(self, chunk: ChunkArrays, record: EncoderPass, noise: Noise, rows: int) -> Array:
         """VAE loss, eq. (9), and its gradient back through decoder and encoder."""
-        assert record.gaussian is not None
-        assert record.features is not None
-        assert record.hidden is not None
         latent = self.latent_dim
         gaussian = record.gaussian.reshape(rows, -1)
         mean = gaussian[:, :latent]
@@ -359,23 +392,26 @@ class HandGradients:
         n, m = z.shape[0], prior.shape[0]
         both = np.concatenate([z, prior])
         norms = (both * both).sum(axis=1)
-        squared = norms[:, None] + norms[None, :] - np.float32(2.0) * (both @ both.T)
-        np.maximum(squared, np.float32(0.0), out=squared)
-        kernel = np.exp(-squared / scale)
+        # The (n + m)^2 kernel is the largest array of the update: built in place.
+        kernel = both @ both.T
+        kernel *= np.float32(-2.0)
+        kernel += norms[:, None]
+        kernel += norms[None, :]
+        np.maximum(kernel, np.float32(0.0), out=kernel)
+        kernel *= np.float32(-1.0 / scale)
+        np.exp(kernel, out=kernel)
         k_qq, k_pp, k_qp = kernel[:n, :n], kernel[n:, n:], kernel[:n, n:]
         value = float(k_qq.mean() + k_pp.mean() - 2.0 * k_qp.mean())
         # d/dz_a sum_b k(z_a, y_b) = -2/s sum_b k_ab (z_a - y_b); k_qq counts each pair twice.
-        weights = np.concatenate([k_qq * np.float32(2.0 / n**2), k_qp * np.float32(-2.0 / (n * m))], axis=1)
+        weights = kernel[:n]
+        k_qq *= np.float32(2.0 / n**2)
+        k_qp *= np.float32(-2.0 / (n * m))
         grad: Array = (z * weights.sum(axis=1, keepdims=True) - weights @ both) * np.float32(-2.0 / scale)
         return value, grad
 
-    def _lstm_backward(self, chunk: ChunkArrays, record: ActingRecord, d_hidden: Array) -> None:
+    def _lstm_backward(self, chunk: ChunkArrays, record: EncoderPass, d_hidden: Array) -> None:
         """Backpropagation through time over steps 0..T-1; nothing flows into the initial state."""
         assert chunk.encoder_input is not None
-        assert record.gates is not None
-        assert record.cell is not None
-        assert record.previous_hidden is not None
-        assert record.previous_cell is not None
         size = self.lstm_size
         steps, copies = d_hidden.shape[:2]
         keep = ~chunk.episode_start[:steps, :, None]
@@ -431,6 +467,56 @@ class ActingRecord(NamedTuple):
     """(T, E, width) input of each actor-critic layer."""
     policy_output: Array
     """(T, E, sum(action_sizes) + 1): logits, then value."""
+
+
+class EncoderPass(NamedTuple):
+    """The encoder's forward pass over a chunk's steps 0..T-1, time-major, (T, E, ...) each."""
+
+    previous_hidden: Array
+    """LSTM hidden state each step started from, after the episode-start resets."""
+    previous_cell: Array
+    gates: Array
+    cell: Array
+    hidden: Array
+    features: Array
+    gaussian: Array
+
+
+def _encoder_pass(record: ActingRecord) -> EncoderPass:
+    """The encoder part of an acting record (of a model with an opponent encoder)."""
+    parts = (
+        record.previous_hidden,
+        record.previous_cell,
+        record.gates,
+        record.cell,
+        record.hidden,
+        record.features,
+        record.gaussian,
+    )
+    present = [part for part in parts if part is not None]
+    if len(present) != len(parts):
+        msg = 'the acting record has no encoder pass'
+        raise ValueError(msg)
+    return EncoderPass(*present)
+
+
+def _join_copies(first: EncoderPass, second: EncoderPass) -> EncoderPass:
+    """Two encoder passes of the same length side by side, as one of all their copies."""
+    return EncoderPass(*(np.concatenate(pair, axis=1) for pair in zip(first, second, strict=True)))
+
+
+def _copies_from(chunk: ChunkArrays, start: int) -> ChunkArrays:
+    """The chunk's copies ``start`` and after."""
+    state = chunk.initial_state
+    return ChunkArrays(
+        encoder_input=None if chunk.encoder_input is None else chunk.encoder_input[:, start:],
+        observation=chunk.observation[:, start:],
+        episode_start=chunk.episode_start[:, start:],
+        action=chunk.action[:, start:],
+        opponent_observation=chunk.opponent_observation[:, start:],
+        opponent_action=chunk.opponent_action[:, start:],
+        initial_state=None if state is None else (state[0][start:], state[1][start:]),
+    )
 
 
 def _stack(parts: list[Array | None]) -> Array | None:
