@@ -41,4 +41,4 @@ for run in "$RUNS"/*/seed*; do
     cp "$run/evaluation.csv" "$run/config.json" "$copy/"
 done
 "$LIOM" curves --runs "$root/results/$ENV" --method liom fiom nom \
-    --out "$root/results/$ENV" --title "${ENV//_/-}, 5 seeds, $STEPS steps"
+    --out "$root/results/$ENV" --title "${ENV//_/-}, 5 seeds, $("$root/.venv/bin/python" -c "from liom_trainer.curves import format_steps; print(format_steps($STEPS))") steps"

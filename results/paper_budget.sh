@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Usage: bash results/paper_budget.sh [ENV ...]   (default: all three environments, in order)
+# Usage: bash results/paper_budget.sh [--snapshot] [ENV ...]   (default: all three environments)
 # The paper's budget: LIOM, FIOM and NOM, 5 seeds, STEPS (default 10,000,000) environment steps
 # per run, at PRESET (default: default) plus OPTIONS (default: none). Resumable across sessions:
 # rerun the same command and every unfinished run continues from its last checkpoint (finished
@@ -9,6 +9,7 @@
 # environment, every run's evaluation.csv and config.json are copied to
 # results/paper_budget/<env>/<method>/seed<k>/, and the curves and the summary table are drawn
 # from them (results/paper_budget/<env>.{csv,png,md}), including runs still unfinished.
+# --snapshot does only that copying and drawing, for runs still training (to commit them).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 export STEPS=${STEPS:-10000000}
@@ -17,9 +18,39 @@ export OPTIONS=${OPTIONS:-}
 methods=${METHODS:-liom fiom nom}
 export LIOM=$root/.venv/bin/liom
 out=$root/results/paper_budget
+snapshot=false
+if [ "${1:-}" = --snapshot ]; then
+    snapshot=true
+    shift
+fi
+
+# Copy every run of ENV (evaluation, config; the checkpoint of an unfinished one) into
+# results/, and draw its curves and summary table.
+publish() {
+    local env=$1 run copy
+    for run in "$RUNS"/*/seed*; do
+        [ -e "$run/evaluation.csv" ] || continue
+        copy=$out/$env/${run#"$RUNS"/}
+        mkdir -p "$copy"
+        cp "$run/evaluation.csv" "$run/config.json" "$copy/"
+        if [ "$(tail -n 1 "$run/evaluation.csv" | cut -d, -f1)" -lt "$STEPS" ]; then
+            cp "$run/checkpoint.npz" "$copy/"
+        else
+            rm -f "$copy/checkpoint.npz"
+        fi
+    done
+    "$LIOM" curves --runs "$out/$env" --method liom fiom nom --out "$out/$env" \
+        --title "${env//_/-}, preset $PRESET, 5 seeds, $("$root/.venv/bin/python" -c "from liom_trainer.curves import format_steps; print(format_steps($STEPS))") steps"
+    (cd "$root" && "$LIOM" summary results/paper_budget/"$env"/{liom,fiom,nom}) | tee "$out/$env.md"
+}
+
 for env in ${@:-speaker_listener double_speaker_listener level_based_foraging}; do
     export ENV=$env RUNS=$root/runs/paper_budget/$env
     mkdir -p "$RUNS" "$out"
+    if $snapshot; then
+        publish "$env"
+        continue
+    fi
     # A run this clone has not trained yet continues from its committed checkpoint, if any
     # (unfinished runs are committed with theirs, so a fresh checkout resumes the grid).
     for saved in "$out/$env"/*/seed*/checkpoint.npz; do
@@ -39,17 +70,5 @@ for env in ${@:-speaker_listener double_speaker_listener level_based_foraging}; 
                 $OPTIONS --run-dir "$RUNS/$0/seed$1" --no-progress >>"$RUNS/$0-seed$1.log" 2>&1
             echo "$ENV $0 seed $1: $(tail -n 1 "$RUNS/$0-seed$1.log")"'
     echo "$env: runs done in $(($(date +%s) - start)) s (this invocation)"
-    for run in "$RUNS"/*/seed*; do
-        copy=$out/$env/${run#"$RUNS"/}
-        mkdir -p "$copy"
-        cp "$run/evaluation.csv" "$run/config.json" "$copy/"
-        if [ "$(tail -n 1 "$run/evaluation.csv" | cut -d, -f1)" -lt "$STEPS" ]; then
-            cp "$run/checkpoint.npz" "$copy/"
-        else
-            rm -f "$copy/checkpoint.npz"
-        fi
-    done
-    "$LIOM" curves --runs "$out/$env" --method liom fiom nom --out "$out/$env" \
-        --title "${env//_/-}, preset $PRESET, 5 seeds, $STEPS steps"
-    (cd "$root" && "$LIOM" summary results/paper_budget/"$env"/{liom,fiom,nom}) | tee "$out/$env.md"
+    publish "$env"
 done

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from liom_trainer.cli import main
-from liom_trainer.curves import load_curves
+from liom_trainer.curves import format_steps, load_curves
 from liom_trainer.statistics import t_quantile_975
 from liom_trainer.training import CSV_COLUMNS
 
@@ -52,6 +52,31 @@ def test_curves_refuse_missing_methods(tmp_path):
     _fake_run(tmp_path, 'liom', 0, [-1.0, -2.0])
     with pytest.raises(ValueError, match="no runs of 'fiom'"):
         load_curves(tmp_path, ['fiom'])
+
+
+def test_curves_without_methods_draw_those_with_runs_as_png_and_svg(tmp_path, capsys):
+    _fake_run(tmp_path / 'runs', 'nom', 0, [-3.0, -2.0])
+    _fake_run(tmp_path / 'runs', 'liom', 0, [-2.0, -1.0])
+    out = tmp_path / 'sl'
+    assert main(['curves', '--runs', str(tmp_path / 'runs'), '--out', str(out)]) == 0
+    with out.with_suffix('.csv').open(newline='') as stream:
+        assert [r['method'] for r in csv.DictReader(stream)] == ['liom', 'liom', 'nom', 'nom']
+    assert out.with_suffix('.svg').read_text().lstrip().startswith('<?xml')
+    assert 'LIOM: mean of 1 seed, 95% CI' in out.with_suffix('.svg').read_text()
+    assert 'sl.svg' in capsys.readouterr().out
+
+
+def test_curves_of_a_folder_without_runs_say_so(tmp_path, capsys):
+    assert main(['curves', '--runs', str(tmp_path), '--out', str(tmp_path / 'x')]) == 2
+    assert f'no runs under {tmp_path}' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ('steps', 'label'),
+    [(10_000_000, '10M'), (2_500_000, '2.5M'), (250_000, '250k'), (800, '800'), (0, '0')],
+)
+def test_step_counts_are_written_in_one_unit_style(steps, label):
+    assert format_steps(steps) == label
 
 
 def test_seeds_evaluated_at_other_steps_are_interpolated_onto_one_grid(tmp_path):

@@ -1,9 +1,10 @@
-"""``liom curves``: evaluation-return curves over seeds (mean and 95% CI) as CSV and PNG.
+"""``liom curves``: evaluation-return curves over seeds (mean and 95% CI) as CSV, PNG and SVG.
 
 Reads ``<runs>/<method>/seed*/evaluation.csv`` as written by ``liom train`` and, per method,
 averages the seeds' evaluation returns at each evaluation step. The confidence interval is
 Student's t over the seed means (5 seeds: t = 2.776), the paper's "average over five runs with a
-95% confidence interval".
+95% confidence interval". The figure draws each seed as a thin line under its method's mean and
+band, so that one diverging seed shows as itself rather than as a wide band.
 """
 
 from __future__ import annotations
@@ -18,7 +19,33 @@ from numpy.typing import NDArray
 
 from liom_trainer.statistics import confidence_interval
 
-__all__ = ['MethodCurve', 'add_parser', 'load_curves', 'write_curves']
+__all__ = [
+    'METHOD_ORDER',
+    'MethodCurve',
+    'add_parser',
+    'format_steps',
+    'load_curves',
+    'present_methods',
+    'write_curves',
+]
+
+
+METHOD_ORDER = ('liom', 'fiom', 'nom')
+"""The order methods are drawn and tabulated in (the paper's)."""
+
+
+def format_steps(steps: float) -> str:
+    """A step count as the figures write it: ``10M``, ``2.5M``, ``250k``, ``800``."""
+    for size, suffix in ((1_000_000, 'M'), (1_000, 'k')):
+        if abs(steps) >= size:
+            return f'{steps / size:.3g}{suffix}'
+    return f'{steps:.3g}'
+
+
+def present_methods(runs: Path) -> list[str]:
+    """The methods with at least one run under ``runs``: LIOM, FIOM, NOM first, then others by name."""
+    found = {path.parent.parent.name for path in runs.glob('*/seed*/evaluation.csv')}
+    return [m for m in METHOD_ORDER if m in found] + sorted(found - set(METHOD_ORDER))
 
 
 @dataclass(frozen=True)
@@ -93,7 +120,10 @@ def load_curves(runs: Path, methods: list[str]) -> list[MethodCurve]:
 
 
 def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, title: str) -> None:
-    """Write the long-format CSV (step, method, seeds, mean, CI bounds) and the PNG plot."""
+    """Write the long-format CSV (step, method, seeds, mean, CI bounds) and the figure.
+
+    The figure is written as ``png_path`` (150 dpi) and beside it as SVG.
+    """
     csv_path.parent.mkdir(parents=True, exist_ok=True)
     with csv_path.open('w', newline='') as stream:
         writer = csv.writer(stream)
@@ -114,29 +144,45 @@ def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, titl
 
     matplotlib.use('Agg')
     from matplotlib import pyplot
+    from matplotlib.ticker import FuncFormatter
 
-    figure, axes = pyplot.subplots(figsize=(6.4, 4.0), dpi=120)
+    figure, axes = pyplot.subplots(figsize=(6.4, 4.0), dpi=150)
     for curve in curves:
         mean, half = curve.mean, curve.ci95
-        axes.plot(curve.step, mean, label=f'{curve.method.upper()} ({len(curve.seeds)} seeds)')
-        axes.fill_between(curve.step, mean - half, mean + half, alpha=0.25)
-    axes.set_xlabel('environment steps')
+        seeds = len(curve.seeds)
+        (line,) = axes.plot(
+            curve.step,
+            mean,
+            linewidth=1.8,
+            label=f'{curve.method.upper()}: mean of {seeds} seed{"s" * (seeds != 1)}, 95% CI',
+        )
+        colour = line.get_color()
+        axes.fill_between(curve.step, mean - half, mean + half, color=colour, alpha=0.2, linewidth=0)
+        for returns in curve.returns:
+            axes.plot(curve.step, returns, color=colour, linewidth=0.6, alpha=0.45)
+    axes.xaxis.set_major_formatter(FuncFormatter(lambda value, _: format_steps(value)))
+    axes.set_xlabel('environment steps (thin lines: single seeds)')
     axes.set_ylabel('evaluation return (100 episodes)')
     axes.set_title(title)
     axes.grid(alpha=0.3)
-    axes.legend()
+    axes.legend(fontsize='small')
     figure.tight_layout()
     figure.savefig(png_path)
+    figure.savefig(png_path.with_suffix('.svg'))
     pyplot.close(figure)
 
 
 def _run(arguments: argparse.Namespace) -> int:
-    curves = load_curves(arguments.runs, arguments.method)
+    methods = arguments.method or present_methods(arguments.runs)
+    if not methods:
+        msg = f'no runs under {arguments.runs} (expected <method>/seed*/evaluation.csv)'
+        raise ValueError(msg)
+    curves = load_curves(arguments.runs, methods)
     out: Path = arguments.out
     write_curves(
         curves, out.with_suffix('.csv'), out.with_suffix('.png'), arguments.title or arguments.runs.name
     )
-    print(f'wrote {out.with_suffix(".csv")} and {out.with_suffix(".png")}')
+    print(f'wrote {out.with_suffix(".csv")}, {out.with_suffix(".png")} and {out.with_suffix(".svg")}')
     print('| method | seeds | final step | final return (mean +- 95% CI) | wall time per seed (s) |')
     print('|---|---:|---:|---:|---:|')
     for curve in curves:
@@ -153,7 +199,9 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         '--runs', type=Path, required=True, help='directory holding <method>/seed*/ run directories'
     )
-    parser.add_argument('--method', nargs='+', default=['liom', 'fiom', 'nom'], help='methods to plot')
+    parser.add_argument(
+        '--method', nargs='+', default=None, help='methods to plot (default: every method with runs)'
+    )
     parser.add_argument('--out', type=Path, required=True, help='output path without suffix (.csv and .png)')
     parser.add_argument('--title', default='', help='plot title (default: the runs directory name)')
     parser.set_defaults(run=_run)
