@@ -71,7 +71,7 @@ def test_colcon_built_node_runs_from_the_workspace_install(workspace):
     assert len(modules) == 3, result.stdout + result.stderr
     assert all(m.startswith(str(install)) for m in modules), modules
     assert result.returncode == 2, result.stdout + result.stderr
-    assert "parameter 'copies' must be an integer >= 1" in result.stdout
+    assert "parameter 'copies' must be an integer in [1, 4096]" in result.stdout
 
 
 def test_colcon_installs_the_trained_opponent_weights_and_parameter_files(workspace):

@@ -102,7 +102,14 @@ def run_pair(nodes, probe, tmp_path: Path, name: str, **env_parameters: object) 
 
 
 def test_execution_uses_local_topics_only_and_privileged_topics_change_nothing(nodes, probe, tmp_path):
-    common = {'copies': 3, 'seed': 4, 'episodes': 30, 'environment': 'speaker_listener'}
+    # action_timeout_s as an integer: ROS parses '2' as one, and a number parameter takes it.
+    common = {
+        'copies': 3,
+        'seed': 4,
+        'episodes': 30,
+        'environment': 'speaker_listener',
+        'action_timeout_s': 2,
+    }
     on = run_pair(nodes, probe, tmp_path, 'on', publish_privileged=True, **common)
     assert on['agent_subscribed'] == {f'{ARENA}/agent/observation', topics.MODEL}
     assert on['agent_published'] >= {f'{ARENA}/agent/action', f'{ARENA}/agent/embedding'}
@@ -170,6 +177,84 @@ def test_a_killed_agent_truncates_the_episode_and_a_restarted_one_continues_with
     assert later, 'no ticks after the restart'
     assert int(later[-1].keys.episode.min()) > int(truncated.keys.episode.max())
     assert env.returncode() is None, env.output()
+    nodes.stop([env.name])
+    summary = summary_line(env.output(), 'LIOM_ENV')
+    assert summary is not None, env.output()
+    # One tick given up, then held until the new agent appeared: no episodes cut at their first step.
+    assert summary['timeouts'] + summary['agents_lost'] == 1, summary
+
+
+def test_a_paced_agent_holds_for_a_slow_trainer_and_for_a_gone_one_until_a_trainer_is_back(
+    nodes, probe, publish, tmp_path
+):
+    # An arena of its own: a killed agent of an earlier test stays on the graph until its lease ends.
+    arena = '/arena_paced'
+    config = liom_config()
+    answers: list[AgentAction] = []
+    answer_sub = probe.node.create_subscription(
+        AgentAction, f'{arena}/{topics.AGENT_ACTION}', answers.append, topics.answer_qos()
+    )
+    observation_pub = publish(AgentObservation, f'{arena}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
+    trainer = probe.node.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
+    trainer.publish(encode_model_update(model_update(AgentModel(config), version=1), 0))
+    agent = nodes.start(
+        'agent',
+        node_command(
+            'liom_agent_node',
+            'agent_node',
+            ros_arguments(arena, {'checkpoint': checkpoint(tmp_path), 'ticks_ahead': 2}),
+        ),
+    )
+    probe.spin_until(
+        lambda: observation_pub.get_subscription_count() >= 1 and answer_sub.get_publisher_count() >= 1,
+        30,
+        'the agent to subscribe and publish',
+    )
+
+    def tick(step: int) -> None:
+        keys = StepKeys(
+            copy=np.zeros(1, np.uint32), episode=np.zeros(1, np.uint64), step=np.full(1, step, np.uint32)
+        )
+        observation_pub.publish(
+            encode_agent_observation(
+                AgentObservationBatch(
+                    arena=arena,
+                    keys=keys,
+                    observation=np.zeros((1, config.observation_dim), np.float32),
+                    reward=np.zeros(1, np.float32),
+                    terminated=np.zeros(1, np.bool_),
+                    truncated=np.zeros(1, np.bool_),
+                ),
+                0,
+            )
+        )
+
+    for step in (0, 1):  # within ticks_ahead: answered (after the trainer's first model)
+        tick(step)
+        probe.spin_until(lambda n=step + 1: len(answers) >= n, 60, f'the answer to tick {step}')
+    tick(2)  # beyond: held until an update reports learning from the arena
+    # Well past the wall-clock limit the hold used to have (1 s): a slow trainer is waited for.
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        probe.executor.spin_once(timeout_sec=0.05)
+    assert len(answers) == 2, [decode_agent_action(m).keys.step.tolist() for m in answers]
+    probe.node.destroy_publisher(trainer)  # the trainer leaves: nothing would learn from an answer
+    probe.spin_until(lambda: 'the trainer has left the graph' in agent.output(), 60, 'the agent to see it')
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        probe.executor.spin_once(timeout_sec=0.05)
+    assert len(answers) == 2
+    # A restarted trainer: it resumes from its checkpoint, the weights the agent has.
+    trainer = probe.node.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
+    probe.spin_until(lambda: len(answers) >= 3, 60, 'the held tick answered once a trainer is back')
+    probe.node.destroy_publisher(trainer)
+    assert decode_agent_action(answers[2]).keys.step.tolist() == [2]
+    probe.node.destroy_subscription(answer_sub)
+    nodes.stop([agent.name])
+    summary = summary_line(agent.output(), 'LIOM_AGENT')
+    assert summary is not None, agent.output()
+    assert (summary['released_by_new_trainer'], summary['unpaced_ticks']) == (1, 0), summary
+    assert summary['model_version'] == 1
 
 
 def test_malformed_messages_are_dropped_and_counted_and_nobody_crashes(
@@ -185,7 +270,12 @@ def test_malformed_messages_are_dropped_and_counted_and_nobody_crashes(
         lambda m: ticks.append(1),
         topics.stream_qos(),
     )
-    env = nodes.start('env', node_command('liom_env_node', 'env_node', ros_args(copies=2, episodes=200)))
+    # Two readers: this probe (which also publishes on agent/action) and the agent. The env
+    # cannot tell a probe from an agent; its first tick must reach the real one.
+    env = nodes.start(
+        'env',
+        node_command('liom_env_node', 'env_node', ros_args(copies=2, episodes=200, wait_for_readers=2)),
+    )
     agent = nodes.start(
         'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
     )
@@ -258,8 +348,10 @@ def test_malformed_messages_are_dropped_and_counted_and_nobody_crashes(
 @pytest.mark.parametrize(
     ('parameters', 'message'),
     [
-        ({'copies': 0}, "parameter 'copies' must be an integer >= 1, got 0"),
+        ({'copies': 0}, "parameter 'copies' must be an integer in [1, 4096], got 0"),
+        ({'copies': 100_000}, "parameter 'copies' must be an integer in [1, 4096], got 100000"),
         ({'action_timeout_s': -1.0}, "parameter 'action_timeout_s' must be a number > 0"),
+        ({'action_timeout_s': 'soon'}, "parameter 'action_timeout_s' must be a number, got 'soon'"),
         ({'environment': 'chess'}, "parameter 'environment': unknown environment 'chess'"),
         ({'opponent_ids': '[3, 12]'}, "parameter 'opponent_ids': opponent id 12 does not exist"),
     ],
@@ -471,7 +563,7 @@ def test_a_bad_value_in_a_parameter_file_is_named(nodes, tmp_path):
     bad.write_text('/**:\n  ros__parameters:\n    environment: speaker_listener\n    copies: 0\n')
     env = nodes.start('env', node_command('liom_env_node', 'env_node', ['--params-file', str(bad)]))
     assert nodes.wait([env.name], timeout_s=30)[env.name] == 2, env.output()
-    assert "parameter 'copies' must be an integer >= 1, got 0" in env.output()
+    assert "parameter 'copies' must be an integer in [1, 4096], got 0" in env.output()
 
 
 def test_sigterm_to_every_node_leaves_no_process_and_a_readable_bag(nodes, probe, subscribe, tmp_path):

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from liom_trainer.processes import NodeProcess, ProcessGroup, node_command, ros_arguments
+from liom_trainer.processes import NodeProcess, ProcessGroup, node_command, ros_arguments, summary_line
 
 IGNORES = {
     'nothing': '',
@@ -132,3 +132,11 @@ def test_ros_arguments_write_each_value_as_the_parameter_literal_of_its_type(tmp
     ]
     assert ros_arguments(None, {'bag_dir': tmp_path}) == ['-p', f'bag_dir:={tmp_path}']
     assert ros_arguments() == []
+
+
+def test_a_summary_line_is_the_last_one_with_its_tag_and_strict_json():
+    output = 'LIOM_ENV {"ticks": 1}\nnoise\nLIOM_ENV {"ticks": 2, "p50": null}\n'
+    assert summary_line(output, 'LIOM_ENV') == {'ticks': 2, 'p50': None}
+    assert summary_line(output, 'LIOM_AGENT') is None
+    with pytest.raises(ValueError, match='NaN in a summary line is not JSON'):
+        summary_line('LIOM_ENV {"p50": NaN}', 'LIOM_ENV')

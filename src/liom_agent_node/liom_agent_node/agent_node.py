@@ -10,18 +10,22 @@ current model kept. A malformed observation is dropped with the reason logged an
 
 While training (``ticks_ahead`` > 0), it answers at most that many ticks beyond those the trainer
 has reported learning from (``ModelUpdate.trained_arenas``), then holds the next tick until an
-update reports more, or ``model_wait_s`` passes
-(:class:`~liom_agent_node.local_agent.TrainingPace`): with ``ticks_ahead`` = T (the trainer's
-rollout length) and a model published after every update the trainer learns from exactly the
-policy it updates, as A2C requires; 2T lets the arena collect the next chunk meanwhile (policy
-lag 1). Updates learned from other arenas are applied too, without releasing a hold.
+update reports more (:class:`~liom_agent_node.local_agent.TrainingPace`). The hold is decided by
+events, not by the clock: a trainer that leaves the graph (no publisher on ``/liom/model``) leaves
+the hold in place, since nothing would learn from the answers; a trainer that then appears (a
+restarted one, resuming from its checkpoint, republishes the weights the agent has) starts the
+count afresh and releases it (counted as ``released_by_new_trainer``). Only an opt-in
+``model_wait_s`` > 0 bounds a hold in time (counted as ``unpaced_ticks``). With ``ticks_ahead``
+= T (the trainer's rollout length) and a model published after every update the trainer learns
+from exactly the policy it updates, as A2C requires; 2T lets the arena collect the next chunk
+meanwhile (policy lag 1). Updates learned from other arenas are applied too, without releasing a hold.
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +42,7 @@ from liom_msgs_py import (
     AgentObservationBatch,
     MessageError,
     StepKeys,
+    declare_number,
     decode_agent_observation,
     decode_model_update,
     encode_agent_action,
@@ -48,7 +53,10 @@ from liom_msgs_py import (
 )
 from liom_msgs_py.archive import ArchiveError
 
-__all__ = ['AgentNode', 'main']
+__all__ = ['REJECTIONS_KEPT', 'AgentNode', 'main']
+
+REJECTIONS_KEPT = 20
+"""Rejected model updates whose reasons the summary lists (the latest; all are counted)."""
 
 
 class AgentNode(Node):
@@ -79,24 +87,23 @@ class AgentNode(Node):
                 'learned from (0: no pacing)'
             ),
         ).value
-        self._model_wait_s = self.declare_parameter(
-            'model_wait_s', 1.0, ParameterDescriptor(description='training: longest wait for a newer model')
-        ).value
+        self._model_wait_s = declare_number(
+            self,
+            'model_wait_s',
+            0.0,
+            'training: longest hold of a tick for a newer model (0: no limit)',
+        )
         if not isinstance(ticks_ahead, int) or ticks_ahead < 0:
             msg = f"parameter 'ticks_ahead' must be an integer >= 0, got {ticks_ahead!r}"
             raise ValueError(msg)
-        self._flush_s = self.declare_parameter(
-            'flush_timeout_s',
-            2.0,
-            ParameterDescriptor(
-                description='at the end, longest wait for the readers to acknowledge every answer'
-            ),
-        ).value
-        if not isinstance(self._flush_s, float) or self._flush_s < 0:
+        self._flush_s = declare_number(
+            self, 'flush_timeout_s', 2.0, 'at the end, longest wait for the readers to acknowledge it all'
+        )
+        if self._flush_s < 0:
             msg = f"parameter 'flush_timeout_s' must be a number >= 0, got {self._flush_s!r}"
             raise ValueError(msg)
-        if not self._model_wait_s > 0:
-            msg = f"parameter 'model_wait_s' must be > 0, got {self._model_wait_s!r}"
+        if self._model_wait_s < 0:
+            msg = f"parameter 'model_wait_s' must be a number >= 0, got {self._model_wait_s!r}"
             raise ValueError(msg)
         try:
             model = load_execution_checkpoint(Path(checkpoint))
@@ -110,8 +117,12 @@ class AgentNode(Node):
         self._held: AgentObservationBatch | None = None
         self._held_since = 0.0
         self._unpaced = 0
+        self._released_by_new_trainer = 0
+        self._trainer_seen = False
+        self._trainer_left = False
         self._dropped: dict[str, int] = defaultdict(int)
-        self._rejected: list[str] = []
+        self._rejected: deque[str] = deque(maxlen=REJECTIONS_KEPT)
+        self._rejected_count = 0
         self._action_pub: Publisher = self.create_publisher(
             AgentAction, topics.AGENT_ACTION, topics.answer_qos()
         )
@@ -146,7 +157,24 @@ class AgentNode(Node):
             self._answer_held()
 
     def _check_held(self) -> None:
-        if self._held is not None and time.monotonic() - self._held_since > self._model_wait_s:
+        present = self.count_publishers(topics.MODEL) > 0
+        if present and self._trainer_left:
+            # A trainer is back: the one that left will not report learning from what it missed.
+            self._trainer_left = False
+            self.get_logger().info(f'a trainer is on the graph again (model version {self._version})')
+            if self._held is not None:
+                self._released_by_new_trainer += 1
+                self._pace.forgive()
+                self._answer_held()
+            else:
+                self._pace.forgive()
+        elif not present and self._trainer_seen and not self._trainer_left:
+            self._trainer_left = True
+            self.get_logger().warning('the trainer has left the graph; holding until a trainer is back')
+        self._trainer_seen = self._trainer_seen or present
+        if self._held is None or self._model_wait_s <= 0:
+            return
+        if time.monotonic() - self._held_since > self._model_wait_s:
             self._unpaced += 1
             self.get_logger().warning(
                 f'no update learned from the last {self._pace.ahead} ticks within {self._model_wait_s} s '
@@ -162,6 +190,7 @@ class AgentNode(Node):
 
     def _reject(self, reason: str) -> None:
         self._rejected.append(reason)
+        self._rejected_count += 1
         self.get_logger().warning(f'rejected model update, keeping version {self._version}: {reason}')
 
     def _on_observation(self, msg: AgentObservation) -> None:
@@ -244,8 +273,10 @@ class AgentNode(Node):
             'ticks_answered': self._answered,
             'model_version': self._version,
             'dropped': dict(self._dropped),
-            'rejected_models': self._rejected,
+            'rejected_models': list(self._rejected),
+            'rejected_model_count': self._rejected_count,
             'unpaced_ticks': self._unpaced,
+            'released_by_new_trainer': self._released_by_new_trainer,
         }
 
 

@@ -9,11 +9,14 @@ Topics (relative, so the node's namespace is its arena, e.g. ``/arena_0``):
   publishers are not even created;
 * subscribes ``agent/action``.
 
-Each tick waits at most ``action_timeout_s`` for every copy's answer; then it warns, truncates
-every copy's episode (:meth:`Lockstep.truncate`) and goes on. Without an agent on the graph it
-holds the next tick until one appears. A malformed or mismatched answer is dropped with a logged
-reason and counted. The node stops after ``episodes`` finished episodes (0: never) and prints one
-``LIOM_ENV`` JSON line: returns per opponent, timeouts, drops.
+Each tick waits for every copy's answer as :class:`~liom_env_node.answer_wait.AnswerWait` decides:
+without a limit for an agent's first answer, at most ``action_timeout_s`` once it has answered
+(a fault path), and not at all once the agent has left the graph. A tick given up truncates every
+copy's episode (:meth:`Lockstep.truncate`) and holds the next tick until the agent is heard from
+again or another appears; without an agent on the graph the next tick is held until one appears.
+A malformed or mismatched answer is dropped with a logged reason and counted. The node stops
+after ``episodes`` finished episodes (0: never) and prints one ``LIOM_ENV`` JSON line: returns per
+opponent, timeouts, lost agents, drops.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import json
 import time
 from collections import defaultdict
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 
@@ -29,6 +33,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.task import Future
 
+from liom_env_node.answer_wait import AnswerWait
 from liom_env_node.arena import Arena
 from liom_env_node.environments import load_environment
 from liom_env_node.lockstep import Lockstep, Tick
@@ -41,6 +46,7 @@ from liom_msgs_py import (
     OpponentEpisodeBatch,
     OpponentObservationBatch,
     StepKeys,
+    declare_number,
     decode_agent_action,
     encode_agent_observation,
     encode_opponent_action,
@@ -51,7 +57,10 @@ from liom_msgs_py import (
     wait_for_acknowledgements,
 )
 
-__all__ = ['EnvNode', 'main', 'parameter_file']
+__all__ = ['MAX_COPIES', 'EnvNode', 'main', 'parameter_file']
+
+MAX_COPIES = 4096
+"""Most copies in one arena: one tick is one message of all of them (4,096 x 28 floats is 0.5 MB)."""
 
 
 def parameter_file(environment: str) -> Path:
@@ -68,20 +77,17 @@ class EnvNode(Node):
         environment = self._string(
             'environment', 'speaker_listener', 'built-in name or package.module:attribute'
         )
-        copies = self._integer('copies', 1, 'environment copies in this arena (>= 1)')
+        copies = self._integer('copies', 1, f'environment copies in this arena (1 to {MAX_COPIES})')
         seed = self._integer('seed', 0, 'seed of the environments and the opponent draws (>= 0)')
         opponent_ids = self._integers(
             'opponent_ids', [-1], 'opponent ids drawn uniformly per episode; [-1]: all'
         )
         self._timeout_s = self._number(
-            'action_timeout_s', 1.0, 'longest wait for the answers to a tick (> 0)'
+            'action_timeout_s',
+            5.0,
+            'longest wait for the answers to a tick once the agent has answered one (> 0; a fault path)',
         )
         self._episodes = self._integer('episodes', 0, 'stop after this many finished episodes (0: never)')
-        self._settle_s = self._number(
-            'settle_s',
-            0.25,
-            'once an agent and the expected readers are matched, wait this long before a tick',
-        )
         self._flush_s = self._number(
             'flush_timeout_s', 4.0, 'at the end, longest wait for the readers to acknowledge every message'
         )
@@ -98,12 +104,11 @@ class EnvNode(Node):
             1,
             'hold the first tick until agent/observation has this many readers (agent, recorder, ...)',
         )
-        _require(copies >= 1, 'copies', 'an integer >= 1', copies)
+        _require(1 <= copies <= MAX_COPIES, 'copies', f'an integer in [1, {MAX_COPIES}]', copies)
         _require(seed >= 0, 'seed', 'an integer >= 0', seed)
         _require(self._timeout_s > 0, 'action_timeout_s', 'a number > 0', self._timeout_s)
         _require(self._episodes >= 0, 'episodes', 'an integer >= 0', self._episodes)
         _require(self._flush_s >= 0, 'flush_timeout_s', 'a number >= 0', self._flush_s)
-        _require(self._settle_s >= 0, 'settle_s', 'a number >= 0', self._settle_s)
         _require(self._readers >= 1, 'wait_for_readers', 'an integer >= 1', self._readers)
         _require(
             self._privileged_readers >= 0,
@@ -136,12 +141,14 @@ class EnvNode(Node):
         )
         self.done: Future = Future()
         self._started = False
-        self._matched_since: float | None = None
+        self._wait = AnswerWait(self._timeout_s)
+        self._waiting_reported = False
         self._sent_ns = 0
         self._ticks = 0
         self._first_tick: float | None = None
         self._last_tick = 0.0
         self._timeouts = 0
+        self._agents_lost = 0
         self._dropped: dict[str, int] = defaultdict(int)
         self._returns: dict[int, list[float]] = defaultdict(list)
         self._episode_return = np.zeros(copies)
@@ -172,7 +179,7 @@ class EnvNode(Node):
         return [int(v) for v in self._declare(name, default, description)]  # type: ignore[attr-defined]
 
     def _number(self, name: str, default: float, description: str) -> float:
-        return float(self._declare(name, default, description))  # type: ignore[arg-type]
+        return declare_number(self, name, default, description)
 
     def _boolean(self, name: str, default: bool, description: str) -> bool:
         return bool(self._declare(name, default, description))
@@ -180,7 +187,8 @@ class EnvNode(Node):
     # --- lockstep ---------------------------------------------------------------------------
 
     def _agent_present(self) -> bool:
-        matched = self._action_sub.get_publisher_count() >= 1 and self._obs_pub.get_subscription_count() >= 1
+        agents = self._action_sub.get_publisher_count()
+        matched = agents >= 1 and self._obs_pub.get_subscription_count() >= 1
         if matched and not self._started:
             # The first tick waits for the expected readers, so that a recorder or a trainer gets
             # the run from its first message (the agent never reads the privileged topics).
@@ -188,16 +196,7 @@ class EnvNode(Node):
                 self._opp_pubs is None
                 or all(p.get_subscription_count() >= self._privileged_readers for p in self._opp_pubs)
             )
-        if not matched:
-            self._matched_since = None
-            return False
-        # Each match completes on the other side too, asynchronously: a tick sent before the
-        # agent's reader knows this writer reaches it only by repair, after the DDS heartbeat
-        # period, which the action timeout does not cover.
-        now = time.monotonic()
-        if self._matched_since is None:
-            self._matched_since = now
-        if now - self._matched_since < self._settle_s:
+        if not matched or not self._wait.may_send(agents, self._obs_pub.get_subscription_count()):
             return False
         self._started = True
         return True
@@ -208,14 +207,32 @@ class EnvNode(Node):
                 tick, self._pending_tick = self._pending_tick, None
                 self._publish(tick)
             return
-        if time.monotonic_ns() - self._sent_ns > self._timeout_s * 1e9:
+        now = time.monotonic()
+        reason = self._wait.give_up(
+            now, self._action_sub.get_publisher_count(), self._obs_pub.get_subscription_count()
+        )
+        if reason is None:
+            first_answer = not self._wait.proven and not self._waiting_reported
+            if first_answer and self._wait.waited(now) > self._timeout_s:
+                self._waiting_reported = True
+                self.get_logger().info(
+                    f'no answer yet to the first tick for this agent after {self._timeout_s} s; '
+                    'waiting (the timeout applies once it has answered a tick)'
+                )
+            return
+        tick = self._lockstep.tick
+        if reason == 'timeout':
             self._timeouts += 1
-            tick = self._lockstep.tick
-            self.get_logger().warning(
-                f'{self._lockstep.answered} of {self._lockstep.copies} copies answered step '
-                f'{int(tick.step.max())} within {self._timeout_s} s; truncating their episodes'
-            )
-            self._advance(self._lockstep.truncate())
+            why = f'within {self._timeout_s} s'
+        else:
+            self._agents_lost += 1
+            why = 'before the agent left the graph'
+        self.get_logger().warning(
+            f'{self._lockstep.answered} of {self._lockstep.copies} copies answered step '
+            f'{int(tick.step.max())} {why}; truncating their episodes and holding the next tick '
+            'until the agent is heard from or another is matched'
+        )
+        self._advance(self._lockstep.truncate())
 
     def _on_action(self, msg: AgentAction) -> None:
         try:
@@ -226,6 +243,7 @@ class EnvNode(Node):
         if batch.arena != self._arena_name:
             self._drop('other arena', f'{batch.arena!r} is not {self._arena_name!r}')
             return
+        self._wait.heard()
         if self._pending_tick is not None:
             self._drop('stale', 'no tick is waiting for answers')
             return
@@ -238,6 +256,8 @@ class EnvNode(Node):
         for reason, count in refused.items():
             self._drop(reason, f'{count} of {len(batch.keys.copy)} rows', count)
         if self._lockstep.complete:
+            self._wait.answered()
+            self._waiting_reported = False
             self._latencies_ms.append((time.monotonic_ns() - self._sent_ns) / 1e6)
             self._advance(self._lockstep.step())
 
@@ -253,7 +273,10 @@ class EnvNode(Node):
         if self._agent_present():
             self._publish(tick)
         else:
-            self._pending_tick = tick  # held until an agent is back
+            # The episodes' ends go out now (the trainer and the recorder wait for them); the next
+            # tick is held until an agent is back.
+            self._publish(tick, last=True)
+            self._pending_tick = replace(tick, finals=None, acted=None)
 
     def _drop(self, kind: str, reason: str, count: int = 1) -> None:
         self._dropped[kind] += count
@@ -337,6 +360,7 @@ class EnvNode(Node):
         if last:
             return
         self._sent_ns = time.monotonic_ns()
+        self._wait.sent(self._sent_ns / 1e9)
         if self._first_tick is None:
             self._first_tick = time.perf_counter()
         self._published[topics.AGENT_OBSERVATION] += 1
@@ -357,7 +381,7 @@ class EnvNode(Node):
     def summary(self) -> dict[str, object]:
         """What the node did: returns per opponent, ticks, timeouts, drops, round trips."""
         returns = [value for values in self._returns.values() for value in values]
-        latencies = np.asarray(self._latencies_ms or [np.nan])
+        latencies = np.asarray(self._latencies_ms)
         elapsed = 0.0 if self._first_tick is None else self._last_tick - self._first_tick
         return {
             'arena': self._arena_name,
@@ -367,13 +391,15 @@ class EnvNode(Node):
             'return_by_opponent': {str(k): float(np.mean(v)) for k, v in sorted(self._returns.items())},
             'ticks': self._ticks,
             'timeouts': self._timeouts,
+            'agents_lost': self._agents_lost,
             'dropped': dict(self._dropped),
             'published': dict(self._published),
             'steps_per_second': round(self._ticks * self._lockstep.copies / elapsed, 1)
             if elapsed > 0
             else None,
-            'round_trip_ms_p50': round(float(np.percentile(latencies, 50)), 3),
-            'round_trip_ms_p99': round(float(np.percentile(latencies, 99)), 3),
+            # None before the first answered tick: a summary line is JSON, and NaN is not.
+            'round_trip_ms_p50': round(float(np.percentile(latencies, 50)), 3) if latencies.size else None,
+            'round_trip_ms_p99': round(float(np.percentile(latencies, 99)), 3) if latencies.size else None,
         }
 
     def flush(self) -> list[str]:

@@ -32,6 +32,7 @@ from liom_msgs_py.codec import (
     encode_opponent_observation,
 )
 from liom_msgs_py.errors import MessageError
+from liom_msgs_py.parameters import declare_number
 from liom_msgs_py.spinning import run_node, spin_until_stopped, wait_for_acknowledgements
 from liom_msgs_py.validation import (
     require_finite,
@@ -50,6 +51,7 @@ __all__ = [
     'OpponentEpisodeBatch',
     'OpponentObservationBatch',
     'StepKeys',
+    'declare_number',
     'decode_agent_action',
     'decode_agent_embedding',
     'decode_agent_observation',

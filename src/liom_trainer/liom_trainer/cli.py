@@ -18,7 +18,7 @@ from typing import Any
 
 from liom_msgs_py.archive import ArchiveError
 from liom_trainer import benchmark, curves, launch, offline, opponent_training, ros_benchmark, summary
-from liom_trainer.config import PRESETS, TrainConfig, field_help
+from liom_trainer.config import PRESETS, TrainConfig, field_help, step_count
 
 __all__ = ['config_from_arguments', 'main', 'train_parser']
 
@@ -42,6 +42,8 @@ def _add_config_arguments(parser: argparse.ArgumentParser) -> None:
             kwargs['action'] = argparse.BooleanOptionalAction
         elif isinstance(default, tuple):
             kwargs.update(nargs='*', type=int)
+        elif f.name == 'total_steps':
+            kwargs['type'] = step_count
         else:
             kwargs['type'] = type(default)
         parser.add_argument(flag, **kwargs)

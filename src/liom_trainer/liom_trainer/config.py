@@ -8,6 +8,7 @@ every value a preset sets is listed, with its source, in the trainer README ("Pr
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 from dataclasses import dataclass, field
@@ -20,11 +21,39 @@ __all__ = [
     'INITIALISATIONS',
     'LATENT_DIMS',
     'PRESETS',
+    'StepCountError',
     'TrainConfig',
     'command_line_options',
     'field_help',
     'preset_values',
+    'step_count',
 ]
+
+_STEP_SUFFIXES = {'k': 1_000, 'm': 1_000_000, 'g': 1_000_000_000}
+
+
+class StepCountError(argparse.ArgumentTypeError, ValueError):
+    """Not a step count; as an argparse ``type``, its message is what the user sees."""
+
+
+def step_count(text: str) -> int:
+    """A step count as a user writes it: ``50000``, ``50_000``, ``5e4``, ``250k``, ``10M``, ``1.5M``.
+
+    Raises:
+        StepCountError: ``text`` is not a whole number of steps >= 0 (a ``ValueError``).
+    """
+    cleaned = text.strip().replace('_', '')
+    scale = _STEP_SUFFIXES.get(cleaned[-1:].lower(), 1)
+    number = cleaned[:-1] if scale > 1 else cleaned
+    try:
+        value = float(number) * scale
+    except ValueError:
+        value = float('nan')
+    if not (value >= 0 and value.is_integer()):
+        msg = f'{text!r} is not a whole number of steps >= 0 (for example 50000, 5e4, 250k, 10M)'
+        raise StepCountError(msg)
+    return int(value)
+
 
 LATENT_DIMS = {
     'speaker_listener': 15,

@@ -25,7 +25,7 @@ from types import FrameType
 
 from liom_agent_node.agent_model import save_execution_checkpoint
 from liom_env_node.environments import load_environment
-from liom_trainer.config import PRESETS, TrainConfig
+from liom_trainer.config import PRESETS, TrainConfig, step_count
 from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
 from liom_trainer.training import build_learner
 
@@ -55,7 +55,9 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
             'seed': arguments.seed + index,
             'publish_privileged': training or arguments.profile == 'record',
             'episodes': 0 if training else arguments.episodes,
-            'action_timeout_s': 3.0 if training else 1.0,
+            # A fault path only (a hung agent): while training, an answer waits for the
+            # trainer's update, however slow the machine.
+            'action_timeout_s': 30.0 if training else 5.0,
             # The agent, plus the trainer and the recorder when they run, read from the first tick.
             'wait_for_readers': 1 + int(training) + int(arguments.profile == 'record'),
             'wait_for_privileged_readers': int(training and arguments.method == 'liom')
@@ -192,7 +194,9 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument('--seed', type=int, default=0, help='seed of arena 0 (arena k uses seed + k)')
     parser.add_argument('--train', action='store_true', help='record: record a training run instead')
     parser.add_argument('--method', default='liom', choices=['liom', 'nom'], help='train: learner')
-    parser.add_argument('--steps', type=int, default=200_000, help='train: environment steps to train for')
+    parser.add_argument(
+        '--steps', type=step_count, default=200_000, help='train: environment steps to train for'
+    )
     parser.add_argument(
         '--preset', default='default', choices=PRESETS, help="train: the trainer's settings (trainer README)"
     )

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from liom_trainer.bags import message_counts
+from liom_trainer.config import step_count
 from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
 
 __all__ = ['main']
@@ -107,7 +108,7 @@ def _execute(checkpoints: dict[str, Path], bag: Path, episodes: int, log_dir: Pa
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the main job; exit 0 when both agents played their episodes over ROS and the bags read back."""
     parser = argparse.ArgumentParser(prog='liom-main-job', description=__doc__.splitlines()[0])
-    parser.add_argument('--steps', type=int, default=1_000_000, help='training steps of each agent')
+    parser.add_argument('--steps', type=step_count, default=1_000_000, help='training steps of each agent')
     parser.add_argument('--episodes', type=int, default=200, help='episodes each agent plays over ROS')
     parser.add_argument('--runs', type=Path, default=Path('runs/main_job'), help='training runs go here')
     parser.add_argument('--bags', type=Path, default=Path('bags'), help='bags go here')

@@ -190,9 +190,18 @@ class ProcessGroup:
 
 
 def summary_line(output: str, tag: str) -> dict[str, Any] | None:
-    """Return the JSON object of the last ``<tag> {...}`` line in a node's output, if any."""
+    """Return the JSON object of the last ``<tag> {...}`` line in a node's output, if any.
+
+    Raises:
+        ValueError: The line is not strict JSON (``NaN`` and ``Infinity`` are not JSON).
+    """
     for line in reversed(output.splitlines()):
         if line.startswith(tag + ' '):
-            parsed = json.loads(line[len(tag) + 1 :])
+            parsed = json.loads(line[len(tag) + 1 :], parse_constant=_not_json)
             return parsed if isinstance(parsed, dict) else None
     return None
+
+
+def _not_json(constant: str) -> Any:
+    msg = f'{constant} in a summary line is not JSON'
+    raise ValueError(msg)

@@ -55,6 +55,7 @@ from liom_msgs.msg import (
 )
 from liom_msgs_py import (
     MessageError,
+    declare_number,
     decode_agent_action,
     decode_agent_observation,
     decode_opponent_action,
@@ -101,8 +102,12 @@ class TrainerNode(Node):
         for f in dataclasses.fields(TrainConfig):
             if f.name in ('opponent_ids', 'env', 'preset'):
                 continue  # the env nodes choose their opponents
+            default = getattr(base, f.name)
+            if isinstance(default, float):
+                values[f.name] = declare_number(self, f.name, default, field_help(f.name))
+                continue
             values[f.name] = self.declare_parameter(
-                f.name, getattr(base, f.name), ParameterDescriptor(description=field_help(f.name))
+                f.name, default, ParameterDescriptor(description=field_help(f.name))
             ).value
         arenas = list(
             self.declare_parameter(
