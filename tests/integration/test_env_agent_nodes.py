@@ -383,8 +383,13 @@ def start_recorded_arena(nodes, probe, tmp_path: Path, bag: str, **env_parameter
         ),
     )
     probe.spin_until(lambda: 'recording 7 topics' in recorder.output(), 30, 'the recorder to subscribe')
+    # The env and the recorder read the agent's answers from the first one.
+    answer_readers = {'wait_for_readers': 2, 'wait_for_embedding_readers': 1}
     agent = nodes.start(
-        'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
+        'agent',
+        node_command(
+            'liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path), **answer_readers)
+        ),
     )
     readers = {'wait_for_readers': 2, 'wait_for_privileged_readers': 1}  # the agent and the recorder
     env = nodes.start('env', node_command('liom_env_node', 'env_node', ros_args(**readers, **env_parameters)))

@@ -93,6 +93,28 @@ class AgentNode(Node):
             0.0,
             'training: longest hold of a tick for a newer model (0: no limit)',
         )
+        self._readers = self.declare_parameter(
+            'wait_for_readers',
+            1,
+            ParameterDescriptor(
+                description='hold the first answer until agent/action has this many readers '
+                '(env, trainer, recorder)'
+            ),
+        ).value
+        self._embedding_readers = self.declare_parameter(
+            'wait_for_embedding_readers',
+            0,
+            ParameterDescriptor(
+                description='hold the first answer until agent/embedding has this many readers'
+            ),
+        ).value
+        for name, value in (
+            ('wait_for_readers', self._readers),
+            ('wait_for_embedding_readers', self._embedding_readers),
+        ):
+            if not isinstance(value, int) or value < 0:
+                msg = f'parameter {name!r} must be an integer >= 0, got {value!r}'
+                raise ValueError(msg)
         if not isinstance(ticks_ahead, int) or ticks_ahead < 0:
             msg = f"parameter 'ticks_ahead' must be an integer >= 0, got {ticks_ahead!r}"
             raise ValueError(msg)
@@ -115,6 +137,7 @@ class AgentNode(Node):
         self._answered = 0
         self._pace = TrainingPace(ticks_ahead, self.get_namespace())
         self._held: AgentObservationBatch | None = None
+        self._readers_matched = False
         self._held_since = 0.0
         self._unpaced = 0
         self._released_by_new_trainer = 0
@@ -135,8 +158,7 @@ class AgentNode(Node):
             AgentObservation, topics.AGENT_OBSERVATION, self._on_observation, topics.live_qos()
         )
         self.create_subscription(ModelUpdate, topics.MODEL, self._on_model, topics.model_qos())
-        if ticks_ahead:
-            self.create_timer(0.01, self._check_held)
+        self.create_timer(0.01, self._check_held)
         config = model.config
         self.get_logger().info(f'loaded {config.method} for {config.environment} from {checkpoint}')
 
@@ -156,7 +178,25 @@ class AgentNode(Node):
         if self._pace.learned(update):
             self._answer_held()
 
+    def _ready(self) -> bool:
+        """Whether every expected reader is matched (checked until it first holds)."""
+        if not self._readers_matched:
+            embedding_readers = (
+                0 if self._embedding_pub is None else self._embedding_pub.get_subscription_count()
+            )
+            self._readers_matched = (
+                self._action_pub.get_subscription_count() >= self._readers
+                and embedding_readers >= self._embedding_readers
+            )
+        return self._readers_matched
+
     def _check_held(self) -> None:
+        if self._held is not None and self._ready():
+            self._answer_held()
+        if self._pace.ticks_ahead:
+            self._check_trainer()
+
+    def _check_trainer(self) -> None:
         present = self.count_publishers(topics.MODEL) > 0
         if present and self._trainer_left:
             # A trainer is back: the one that left will not report learning from what it missed.
@@ -184,7 +224,7 @@ class AgentNode(Node):
             self._answer_held()
 
     def _answer_held(self) -> None:
-        if self._held is not None and self._pace.may_answer():
+        if self._held is not None and self._pace.may_answer() and self._ready():
             held, self._held = self._held, None
             self._answer(held)
 
@@ -207,9 +247,10 @@ class AgentNode(Node):
             return
         if not (~(batch.terminated | batch.truncated)).any():
             return
-        if not self._pace.may_answer():
+        if not self._pace.may_answer() or not self._ready():
             # Training: the trainer has not learned from this arena's last ticks yet. Answering on
-            # would feed it data from an ever older policy; hold the tick until it has.
+            # would feed it data from an ever older policy; hold the tick until it has. At the
+            # start: an answer reaches only the readers matched when it is sent.
             self._held, self._held_since = batch, time.monotonic()
             return
         self._answer(batch)

@@ -68,6 +68,9 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
         agent_parameters: dict[str, object] = {
             'checkpoint': str(arguments.checkpoint),
             'seed': arguments.seed + index,
+            # The env, plus the trainer and the recorder when they run, read from the first answer.
+            'wait_for_readers': 1 + int(training) + int(arguments.profile == 'record'),
+            'wait_for_embedding_readers': int(arguments.profile == 'record'),
         }
         if training:
             agent_parameters['ticks_ahead'] = rollout * chunks_ahead
