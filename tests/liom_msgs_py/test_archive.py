@@ -78,11 +78,13 @@ def test_directory_is_refused(tmp_path):
         read_archive(tmp_path, 'k')
 
 
-def test_random_bytes_are_refused(tmp_path):
+@pytest.mark.parametrize('content', [b'garbage\n', np.random.default_rng(1).bytes(4096)])
+def test_random_bytes_are_refused_without_advice_to_unpickle(tmp_path, content):
     path = tmp_path / 'noise.npz'
-    path.write_bytes(np.random.default_rng(1).bytes(4096))
-    with pytest.raises(ArchiveError, match='not a readable checkpoint'):
+    path.write_bytes(content)
+    with pytest.raises(ArchiveError, match='not a readable checkpoint') as refused:
         read_archive(path, 'k')
+    assert 'pickle' not in str(refused.value)
 
 
 @pytest.mark.parametrize('keep', [0.0, 0.01, 0.5, 0.9, 0.999])

@@ -136,3 +136,15 @@ def test_benchmark_exits_1_naming_a_missed_target(capsys):
     else:
         assert code == 0
         assert 'targets met' in out
+
+
+@pytest.mark.parametrize(
+    ('flags', 'message'),
+    [
+        (['--env', 'speaker_listner'], "unknown environment 'speaker_listner'"),
+        (['--method', 'telepathy'], "unknown method 'telepathy'"),
+    ],
+)
+def test_a_misspelt_benchmark_row_is_named_before_anything_runs(flags, message, capsys):
+    assert main(['benchmark', *flags, '--seconds', '1']) == 2
+    assert message in capsys.readouterr().err

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from liom_trainer.launch import parse_launch, profile_commands, start_order
+import pytest
+
+from liom_trainer.launch import last_line, parse_launch, profile_commands, start_order
 
 
 def _parameters(argv: list[str]) -> dict[str, str]:
@@ -49,3 +51,17 @@ def test_the_trainer_gets_the_preset_and_its_initial_model_follows_it(tmp_path: 
         initial_checkpoint(parse_launch(['train', '--run-dir', str(tmp_path / 'd')]))
     )
     assert not default.policy.head.bias.any()
+
+
+@pytest.mark.parametrize(
+    ('output', 'line'),
+    [
+        (
+            '[INFO] loaded\nagent_node: bad configuration: parameter x\n\n',
+            'agent_node: bad configuration: parameter x',
+        ),
+        ('', '(no output)'),
+    ],
+)
+def test_a_node_without_a_summary_is_reported_by_its_last_line(output, line):
+    assert last_line(output) == line

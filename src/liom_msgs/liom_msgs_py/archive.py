@@ -66,7 +66,10 @@ def read_archive(path: Path, kind: str) -> tuple[dict[str, NDArray[Any]], dict[s
             with loaded as archive:
                 arrays = {name: archive[name] for name in archive.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
-        msg = f'{path}: not a readable checkpoint ({error})'
+        # NumPy's own message for a non-archive suggests loading it with pickle, which a
+        # checkpoint loader must never do: say what the file is not, in our words.
+        reason = 'not an .npz archive' if 'pickle' in str(error) else f'{type(error).__name__}: {error}'
+        msg = f'{path}: not a readable checkpoint ({reason}); is it truncated or another kind of file?'
         raise ArchiveError(msg) from error
     if arrays is None:
         msg = f'{path}: not a LIOM checkpoint (a single array, not an archive)'

@@ -92,6 +92,10 @@ def _measure_in_subprocess(
 
 
 def _run(arguments: argparse.Namespace) -> int:
+    for env in arguments.env:  # every name checked before the first row runs
+        load_environment(env)
+    for name in arguments.method:
+        method(name)
     rows: list[Throughput] = []
     for env in arguments.env:
         for name in arguments.method:

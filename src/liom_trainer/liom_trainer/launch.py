@@ -29,7 +29,7 @@ from liom_trainer.config import PRESETS, TrainConfig, step_count
 from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
 from liom_trainer.training import build_learner
 
-__all__ = ['add_parser', 'initial_checkpoint', 'parse_launch', 'profile_commands', 'start_order']
+__all__ = ['add_parser', 'initial_checkpoint', 'last_line', 'parse_launch', 'profile_commands', 'start_order']
 
 SUMMARY_TAGS = {
     'env': 'LIOM_ENV',
@@ -162,7 +162,11 @@ def _run(arguments: argparse.Namespace) -> int:
             codes = group.stop()
             for name, process in group.processes.items():
                 summary = summary_line(process.output(), SUMMARY_TAGS[name.rstrip('0123456789')])
-                print(f'{name}: exit {codes[name]}, {json.dumps(summary) if summary else "no summary"}')
+                if summary is not None:
+                    print(f'{name}: exit {codes[name]}, {json.dumps(summary)}')
+                else:  # it stopped before its summary: its last words say why
+                    words = last_line(process.output())
+                    print(f'{name}: exit {codes[name]}, no summary; its last line: {words}')
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -218,3 +222,9 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument('--bag-dir', type=Path, default=Path('bags'), help='record: where the bag goes')
     parser.add_argument('--log-dir', type=Path, default=Path('runs/launch-logs'), help="the nodes' output")
     parser.set_defaults(run=_run)
+
+
+def last_line(output: str) -> str:
+    """The last non-empty line of a node's output (``'(no output)'`` without one)."""
+    lines = [line.strip() for line in output.splitlines() if line.strip()]
+    return lines[-1] if lines else '(no output)'
