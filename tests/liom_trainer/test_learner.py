@@ -153,3 +153,20 @@ def test_learner_solves_a_contextual_bandit(episode_length):
         )
     assert np.mean(mean_reward[:20]) < 0.4  # near-uniform start: 1/5 - 1/10
     assert np.mean(mean_reward[-50:]) > 0.95
+
+
+def test_the_actor_critic_learning_rate_warms_up_linearly_and_the_vae_rate_does_not():
+    config = TrainConfig(env='speaker_listener', method='liom', seed=0, a2c_warmup_steps=100)
+    spec = builtin_environment('speaker_listener')
+    learner = build_learner(config, spec, spec.spaces())
+    actor = ArenaActor(build_arena(config, spec, 4, 0), learner.model, method('liom'))
+    actor.reset(0)
+    collector = RolloutCollector(actor, config.rollout_length)  # 5 steps x 4 copies = 20 per update
+    rates = []
+    for _ in range(6):
+        learner.update(collector.collect())
+        rates.append([group['lr'] for group in learner.optimizer.optimizer.param_groups])
+    a2c = [rate[0] / config.a2c_learning_rate for rate in rates]
+    np.testing.assert_allclose(a2c, [0.2, 0.4, 0.6, 0.8, 1.0, 1.0])
+    assert all(rate[1] == config.vae_learning_rate for rate in rates)
+    assert learner.optimizer.steps_taken(0) == 6

@@ -164,6 +164,9 @@ class TrainConfig:
     value_coef: float = _option(0.5, 'weight of the 1/2 squared value error in the A2C loss (8)')
     normalize_advantage: bool = _option(False, 'standardise advantages over each update batch')
     a2c_learning_rate: float = _option(3e-4, 'Adam learning rate of the actor-critic')
+    a2c_warmup_steps: int = _option(
+        0, "environment steps over which the actor-critic's learning rate rises linearly from 0"
+    )
     vae_learning_rate: float = _option(7e-4, 'Adam learning rate of encoder and decoder (VAE loss 9)')
     max_grad_norm: float = _option(0.5, 'gradient-norm clip, applied to actor-critic and VAE separately')
     separate_vae_clipping: bool = _option(False, 'clip the encoder and the decoder each on its own')
@@ -236,6 +239,7 @@ class TrainConfig:
             'mmd_scale',
             'latent_dim',
             'stagger_steps',
+            'a2c_warmup_steps',
             'action_reconstruction_weight',
             'sigma_max',
             'vae_replay',

@@ -332,12 +332,24 @@ class Learner:
             total.backward()
             metrics = terms.numpy().astype(np.float64)
         if train_policy:
+            self._warm_up(chunk.action.shape[0] * chunk.action.shape[1])
             self.optimizer.step()
             self.return_statistics, self.reward_scaler = kept[-1].statistics, kept[-1].scaler
         else:
             self.optimizer.step(skip=(0,))  # group 0 is the actor-critic
         self.model.weights_changed()
         return metrics
+
+    def _warm_up(self, chunk_steps: int) -> None:
+        """The actor-critic's learning rate for this step: rising linearly over ``a2c_warmup_steps``.
+
+        Derived from the steps the actor-critic's Adam has taken, which checkpoints restore, so a
+        resumed run continues the same schedule.
+        """
+        warmup = self.config.a2c_warmup_steps
+        if warmup > 0:
+            done = (self.optimizer.steps_taken(0) + 1) * chunk_steps
+            self.optimizer.scale_learning_rate(0, min(1.0, done / warmup))
 
 
 def chunk_arrays(chunk: Chunk) -> ChunkArrays:

@@ -76,6 +76,16 @@ class FlatAdam:
             fused=True,
         )
 
+    def steps_taken(self, group: int) -> int:
+        """Adam steps the group has taken (restored with the optimiser's state)."""
+        state = self.optimizer.state.get(self.flat[group], {})
+        step = state.get('step')
+        return 0 if step is None else int(step)
+
+    def scale_learning_rate(self, group: int, factor: float) -> None:
+        """Set the group's learning rate to ``factor`` times its configured one, for the next steps."""
+        self.optimizer.param_groups[group]['lr'] = self.groups[group].learning_rate * factor
+
     def zero_grad(self) -> None:
         """Zero every gradient in place (the parameters keep their gradient views)."""
         for flat in self.flat:
