@@ -136,3 +136,9 @@ def test_offline_training_needs_an_opponent_model(tmp_path, recorded):
     save_execution_checkpoint(tmp_path / 'nom.npz', nom)
     with pytest.raises(ValueError, match='a nom model has no opponent model to train'):
         train_opponent_model(tmp_path / 'nom.npz', bags[:1], bags[2], epochs=1)
+
+
+def test_a_missing_bag_is_named_before_any_training(tmp_path, recorded):
+    checkpoint, bags = recorded
+    with pytest.raises(ValueError, match=f'no such bag: {tmp_path / "absent"}'):
+        train_opponent_model(checkpoint, [bags[0], tmp_path / 'absent'], bags[2], epochs=1)

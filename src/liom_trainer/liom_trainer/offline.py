@@ -113,7 +113,14 @@ def train_opponent_model(
 
     The encoder starts from the execution checkpoint's (the agent that was recorded), the decoder
     from scratch; the policy is loaded and never changed.
+
+    Raises:
+        ValueError: A bag is missing, or the checkpoint has no opponent model.
     """
+    missing = [str(bag) for bag in [*bags, held_out] if not bag.exists()]
+    if missing:  # checked before the first epoch, not when its bag is reached
+        msg = f'no such bag: {", ".join(missing)}'
+        raise ValueError(msg)
     agent = load_execution_checkpoint(checkpoint)
     shapes = agent.config
     if not shapes.has_encoder:
