@@ -39,9 +39,13 @@ publish() {
             rm -f "$copy/checkpoint.npz"
         fi
     done
-    "$LIOM" curves --runs "$out/$env" --method liom fiom nom --out "$out/$env" \
+    "$LIOM" curves --runs "$out/$env" --out "$out/$env" \
         --title "${env//_/-}, preset $PRESET, 5 seeds, $("$root/.venv/bin/python" -c "from liom_trainer.curves import format_steps; print(format_steps($STEPS))") steps"
-    (cd "$root" && "$LIOM" summary results/paper_budget/"$env"/{liom,fiom,nom}) | tee "$out/$env.md"
+    local groups=() method
+    for method in liom fiom nom; do
+        [ -d "$out/$env/$method" ] && groups+=("results/paper_budget/$env/$method")
+    done
+    (cd "$root" && "$LIOM" summary "${groups[@]}") | tee "$out/$env.md"
 }
 
 for env in ${@:-speaker_listener double_speaker_listener level_based_foraging}; do

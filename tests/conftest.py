@@ -9,6 +9,11 @@ and stops every process when the test ends, failed or not, attaching their outpu
 from __future__ import annotations
 
 import os
+
+# As the liom command does (liom_trainer.cli): BLAS threads only synchronise on the trainer's
+# small products, and on a busy machine they made in-process training many times slower.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path

@@ -110,7 +110,7 @@ def test_learner_refuses_an_encoder_without_a_decoder():
 def test_learner_solves_a_contextual_bandit(episode_length):
     # Reward 1 for action 0, -1 for action 1 when the first observation entry is positive, 0 else:
     # the optimum (mean reward 1) needs the observation, the action and the episode ends right.
-    config = TrainConfig(method='nom')
+    config = TrainConfig(method='nom', a2c_warmup_steps=0)  # the learner, not the schedule
     model = AgentModel(AgentModelConfig('bandit', 'nom', 3, (5,), 0, 0))
     learner = Learner(model, None, config, torch.Generator().manual_seed(0))
     acting = NumpyActing(model)

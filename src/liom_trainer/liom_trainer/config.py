@@ -86,6 +86,7 @@ _PAPER: dict[str, Any] = {
     'mmd_weight': 1.0,
     'separate_vae_clipping': False,
     'vae_replay': 0,
+    'a2c_warmup_steps': 0,
 }
 """Appendix D as written (where the paper is silent: the field's default)."""
 
@@ -165,7 +166,7 @@ class TrainConfig:
     normalize_advantage: bool = _option(False, 'standardise advantages over each update batch')
     a2c_learning_rate: float = _option(3e-4, 'Adam learning rate of the actor-critic')
     a2c_warmup_steps: int = _option(
-        0, "environment steps over which the actor-critic's learning rate rises linearly from 0"
+        200_000, "environment steps over which the actor-critic's learning rate rises linearly from 0"
     )
     vae_learning_rate: float = _option(7e-4, 'Adam learning rate of encoder and decoder (VAE loss 9)')
     max_grad_norm: float = _option(0.5, 'gradient-norm clip, applied to actor-critic and VAE separately')

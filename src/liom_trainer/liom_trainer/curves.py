@@ -160,6 +160,13 @@ def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, titl
         axes.fill_between(curve.step, mean - half, mean + half, color=colour, alpha=0.2, linewidth=0)
         for returns in curve.returns:
             axes.plot(curve.step, returns, color=colour, linewidth=0.6, alpha=0.45)
+    if curves:
+        # The axis spans the seeds' own returns: a wide interval (few seeds, one diverged) is cut
+        # at the edge rather than flattening every curve.
+        low = min(float(curve.returns.min()) for curve in curves)
+        high = max(float(curve.returns.max()) for curve in curves)
+        margin = 0.05 * (high - low) or 1.0
+        axes.set_ylim(low - margin, high + margin)
     axes.xaxis.set_major_formatter(FuncFormatter(lambda value, _: format_steps(value)))
     axes.set_xlabel('environment steps (thin lines: single seeds)')
     axes.set_ylabel('evaluation return (100 episodes)')
