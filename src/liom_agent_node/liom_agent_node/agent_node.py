@@ -202,12 +202,10 @@ class AgentNode(Node):
             # A trainer is back: the one that left will not report learning from what it missed.
             self._trainer_left = False
             self.get_logger().info(f'a trainer is on the graph again (model version {self._version})')
+            self._pace.forgive()
             if self._held is not None:
                 self._released_by_new_trainer += 1
-                self._pace.forgive()
                 self._answer_held()
-            else:
-                self._pace.forgive()
         elif not present and self._trainer_seen and not self._trainer_left:
             self._trainer_left = True
             self.get_logger().warning('the trainer has left the graph; holding until a trainer is back')
