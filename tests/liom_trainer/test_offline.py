@@ -25,9 +25,10 @@ from liom_msgs_py import (
     topics,
 )
 from liom_trainer.bags import BagWriter, message_counts, read_messages
+from liom_trainer.cli import main
 from liom_trainer.config import TrainConfig
 from liom_trainer.methods import method
-from liom_trainer.offline import decoder_accuracy, train_opponent_model
+from liom_trainer.offline import SkippedRecords, bag_chunks, decoder_accuracy, train_opponent_model
 from liom_trainer.rollout import ArenaActor
 from liom_trainer.training import build_arena, build_learner
 
@@ -54,8 +55,8 @@ ENCODERS: dict[type, tuple[str, str, Any, Any]] = {
 }
 
 
-def record_bag(path: Path, model, seed: int, steps: int) -> list[Any]:
-    """Roll ``model`` out in-process on speaker-listener and write what the nodes would publish."""
+def rollout_messages(model, seed: int, steps: int) -> list[Any]:
+    """Roll ``model`` out in-process on speaker-listener; what the nodes would publish."""
     config = TrainConfig(num_envs=4)
     spec = builtin_environment('speaker_listener')
     actor = ArenaActor(build_arena(config, spec, 4, seed=seed), model, method('liom'))
@@ -63,14 +64,34 @@ def record_bag(path: Path, model, seed: int, steps: int) -> list[Any]:
     recorder = Recorder(actor)
     for _ in range(steps):
         actor.step()
+    return recorder.messages
+
+
+def write_bag(path: Path, records: list[tuple[str, bytes]]) -> None:
+    """A bag of (topic relative to the arena, CDR bytes) records, stamped in order."""
     bag = BagWriter(path)
     for topic, name, _, qos in ENCODERS.values():
         bag.add_topic(f'{ARENA}/{topic}', f'liom_msgs/msg/{name}', qos())
-    for stamp, batch in enumerate(recorder.messages):
-        topic, _, encode, _ = ENCODERS[type(batch)]
-        bag.write(f'{ARENA}/{topic}', stamp, serialize_message(encode(batch, stamp)))
+    for stamp, (topic, raw) in enumerate(records):
+        bag.write(f'{ARENA}/{topic}', stamp, raw)
     bag.close()
-    return recorder.messages
+
+
+def encoded(batch: Any, stamp: int = 0) -> tuple[str, Any]:
+    """(topic, ROS message) of a batch."""
+    topic, _, encode, _ = ENCODERS[type(batch)]
+    return topic, encode(batch, stamp)
+
+
+def record_bag(path: Path, model, seed: int, steps: int) -> list[Any]:
+    """Roll ``model`` out in-process on speaker-listener and write what the nodes would publish."""
+    messages = rollout_messages(model, seed, steps)
+    records = []
+    for stamp, batch in enumerate(messages):
+        topic, message = encoded(batch, stamp)
+        records.append((topic, serialize_message(message)))
+    write_bag(path, records)
+    return messages
 
 
 @pytest.fixture(scope='module')
@@ -142,3 +163,88 @@ def test_a_missing_bag_is_named_before_any_training(tmp_path, recorded):
     checkpoint, bags = recorded
     with pytest.raises(ValueError, match=f'no such bag: {tmp_path / "absent"}'):
         train_opponent_model(checkpoint, [bags[0], tmp_path / 'absent'], bags[2], epochs=1)
+
+
+def _fuzzed(messages: list[Any]) -> tuple[list[tuple[str, bytes]], dict[tuple[str, str], int]]:
+    """The records of ``messages`` with bad ones spliced in, and the skips expected per topic and reason."""
+    records = []
+    expected: dict[tuple[str, str], int] = {}
+
+    def bad(topic: str, reason: str, raw: bytes) -> None:
+        records.append((topic, raw))
+        key = (f'{ARENA}/{topic}', reason)
+        expected[key] = expected.get(key, 0) + 1
+
+    for index, batch in enumerate(messages):
+        topic, message = encoded(batch, index)
+        records.append((topic, serialize_message(message)))
+        if index % 7 == 1 and isinstance(batch, AgentActionBatch):
+            bad(topic, 'undecodable', serialize_message(message)[:-5])
+            short = encoded(batch, index)[1]
+            short.action = short.action[:-1]
+            bad(topic, 'malformed', serialize_message(short))
+        if index % 11 == 0 and isinstance(batch, AgentObservationBatch):
+            elsewhere = encoded(batch, index)[1]
+            elsewhere.arena = '/arena_9'
+            bad(topic, 'other arena', serialize_message(elsewhere))
+        if index % 13 == 2 and isinstance(batch, OpponentObservationBatch):
+            narrow = OpponentObservationBatch(batch.arena, batch.keys, batch.observation[:, :-1])
+            bad(topic, 'does not fit', serialize_message(encoded(narrow, index)[1]))
+    return records, expected
+
+
+def test_offline_training_skips_bad_records_counts_them_and_learns_the_rest(tmp_path, recorded):
+    checkpoint, _ = recorded
+    spec = builtin_environment('speaker_listener')
+    learner = build_learner(TrainConfig(), spec, spec.spaces())
+    messages = rollout_messages(learner.model, seed=7, steps=120)
+    records, expected = _fuzzed(messages)
+    assert {reason for _, reason in expected} == {'undecodable', 'malformed', 'other arena', 'does not fit'}
+    write_bag(tmp_path / 'clean', [(t, serialize_message(m)) for t, m in map(encoded, messages)])
+    write_bag(tmp_path / 'fuzzed', records)
+
+    skipped = SkippedRecords()
+    clean = list(bag_chunks(tmp_path / 'clean', learner))
+    fuzzed = list(bag_chunks(tmp_path / 'fuzzed', learner, skipped))
+    assert skipped.counts == expected
+    assert len(fuzzed) == len(clean) > 0
+    for (chunk, steps), (reference, reference_steps) in zip(fuzzed, clean, strict=True):
+        np.testing.assert_array_equal(steps, reference_steps)
+        for name in ('observation', 'action', 'reward', 'opponent_observation', 'opponent_action'):
+            torch.testing.assert_close(getattr(chunk, name), getattr(reference, name), rtol=0, atol=0)
+
+    # Counted once per bag, not once per epoch; the training itself goes through.
+    skipped = SkippedRecords()
+    _, history = train_opponent_model(checkpoint, [tmp_path / 'fuzzed'], tmp_path / 'fuzzed', 2, 0, skipped)
+    assert len(history) == 3
+    assert skipped.counts == {key: 2 * count for key, count in expected.items()}
+
+
+def test_train_from_bags_reports_what_it_skipped(tmp_path, capsys, recorded):
+    checkpoint, _ = recorded
+    spec = builtin_environment('speaker_listener')
+    model = build_learner(TrainConfig(), spec, spec.spaces()).model
+    records, expected = _fuzzed(rollout_messages(model, seed=8, steps=60))
+    write_bag(tmp_path / 'fuzzed', records)
+    bag = str(tmp_path / 'fuzzed')
+    assert (
+        main(
+            [
+                'train-from-bags',
+                '--checkpoint',
+                str(checkpoint),
+                '--bags',
+                bag,
+                '--held-out',
+                bag,
+                '--epochs',
+                '1',
+            ]
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert f'skipped {2 * sum(expected.values())} records' in out
+    for (topic, reason), count in expected.items():
+        assert f'{topic}: {2 * count} {reason} (first: ' in out
+    assert 'epoch 1: decoder action accuracy' in out

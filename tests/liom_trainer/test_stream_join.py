@@ -235,3 +235,33 @@ def test_a_timeout_at_the_first_step_leaves_nothing_pending() -> None:
         )
     assert stream.pending == 0
     assert not stream.ready()
+
+
+@pytest.mark.parametrize(
+    ('batch', 'message'),
+    [
+        (
+            OpponentObservationBatch(ARENA, keys([0], [0], [0]), np.zeros((1, 2), np.float32)),
+            'opponent observation rows have 2 values, this model needs 3',
+        ),
+        (
+            OpponentActionBatch(ARENA, keys([0], [0], [0]), np.zeros((1, 2), np.int32)),
+            'opponent action rows have 2 values, this model needs 1',
+        ),
+    ],
+)
+def test_opponent_messages_of_another_width_are_refused_before_they_enter_the_join(
+    batch: Any, message: str
+) -> None:
+    spec = builtin_environment('speaker_listener')
+    learner = build_learner(TrainConfig(env='speaker_listener', num_envs=1), spec, spec.spaces())
+    assert learner.opponent_widths == (3, 1)
+    stream = ArenaStream(learner.model, 5, True, True, learner.opponent_widths)
+    add = (
+        stream.add_opponent_observation
+        if isinstance(batch, OpponentObservationBatch)
+        else stream.add_opponent_action
+    )
+    with pytest.raises(ValueError, match=message):
+        add(batch)
+    assert stream.pending == 0

@@ -9,13 +9,13 @@ through rosbags as well: :func:`read_messages` yields deserialised messages in t
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -134,14 +134,30 @@ class RecordedMessage:
     message: Any
 
 
-def read_messages(path: Path, topics: list[str] | None = None) -> Iterator[RecordedMessage]:
-    """Messages of ``path`` (all topics, or those named) in time order, deserialised."""
+def read_messages(
+    path: Path,
+    topics: list[str] | None = None,
+    on_undecodable: Callable[[str, str], None] | None = None,
+) -> Iterator[RecordedMessage]:
+    """Messages of ``path`` (all topics, or those named) in time order, deserialised.
+
+    Args:
+        path: The bag's directory.
+        topics: Topics to read; ``None``: all of them.
+        on_undecodable: Called with (topic, error) for a record whose bytes are not a valid message
+            of its type, which is then skipped; ``None``: such a record raises ``AnyReaderError``.
+    """
     with AnyReader([path], default_typestore=liom_typestore()) as reader:
         connections = [c for c in reader.connections if topics is None or c.topic in topics]
         for connection, stamp, raw in reader.messages(connections=connections):
-            yield RecordedMessage(
-                connection.topic, connection.msgtype, stamp, reader.deserialize(raw, connection.msgtype)
-            )
+            try:
+                message = reader.deserialize(raw, connection.msgtype)
+            except AnyReaderError as error:
+                if on_undecodable is None:
+                    raise
+                on_undecodable(connection.topic, str(error))
+                continue
+            yield RecordedMessage(connection.topic, connection.msgtype, stamp, message)
 
 
 def message_counts(path: Path) -> Mapping[str, int]:

@@ -36,6 +36,7 @@ class OpponentDecoder(nn.Module):
         hidden_size: int = 128,
     ) -> None:
         super().__init__()
+        self.opponent_observation_dim = opponent_observation_dim
         self.opponent_action_sizes = opponent_action_sizes
         self.observation_net = _mlp(latent_dim, opponent_observation_dim, hidden_size)
         self.action_net = _mlp(opponent_observation_dim + latent_dim, sum(opponent_action_sizes), hidden_size)

@@ -145,6 +145,13 @@ class Learner:
         )
         """The NumPy gradient, or ``None`` when autograd computes every update."""
 
+    @property
+    def opponent_widths(self) -> tuple[int, int] | None:
+        """The opponent's observation width and action components (``None``: no decoder)."""
+        if self.decoder is None:
+            return None
+        return self.decoder.opponent_observation_dim, len(self.decoder.opponent_action_sizes)
+
     def modules(self) -> dict[str, nn.Module]:
         """The trained modules by checkpoint prefix."""
         out: dict[str, nn.Module] = {'model': self.model}

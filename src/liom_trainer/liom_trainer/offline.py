@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ import torch
 from liom_agent_node.agent_model import load_execution_checkpoint, load_weights, model_weights
 from liom_env_node.environments import load_environment
 from liom_msgs_py import (
+    MessageError,
     decode_agent_action,
     decode_agent_observation,
     decode_opponent_action,
@@ -36,7 +37,14 @@ from liom_trainer.learner import Chunk, Learner
 from liom_trainer.stream_join import ArenaStream
 from liom_trainer.training import build_learner, configure_compute
 
-__all__ = ['DecoderAccuracy', 'add_parser', 'bag_chunks', 'decoder_accuracy', 'train_opponent_model']
+__all__ = [
+    'DecoderAccuracy',
+    'SkippedRecords',
+    'add_parser',
+    'bag_chunks',
+    'decoder_accuracy',
+    'train_opponent_model',
+]
 
 _DECODE = {
     'agent/observation': ('add_observation', decode_agent_observation),
@@ -46,23 +54,83 @@ _DECODE = {
 }
 
 
-def bag_chunks(path: Path, learner: Learner) -> Iterator[tuple[Chunk, np.ndarray]]:
-    """Every chunk of every arena in a bag, in recording order, with its episode steps (T, E)."""
+@dataclass
+class SkippedRecords:
+    """Bag records left out of training, counted by topic and reason, with the first error of each.
+
+    A recorder stores what it received, malformed messages included; offline training skips what it
+    cannot use instead of failing on it, and says what it skipped.
+    """
+
+    counts: dict[tuple[str, str], int] = field(default_factory=dict)
+    """(topic, reason) -> records skipped."""
+    first_error: dict[tuple[str, str], str] = field(default_factory=dict)
+    """(topic, reason) -> the error of the first such record."""
+
+    def add(self, topic: str, reason: str, error: str) -> None:
+        """Count one skipped record."""
+        key = (topic, reason)
+        self.counts[key] = self.counts.get(key, 0) + 1
+        self.first_error.setdefault(key, error)
+
+    @property
+    def total(self) -> int:
+        """Records skipped in all."""
+        return sum(self.counts.values())
+
+    def lines(self) -> list[str]:
+        """One line per (topic, reason): the count and the first error."""
+        return [
+            f'{topic}: {count} {reason} (first: {self.first_error[(topic, reason)]})'
+            for (topic, reason), count in sorted(self.counts.items())
+        ]
+
+
+def bag_chunks(
+    path: Path, learner: Learner, skipped: SkippedRecords | None = None
+) -> Iterator[tuple[Chunk, np.ndarray]]:
+    """Every chunk of every arena in a bag, in recording order, with its episode steps (T, E).
+
+    Records that are not valid messages, fail validation, name another arena than their topic's or
+    do not fit the learner's sizes are skipped and counted in ``skipped``, as the trainer node drops
+    such messages live.
+    """
     streams: dict[str, ArenaStream] = {}
     config = learner.config
-    for recorded in read_messages(path):
+    skipped = SkippedRecords() if skipped is None else skipped
+
+    def undecodable(topic: str, error: str) -> None:
+        skipped.add(topic, 'undecodable', error)
+
+    for recorded in read_messages(path, on_undecodable=undecodable):
         topic = recorded.topic
         name = next((suffix for suffix in _DECODE if topic.endswith('/' + suffix)), None)
         if name is None:
             continue
         arena = topic[: -len(name) - 1]
+        method, decode = _DECODE[name]
+        try:
+            batch = decode(recorded.message)
+        except MessageError as error:
+            skipped.add(topic, 'malformed', str(error))
+            continue
+        if batch.arena != arena:
+            skipped.add(topic, 'other arena', f'{batch.arena!r} on {topic}')
+            continue
         stream = streams.get(arena)
         if stream is None:
             stream = streams[arena] = ArenaStream(
-                learner.model, config.rollout_length, config.bootstrap_truncated, True
+                learner.model,
+                config.rollout_length,
+                config.bootstrap_truncated,
+                True,
+                learner.opponent_widths,
             )
-        method, decode = _DECODE[name]
-        getattr(stream, method)(decode(recorded.message))
+        try:
+            getattr(stream, method)(batch)
+        except (ValueError, IndexError) as error:
+            skipped.add(topic, 'does not fit', str(error))
+            continue
         while stream.ready():
             chunk = stream.chunk()
             yield chunk, stream.chunk_steps
@@ -78,15 +146,18 @@ class DecoderAccuracy:
     predictions: int
 
 
-def decoder_accuracy(learner: Learner, bag: Path) -> DecoderAccuracy:
-    """The decoder's action-prediction accuracy on a bag, from mu(z_t) (no sampling)."""
+def decoder_accuracy(learner: Learner, bag: Path, skipped: SkippedRecords | None = None) -> DecoderAccuracy:
+    """The decoder's action-prediction accuracy on a bag, from mu(z_t) (no sampling).
+
+    Records :func:`bag_chunks` cannot use are counted in ``skipped``.
+    """
     decoder = learner.decoder
     if decoder is None:
         msg = 'a model without an opponent model has no decoder to evaluate'
         raise ValueError(msg)
     hits: dict[int, list[float]] = {}
     with torch.no_grad():
-        for chunk, steps in bag_chunks(bag, learner):
+        for chunk, steps in bag_chunks(bag, learner, skipped):
             embedding = learner.embed(chunk)
             assert embedding is not None
             length = chunk.action.shape[0]
@@ -107,12 +178,19 @@ def decoder_accuracy(learner: Learner, bag: Path) -> DecoderAccuracy:
 
 
 def train_opponent_model(
-    checkpoint: Path, bags: list[Path], held_out: Path, epochs: int, seed: int = 0, **settings: Any
+    checkpoint: Path,
+    bags: list[Path],
+    held_out: Path,
+    epochs: int,
+    seed: int = 0,
+    skipped: SkippedRecords | None = None,
+    **settings: Any,
 ) -> tuple[Learner, list[DecoderAccuracy]]:
     """Train encoder + decoder on ``bags`` for ``epochs`` passes; accuracy on ``held_out`` after each.
 
     The encoder starts from the execution checkpoint's (the agent that was recorded), the decoder
-    from scratch; the policy is loaded and never changed.
+    from scratch; the policy is loaded and never changed. Records that cannot be used are skipped
+    and counted once per bag in ``skipped`` (see :func:`bag_chunks`).
 
     Raises:
         ValueError: A bag is missing, or the checkpoint has no opponent model.
@@ -139,19 +217,24 @@ def train_opponent_model(
     spec = load_environment(config.env)
     learner = build_learner(config, spec, spec.spaces())
     load_weights(learner.model, model_weights(agent), str(checkpoint))
-    history = [decoder_accuracy(learner, held_out)]
-    for _ in range(epochs):
+    history = [decoder_accuracy(learner, held_out, skipped)]
+    for epoch in range(epochs):
         for bag in bags:
-            for chunk, _ in bag_chunks(bag, learner):
+            for chunk, _ in bag_chunks(bag, learner, skipped if epoch == 0 else None):
                 learner.update(chunk, train_policy=False)
         history.append(decoder_accuracy(learner, held_out))
     return learner, history
 
 
 def _run(arguments: argparse.Namespace) -> int:
+    skipped = SkippedRecords()
     learner, history = train_opponent_model(
-        arguments.checkpoint, arguments.bags, arguments.held_out, arguments.epochs, arguments.seed
+        arguments.checkpoint, arguments.bags, arguments.held_out, arguments.epochs, arguments.seed, skipped
     )
+    if skipped.total:
+        print(f'skipped {skipped.total} records the bags hold but training cannot use:')
+        for line in skipped.lines():
+            print(f'  {line}')
     for epoch, accuracy in enumerate(history):
         at = accuracy.at_step.get(20)
         print(

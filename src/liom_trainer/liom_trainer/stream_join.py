@@ -100,10 +100,20 @@ class ArenaStream:
         steps: Transitions per copy in a chunk (the rollout length T).
         bootstrap_truncated: Compute V(last observation) of truncated episodes.
         privileged: The chunks need the opponent's streams (a model with a decoder).
+        opponent_widths: The opponent's observation width and number of action components, which
+            its messages are checked against (``None``: not checked).
     """
 
-    def __init__(self, model: AgentModel, steps: int, bootstrap_truncated: bool, privileged: bool) -> None:
+    def __init__(
+        self,
+        model: AgentModel,
+        steps: int,
+        bootstrap_truncated: bool,
+        privileged: bool,
+        opponent_widths: tuple[int, int] | None = None,
+    ) -> None:
         self.model = model
+        self.opponent_widths = opponent_widths
         self.acting = NumpyActing(model)
         self.steps = steps
         self.bootstrap_truncated = bootstrap_truncated
@@ -163,13 +173,25 @@ class ArenaStream:
             self._settle(key)
 
     def add_opponent_observation(self, batch: OpponentObservationBatch) -> None:
-        """o_-1,t."""
+        """o_-1,t.
+
+        Raises:
+            ValueError: The observations are not of the opponent's width.
+        """
+        if self.opponent_widths is not None:
+            _require_width('opponent observation', batch.observation.shape[1], self.opponent_widths[0])
         for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
             self._entry(key).opponent_observation = batch.observation[row]
             self._settle(key)
 
     def add_opponent_action(self, batch: OpponentActionBatch) -> None:
-        """a_-1,t."""
+        """a_-1,t.
+
+        Raises:
+            ValueError: The actions do not have the opponent's number of components.
+        """
+        if self.opponent_widths is not None:
+            _require_width('opponent action', batch.action.shape[1], self.opponent_widths[1])
         for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
             self._entry(key).opponent_action = batch.action[row].astype(np.int64)
             self._settle(key)

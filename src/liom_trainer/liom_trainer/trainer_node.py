@@ -191,7 +191,11 @@ class TrainerNode(Node):
         self._received: dict[str, int] = defaultdict(int)
         for arena in arenas:
             stream = ArenaStream(
-                self._learner.model, config.rollout_length, config.bootstrap_truncated, privileged
+                self._learner.model,
+                config.rollout_length,
+                config.bootstrap_truncated,
+                privileged,
+                self._learner.opponent_widths,
             )
             self._streams[arena] = stream
             self._subscribe(
