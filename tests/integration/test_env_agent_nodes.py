@@ -374,13 +374,18 @@ def test_an_agent_without_a_usable_checkpoint_stops_with_a_message(nodes, tmp_pa
     assert "parameter 'checkpoint' must name an execution checkpoint file" in unset.output()
 
 
-def start_recorded_arena(nodes, probe, tmp_path: Path, bag: str, **env_parameters: object):
+def start_recorded_arena(
+    nodes,
+    probe,
+    tmp_path: Path,
+    bag: str,
+    recorder_parameters: dict[str, object] | None = None,
+    **env_parameters: object,
+):
     """A recorder of every topic into ``tmp_path/bag``, then the agent and env node it records."""
+    recording = {'bag_dir': tmp_path, 'name': bag, **(recorder_parameters or {})}
     recorder = nodes.start(
-        'recorder',
-        node_command(
-            'liom_trainer', 'recorder_node', ros_arguments(None, {'bag_dir': tmp_path, 'name': bag})
-        ),
+        'recorder', node_command('liom_trainer', 'recorder_node', ros_arguments(None, recording))
     )
     probe.spin_until(lambda: 'recording 7 topics' in recorder.output(), 30, 'the recorder to subscribe')
     # The env and the recorder read the agent's answers from the first one.
@@ -591,6 +596,60 @@ def test_sigterm_to_every_node_leaves_no_process_and_a_readable_bag(nodes, probe
     counts = message_counts(tmp_path / 'term')
     assert counts[f'{ARENA}/agent/observation'] > 10
     assert counts[f'{ARENA}/agent/action'] > 10
+
+
+def test_a_recorder_killed_mid_run_leaves_a_bag_that_recovers_and_trains(nodes, probe, tmp_path):
+    from liom_trainer.bag_recovery import recover_bag, scan_mcap
+    from liom_trainer.bags import message_counts
+    from liom_trainer.offline import train_opponent_model
+
+    recorder, _, _ = start_recorded_arena(
+        nodes, probe, tmp_path, 'killed', recorder_parameters={'flush_period_s': 0.2}, copies=2
+    )
+    live = tmp_path / 'killed' / 'killed.mcap'
+
+    def flushed() -> dict[str, int]:
+        return scan_mcap(live).counts() if live.exists() else {}
+
+    # Two episode ends flushed (25-step episodes): every arena topic has something on disk.
+    probe.spin_until(
+        lambda: flushed().get(f'{ARENA}/opponent/episode', 0) >= 2, 120, 'two episode ends flushed'
+    )
+    before = flushed()
+    nodes.signal(recorder.name, signal.SIGKILL)
+    assert nodes.wait([recorder.name], timeout_s=30)[recorder.name] == -signal.SIGKILL
+    assert 'LIOM_RECORDER' not in recorder.output()  # no clean close happened
+    assert not (tmp_path / 'killed' / 'metadata.yaml').exists()
+    nodes.stop(['env', 'agent'])
+    out, scan = recover_bag(tmp_path / 'killed')
+    counts = message_counts(out)
+    assert counts == scan.counts()
+    for topic, count in before.items():
+        assert counts[topic] >= count, topic  # nothing flushed before the kill is lost
+    for topic in (
+        'agent/observation',
+        'agent/action',
+        'agent/embedding',
+        'opponent/observation',
+        'opponent/action',
+    ):
+        assert counts[f'{ARENA}/{topic}'] > 25, (topic, counts)
+    _, history = train_opponent_model(checkpoint(tmp_path), [out], out, epochs=1)
+    assert history[0].predictions >= 2 * 25  # two copies' first episodes at least
+
+
+@pytest.mark.parametrize('period', [0.0, -1.0])
+def test_a_recorder_without_a_positive_flush_period_stops_naming_it(nodes, tmp_path, period):
+    recorder = nodes.start(
+        'recorder',
+        node_command(
+            'liom_trainer',
+            'recorder_node',
+            ros_arguments(None, {'bag_dir': tmp_path, 'name': 'bag', 'flush_period_s': period}),
+        ),
+    )
+    assert nodes.wait([recorder.name], timeout_s=30)[recorder.name] == 2, recorder.output()
+    assert f"parameter 'flush_period_s' must be positive, got {period}" in recorder.output()
 
 
 def test_the_train_profile_trains_over_ros_and_stops_at_its_steps(ros_domain, tmp_path):

@@ -18,6 +18,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -116,6 +117,21 @@ class BagWriter:
         """Append one message's CDR bytes."""
         self._writer.write(self._connections[topic], stamp_ns, raw)
         self.counts[topic] += 1
+
+    def flush(self) -> int:
+        """Close the open chunk and hand the file its bytes; return the messages that were in it.
+
+        What is flushed survives the recorder's death: :mod:`liom_trainer.bag_recovery` reads
+        every complete chunk of an unfinished file. rosbags has no public flush; this relies on its
+        MCAP writer (the version is pinned) closing a chunk when asked, as it does every 1 MiB.
+        """
+        storage = self._writer.storage
+        if self.closed or not isinstance(storage, McapWriter) or not storage.chunk.bio.tell():
+            return 0
+        pending = sum(len(messages) for messages in storage.chunk.msgs.values())
+        storage.close_chunk()
+        storage.bio.flush()
+        return pending
 
     def close(self) -> None:
         """Finish the bag (idempotent)."""

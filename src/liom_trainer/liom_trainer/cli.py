@@ -17,7 +17,16 @@ from pathlib import Path
 from typing import Any
 
 from liom_msgs_py.archive import ArchiveError
-from liom_trainer import benchmark, curves, launch, offline, opponent_training, ros_benchmark, summary
+from liom_trainer import (
+    bag_recovery,
+    benchmark,
+    curves,
+    launch,
+    offline,
+    opponent_training,
+    ros_benchmark,
+    summary,
+)
 from liom_trainer.config import PRESETS, TrainConfig, field_help, step_count
 
 __all__ = ['config_from_arguments', 'main', 'train_parser']
@@ -103,6 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     opponent_training.add_parser(commands)
     launch.add_parser(commands)
     offline.add_parser(commands)
+    bag_recovery.add_parser(commands)
     ros_benchmark.add_parser(commands)
     summary.add_parser(commands)
     arguments = parser.parse_args(argv)

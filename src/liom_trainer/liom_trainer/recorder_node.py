@@ -3,7 +3,9 @@
 Subscribes with ``raw=True`` to each chosen topic of each arena (and to ``/liom/model`` if
 chosen), with the QoS the topic is published with, and appends the received bytes to the bag.
 SIGINT or SIGTERM closes the bag cleanly (metadata and index written), then the node prints one
-``LIOM_RECORDER`` JSON line with the bag's path and per-topic counts.
+``LIOM_RECORDER`` JSON line with the bag's path and per-topic counts. Every ``flush_period_s`` the
+open chunk is closed and written out, so a recorder killed outright (SIGKILL, power cut) loses at
+most the messages of its last period: ``liom recover-bag`` rebuilds a complete bag from the rest.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from liom_msgs.msg import (
     OpponentObservation,
 )
 from liom_msgs_py import run_node, topics
+from liom_msgs_py.parameters import declare_number
 from liom_trainer.bags import BagWriter
 
 __all__ = ['RECORDABLE', 'RecorderNode', 'main']
@@ -68,6 +71,12 @@ class RecorderNode(Node):
                 'name', '', ParameterDescriptor(description='bag name (default: a timestamp)')
             ).value
         )
+        flush_period_s = declare_number(
+            self, 'flush_period_s', 1.0, 'seconds between chunk flushes: the most a kill -9 loses'
+        )
+        if not flush_period_s > 0:
+            msg = f"parameter 'flush_period_s' must be positive, got {flush_period_s}"
+            raise ValueError(msg)
         unknown = [t for t in chosen if t not in RECORDABLE]
         if unknown:
             msg = f"parameter 'topics': {unknown} are not LIOM topics; choose from {list(RECORDABLE)}"
@@ -87,6 +96,8 @@ class RecorderNode(Node):
             for full in names:
                 self.bag.add_topic(full, f'liom_msgs/msg/{message_type.__name__}', qos())
                 self.create_subscription(message_type, full, self._writer(full), qos(), raw=True)
+        self.bag.flush()  # the schemas and channels reach the disk before any message
+        self.create_timer(flush_period_s, self.bag.flush)
         self.get_logger().info(f'recording {len(self.bag.counts)} topics into {path}')
 
     def _writer(self, topic: str) -> Any:
