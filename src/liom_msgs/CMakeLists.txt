@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/OpponentEpisode.msg"
   "msg/Tensor.msg"
   "msg/ModelUpdate.msg"
+  "msg/ArenaSpec.msg"
   DEPENDENCIES std_msgs
 )
 

@@ -111,7 +111,12 @@ def test_execution_uses_local_topics_only_and_privileged_topics_change_nothing(n
         'action_timeout_s': 2,
     }
     on = run_pair(nodes, probe, tmp_path, 'on', publish_privileged=True, **common)
-    assert on['agent_subscribed'] == {f'{ARENA}/agent/observation', topics.MODEL}
+    # env/spec says what the arena runs (environment and sizes), nothing about the opponent.
+    assert on['agent_subscribed'] == {
+        f'{ARENA}/agent/observation',
+        f'{ARENA}/{topics.ARENA_SPEC}',
+        topics.MODEL,
+    }
     assert on['agent_published'] >= {f'{ARENA}/agent/action', f'{ARENA}/agent/embedding'}
     assert not any('opponent' in topic for topic in on['agent_subscribed'] | on['agent_published'])
     off = run_pair(nodes, probe, tmp_path, 'off', publish_privileged=False, **common)
@@ -650,6 +655,66 @@ def test_a_recorder_without_a_positive_flush_period_stops_naming_it(nodes, tmp_p
     )
     assert nodes.wait([recorder.name], timeout_s=30)[recorder.name] == 2, recorder.output()
     assert f"parameter 'flush_period_s' must be positive, got {period}" in recorder.output()
+
+
+def test_a_second_env_in_an_occupied_arena_stops_naming_the_first(nodes, probe):
+    first = nodes.start('env-first', node_command('liom_env_node', 'env_node', ros_args(copies=2)))
+    probe.spin_until(lambda: probe.has_node('env_node', ARENA), 30, 'the first env node')
+    second = nodes.start(
+        'env-second',
+        node_command('liom_env_node', 'env_node', ros_args(environment='double_speaker_listener')),
+    )
+    assert nodes.wait([second.name], timeout_s=60)[second.name] == 2, second.output()
+    assert f'{ARENA} already has an env node' in second.output()
+    assert "2 copies of 'speaker_listener'" in second.output()
+    assert first.returncode() is None, first.output()  # the first keeps the arena
+    nodes.stop([first.name])
+    summary = summary_line(first.output(), 'LIOM_ENV')
+    assert summary is not None, first.output()
+    assert summary['envs_refused'] == 1
+
+
+def test_an_agent_whose_checkpoint_does_not_fit_the_arena_stops_naming_both(nodes, tmp_path):
+    agent = nodes.start(
+        'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
+    )
+    env = nodes.start(
+        'env', node_command('liom_env_node', 'env_node', ros_args(environment='double_speaker_listener'))
+    )
+    assert nodes.wait([agent.name], timeout_s=60)[agent.name] == 2, agent.output()
+    output = agent.output()
+    assert "is a 'liom' model of 'speaker_listener' (observation 13, actions [5])" in output
+    assert f"{ARENA} runs 'double_speaker_listener'" in output
+    assert "environment 'speaker_listener' vs 'double_speaker_listener'" in output
+    assert 'LIOM_AGENT' not in output
+    nodes.stop([env.name])
+
+
+def test_a_trainer_of_another_environment_stops_and_so_does_an_agent_of_another_method(nodes, tmp_path):
+    trainer = nodes.start(
+        'trainer',
+        node_command(
+            'liom_trainer',
+            'trainer_node',
+            ros_arguments(
+                None, {'env': 'double_speaker_listener', 'method': 'nom', 'run_dir': tmp_path / 'run'}
+            ),
+        ),
+    )
+    agent = nodes.start(
+        'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
+    )
+    env = nodes.start('env', node_command('liom_env_node', 'env_node', ros_args()))
+    codes = nodes.wait([trainer.name, agent.name], timeout_s=120)
+    assert codes == {trainer.name: 2, agent.name: 2}, {
+        trainer.name: trainer.output(),
+        agent.name: agent.output(),
+    }
+    assert "this trainer trains 'nom' on 'double_speaker_listener'" in trainer.output()
+    assert f"{ARENA} runs 'speaker_listener'" in trainer.output()
+    # The agent fits the arena, but the trainer's first model is of another kind.
+    assert "the trainer on /liom/model publishes 'nom' models of 'double_speaker_listener'" in agent.output()
+    nodes.stop([env.name])
 
 
 def test_the_train_profile_trains_over_ros_and_stops_at_its_steps(ros_domain, tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import struct
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -80,6 +81,11 @@ def _three_stretches(tmp_path: Path) -> _Recording:
     return recording
 
 
+def _offered(connection: Any) -> Any:
+    """The first QoS profile a rosbag2 connection was offered with."""
+    return connection.ext.offered_qos_profiles[0]
+
+
 def _read_back(bag: Path) -> list[tuple[str, int, bytes]]:
     from rosbags.highlevel import AnyReader
 
@@ -108,10 +114,10 @@ def test_a_killed_recorder_loses_only_what_it_had_not_flushed(tmp_path):
     from liom_trainer.bags import liom_typestore
 
     with AnyReader([out], default_typestore=liom_typestore()) as reader:
-        offered = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
+        offered = {c.topic: _offered(c) for c in reader.connections}
     recording.bag.close()
     with AnyReader([recording.bag.path], default_typestore=liom_typestore()) as reader:
-        assert offered == {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
+        assert offered == {c.topic: _offered(c) for c in reader.connections}
 
 
 def _chunk_spans(data: bytes) -> list[tuple[int, int]]:

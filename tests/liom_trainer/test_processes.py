@@ -8,6 +8,11 @@ import pytest
 
 from liom_trainer.processes import NodeProcess, ProcessGroup, node_command, ros_arguments, summary_line
 
+GRACE_S = 5.0
+"""How long a signalled process has to exit before the next signal: on a loaded machine 0.5 s was
+not enough for Python to take and handle SIGINT (the run escalated to SIGTERM). A process that
+exits ends the wait at once; only the escalation cases wait it out."""
+
 IGNORES = {
     'nothing': '',
     'SIGINT': 'signal.signal(signal.SIGINT, signal.SIG_IGN)',
@@ -40,7 +45,7 @@ def _gone(pid: int) -> bool:
 
 
 def _wait_ready(process) -> None:
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 120  # a fault guard: the wait ends with the 'ready' line
     while 'ready' not in process.output():
         assert time.monotonic() < deadline, process.output()
         time.sleep(0.01)
@@ -55,7 +60,7 @@ def _wait_ready(process) -> None:
     ],
 )
 def test_stop_escalates_until_the_process_exits(tmp_path, ignored, expected):
-    with ProcessGroup(log_dir=tmp_path, grace_s=0.5) as group:
+    with ProcessGroup(log_dir=tmp_path, grace_s=GRACE_S) as group:
         process = group.start('sleeper', _sleeper(IGNORES[ignored]))
         _wait_ready(process)
         codes = group.stop()
@@ -63,7 +68,7 @@ def test_stop_escalates_until_the_process_exits(tmp_path, ignored, expected):
 
 
 def _fail_inside_group(tmp_path, started: list[NodeProcess]) -> None:
-    with ProcessGroup(log_dir=tmp_path, grace_s=0.5) as group:
+    with ProcessGroup(log_dir=tmp_path, grace_s=GRACE_S) as group:
         started.append(group.start('a', _sleeper('')))
         started.append(group.start('b', _sleeper(IGNORES['SIGINT and SIGTERM'])))
         for process in started:
@@ -85,7 +90,7 @@ def test_children_of_a_process_do_not_outlive_the_group(tmp_path):
         print('ready', child.pid, flush=True)
         time.sleep(600)
     """)
-    with ProcessGroup(log_dir=tmp_path, grace_s=0.5) as group:
+    with ProcessGroup(log_dir=tmp_path, grace_s=GRACE_S) as group:
         parent = group.start('parent', [sys.executable, '-c', code])
         _wait_ready(parent)
         child_pid = int(parent.output().split()[1])

@@ -1,7 +1,8 @@
 """The agent node: the trained agent deployed on its own local topics.
 
-Subscribes to exactly ``agent/observation`` (relative: the arena's) and ``/liom/model``;
-publishes ``agent/action`` and, with an opponent model, ``agent/embedding``. It loads an execution
+Subscribes to exactly ``agent/observation`` (relative: the arena's), ``env/spec`` (what the
+arena runs: no opponent information) and ``/liom/model``; publishes ``agent/action`` and, with an
+opponent model, ``agent/embedding``. It loads an execution
 checkpoint (``liom train`` writes ``agent.npz``), runs the encoder and the policy for every live
 row of each tick (:class:`~liom_agent_node.local_agent.LocalAgent`), and replaces its model with
 an update from the transient-local model topic once the update's checksum (codec), version,
@@ -19,6 +20,11 @@ count afresh and releases it (counted as ``released_by_new_trainer``). Only an o
 = T (the trainer's rollout length) and a model published after every update the trainer learns
 from exactly the policy it updates, as A2C requires; 2T lets the arena collect the next chunk
 meanwhile (policy lag 1). Updates learned from other arenas are applied too, without releasing a hold.
+
+A checkpoint that does not fit the arena (its ``env/spec`` names another environment or other
+sizes), or a trainer that publishes models of another environment or method, is a
+misconfiguration: the node stops with exit code 2 and a message naming both sides, instead of
+dropping every tick or rejecting every update while the run goes on.
 """
 
 from __future__ import annotations
@@ -32,10 +38,11 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.publisher import Publisher
+from rclpy.task import Future
 
 from liom_agent_node.agent_model import load_execution_checkpoint
 from liom_agent_node.local_agent import LocalAgent, TrainingPace, apply_update, check_update
-from liom_msgs.msg import AgentAction, AgentEmbedding, AgentObservation, ModelUpdate
+from liom_msgs.msg import AgentAction, AgentEmbedding, AgentObservation, ArenaSpec, ModelUpdate
 from liom_msgs_py import (
     AgentActionBatch,
     AgentEmbeddingBatch,
@@ -52,6 +59,7 @@ from liom_msgs_py import (
     wait_for_acknowledgements,
 )
 from liom_msgs_py.archive import ArchiveError
+from liom_msgs_py.arena_spec import decode_arena_spec
 
 __all__ = ['REJECTIONS_KEPT', 'AgentNode', 'main']
 
@@ -133,6 +141,8 @@ class AgentNode(Node):
             msg = f"parameter 'checkpoint': {error}"
             raise ValueError(msg) from error
         self._agent = LocalAgent(model, seed)
+        self._checkpoint = checkpoint
+        self.done: Future = Future()
         self._version = 0
         self._answered = 0
         self._pace = TrainingPace(ticks_ahead, self.get_namespace())
@@ -158,15 +168,45 @@ class AgentNode(Node):
             AgentObservation, topics.AGENT_OBSERVATION, self._on_observation, topics.live_qos()
         )
         self.create_subscription(ModelUpdate, topics.MODEL, self._on_model, topics.model_qos())
+        self.create_subscription(ArenaSpec, topics.ARENA_SPEC, self._on_spec, topics.spec_qos())
         self.create_timer(0.01, self._check_held)
         config = model.config
         self.get_logger().info(f'loaded {config.method} for {config.environment} from {checkpoint}')
+
+    def _stop_misconfigured(self, problem: str) -> None:
+        config = self._agent.model.config
+        if not self.done.done():
+            self.done.set_exception(
+                ValueError(
+                    f"parameter 'checkpoint': {self._checkpoint} is a {config.method!r} model of "
+                    f'{config.environment!r} (observation {config.observation_dim}, actions '
+                    f'{list(config.action_sizes)}); {problem}'
+                )
+            )
+
+    def _on_spec(self, msg: ArenaSpec) -> None:
+        try:
+            spec = decode_arena_spec(msg)
+        except MessageError as error:
+            self._dropped['malformed spec'] += 1
+            self.get_logger().warning(f'dropped ArenaSpec (malformed): {error}')
+            return
+        config = self._agent.model.config
+        problem = spec.mismatch(config.environment, config.observation_dim, config.action_sizes)
+        if problem is not None:
+            self._stop_misconfigured(f'{spec.arena} runs {spec.describe()}: {problem}')
 
     def _on_model(self, msg: ModelUpdate) -> None:
         try:
             update = decode_model_update(msg)
         except MessageError as error:
             self._reject(str(error))
+            return
+        config = self._agent.model.config
+        if (update.environment, update.method) != (config.environment, config.method):
+            self._stop_misconfigured(
+                f'the trainer on {topics.MODEL} publishes {update.method!r} models of {update.environment!r}'
+            )
             return
         reason = check_update(self._agent.model, self._version, update)
         if reason is not None:
@@ -327,7 +367,7 @@ def main(args: list[str] | None = None) -> int:
         print('LIOM_AGENT ' + json.dumps(summary, sort_keys=True), flush=True)
         return 0
 
-    return run_node('agent_node', AgentNode, args, exit_code=report)
+    return run_node('agent_node', AgentNode, args, done=lambda node: node.done, exit_code=report)
 
 
 if __name__ == '__main__':

@@ -7,7 +7,11 @@ Topics (relative, so the node's namespace is its arena, e.g. ``/arena_0``):
 * publishes ``opponent/observation``, ``opponent/action`` and ``opponent/episode`` (privileged:
   for the trainer and the recorder) unless ``publish_privileged`` is false, in which case those
   publishers are not even created;
-* subscribes ``agent/action``.
+* subscribes ``agent/action``;
+* publishes ``env/spec`` once (transient-local): the environment and its sizes, which the agent
+  and the trainer check their model against. It reads the topic too: a second env node in the
+  same arena (two lockstep loops on one set of topics drop each other's answers) stops with exit
+  code 2 and a message naming the first, which keeps running.
 
 Each tick waits for every copy's answer as :class:`~liom_env_node.answer_wait.AnswerWait` decides:
 without a limit for an agent's first answer, at most ``action_timeout_s`` once it has answered
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 import json
 import time
+import uuid
 from collections import defaultdict
 from dataclasses import replace
 from importlib import resources
@@ -38,7 +43,14 @@ from liom_env_node.arena import Arena
 from liom_env_node.environments import load_environment
 from liom_env_node.lockstep import Lockstep, Tick
 from liom_env_node.pettingzoo_vector import make_vector_env
-from liom_msgs.msg import AgentAction, AgentObservation, OpponentAction, OpponentEpisode, OpponentObservation
+from liom_msgs.msg import (
+    AgentAction,
+    AgentObservation,
+    OpponentAction,
+    OpponentEpisode,
+    OpponentObservation,
+)
+from liom_msgs.msg import ArenaSpec as ArenaSpecMessage
 from liom_msgs_py import (
     AgentObservationBatch,
     MessageError,
@@ -56,6 +68,7 @@ from liom_msgs_py import (
     topics,
     wait_for_acknowledgements,
 )
+from liom_msgs_py.arena_spec import ArenaSpec, decode_arena_spec, encode_arena_spec
 
 __all__ = ['MAX_COPIES', 'EnvNode', 'main', 'parameter_file']
 
@@ -140,6 +153,22 @@ class EnvNode(Node):
             AgentAction, topics.AGENT_ACTION, self._on_action, topics.answer_qos(depth=10)
         )
         self.done: Future = Future()
+        spaces = spec.spaces()
+        self.arena_spec = ArenaSpec(
+            arena=self._arena_name,
+            env_id=uuid.uuid4().hex,
+            started_ns=self.get_clock().now().nanoseconds,
+            environment=spec.name,
+            copies=copies,
+            observation_dim=spaces.controlled_observation_dim,
+            action_sizes=tuple(spaces.controlled_action_sizes),
+            opponent_observation_dim=spaces.opponent_observation_dim,
+            opponent_action_sizes=tuple(spaces.opponent_action_sizes),
+        )
+        self._refused_envs: set[str] = set()
+        self._spec_pub = self.create_publisher(ArenaSpecMessage, topics.ARENA_SPEC, topics.spec_qos())
+        self._spec_pub.publish(encode_arena_spec(self.arena_spec))
+        self.create_subscription(ArenaSpecMessage, topics.ARENA_SPEC, self._on_spec, topics.spec_qos())
         self._started = False
         self._wait = AnswerWait(self._timeout_s)
         self._waiting_reported = False
@@ -233,6 +262,32 @@ class EnvNode(Node):
             'until the agent is heard from or another is matched'
         )
         self._advance(self._lockstep.truncate())
+
+    def _on_spec(self, msg: ArenaSpecMessage) -> None:
+        try:
+            other = decode_arena_spec(msg)
+        except MessageError as error:
+            self._dropped['malformed spec'] += 1
+            self.get_logger().warning(f'dropped ArenaSpec (malformed): {error}')
+            return
+        own = self.arena_spec
+        if other.env_id == own.env_id or other.env_id in self._refused_envs:
+            return
+        if own.precedes(other):
+            self._refused_envs.add(other.env_id)
+            self.get_logger().warning(
+                f'a second env node ({other.env_id}) started in {own.arena}; '
+                'it stops, this one keeps the arena'
+            )
+            return
+        self._timer.cancel()
+        msg_text = (
+            f'{own.arena} already has an env node (id {other.env_id}, {other.copies} copies of '
+            f"{other.describe()}): two env nodes in one arena drop each other's answers; run this "
+            'one in another namespace (for example -r __ns:=/arena_1)'
+        )
+        if not self.done.done():
+            self.done.set_exception(ValueError(msg_text))
 
     def _on_action(self, msg: AgentAction) -> None:
         try:
@@ -392,6 +447,7 @@ class EnvNode(Node):
             'ticks': self._ticks,
             'timeouts': self._timeouts,
             'agents_lost': self._agents_lost,
+            'envs_refused': len(self._refused_envs),
             'dropped': dict(self._dropped),
             'published': dict(self._published),
             'steps_per_second': round(self._ticks * self._lockstep.copies / elapsed, 1)

@@ -105,6 +105,9 @@ def run_node(
             bad configuration: printed as ``<name>: bad configuration: ...``, exit code 2.
         args: Command-line arguments for rclpy (``--ros-args ...``); default ``sys.argv``.
         done: Returns the future whose completion ends the run, or ``None`` to run until stopped.
+            A node that finds out only while running that it is misconfigured (another node's
+            announcement shows it does not fit) completes it with a ``ValueError``: printed as a
+            bad configuration, exit code 2, and ``exit_code`` is not called.
         exit_code: Called with the node and whether a signal stopped it; returns the exit code.
 
     """
@@ -117,7 +120,12 @@ def run_node(
         except (ValueError, ParameterException) as exc:
             print(f'{name}: bad configuration: {exc}', flush=True)
             return 2
-        stopped = spin_until_stopped(node, done(node))
+        future = done(node)
+        stopped = spin_until_stopped(node, future)
+        error = future.exception() if future is not None and future.done() else None
+        if isinstance(error, ValueError):
+            print(f'{name}: bad configuration: {error}', flush=True)
+            return 2
         return exit_code(node, stopped)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0

@@ -20,6 +20,7 @@ __all__ = [
     'AGENT_EMBEDDING',
     'AGENT_OBSERVATION',
     'ANSWER_HISTORY',
+    'ARENA_SPEC',
     'LOCAL_TOPICS',
     'MODEL',
     'OPPONENT_ACTION',
@@ -29,6 +30,7 @@ __all__ = [
     'answer_qos',
     'live_qos',
     'model_qos',
+    'spec_qos',
     'stream_qos',
 ]
 
@@ -38,6 +40,7 @@ AGENT_EMBEDDING = 'agent/embedding'
 OPPONENT_OBSERVATION = 'opponent/observation'
 OPPONENT_ACTION = 'opponent/action'
 OPPONENT_EPISODE = 'opponent/episode'
+ARENA_SPEC = 'env/spec'
 MODEL = '/liom/model'
 
 LOCAL_TOPICS = (AGENT_OBSERVATION, AGENT_ACTION, AGENT_EMBEDDING)
@@ -101,6 +104,21 @@ def model_qos() -> QoSProfile:
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def spec_qos() -> QoSProfile:
+    """QoS of env/spec: transient-local, so every node that joins the arena gets its spec.
+
+    Each env node publishes once. The depth is for the readers: a reader's history is shared by
+    all writers of the topic (ROS messages have no DDS key), so at depth 1 an env node that reads
+    its own spec after a rival's would lose the rival's (it did, in 3 of 3 test runs).
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=16,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )

@@ -13,6 +13,10 @@ checkpoint and the execution checkpoint to ``run_dir``. Started again on the sam
 resumes from there, numbering its models above any it may have published after that checkpoint. It stops
 after ``total_steps`` joined environment steps, printing one ``LIOM_TRAINER`` JSON line.
 
+It reads each arena's ``env/spec``: an arena whose environment or sizes differ from the
+trainer's stops it with exit code 2 and a message naming both sides (after writing its
+checkpoint, if it has learned anything).
+
 Training settings are the :class:`~liom_trainer.config.TrainConfig` fields, each a parameter
 with the same name, type and default; ``method`` must be ``liom`` or ``nom`` (models the agent
 node can run).
@@ -48,6 +52,7 @@ from liom_env_node.environments import load_environment
 from liom_msgs.msg import (
     AgentAction,
     AgentObservation,
+    ArenaSpec,
     ModelUpdate,
     OpponentAction,
     OpponentEpisode,
@@ -66,6 +71,7 @@ from liom_msgs_py import (
     topics,
 )
 from liom_msgs_py.archive import ArchiveError
+from liom_msgs_py.arena_spec import decode_arena_spec
 from liom_trainer.checkpoint import (
     TrainingProgress,
     load_training_checkpoint,
@@ -186,6 +192,8 @@ class TrainerNode(Node):
         # are compared with this one's clock: keep the hosts' clocks synchronised.
         self._start_ns = self.get_clock().now().nanoseconds
         privileged = method(config.method).has_opponent_model
+        self.done: Future = Future()
+        self._spec = spec
         self._streams: dict[str, ArenaStream] = {}
         self._dropped: dict[str, int] = defaultdict(int)
         self._received: dict[str, int] = defaultdict(int)
@@ -198,6 +206,9 @@ class TrainerNode(Node):
                 self._learner.opponent_widths,
             )
             self._streams[arena] = stream
+            self.create_subscription(
+                ArenaSpec, f'{arena}/{topics.ARENA_SPEC}', self._on_spec, topics.spec_qos()
+            )
             self._subscribe(
                 arena,
                 AgentObservation,
@@ -242,7 +253,6 @@ class TrainerNode(Node):
                     topics.stream_qos(),
                 )
         self._model_pub = self.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
-        self.done: Future = Future()
         self._started = time.perf_counter()
         self._returns: list[float] = []
         self._trained_arenas: list[str] = []
@@ -253,6 +263,32 @@ class TrainerNode(Node):
         self.get_logger().info(
             f'training {config.method} on {config.env} from {len(arenas)} arena(s) {arenas}, '
             f'{config.total_steps:,} steps'
+        )
+
+    def _on_spec(self, msg: ArenaSpec) -> None:
+        try:
+            arena = decode_arena_spec(msg)
+        except MessageError as error:
+            self._drop('env/spec malformed', str(error))
+            return
+        config = self._config
+        spaces = self._spec.spaces()
+        opponent = (spaces.opponent_observation_dim, tuple(spaces.opponent_action_sizes))
+        problem = arena.mismatch(
+            self._spec.name,
+            spaces.controlled_observation_dim,
+            tuple(spaces.controlled_action_sizes),
+            opponent if method(config.method).has_opponent_model else None,
+        )
+        if problem is None or self.done.done():
+            return
+        if self._progress.updates:
+            self.close()  # what was learned from the other arenas is kept
+        self.done.set_exception(
+            ValueError(
+                f"parameter 'env': this trainer trains {config.method!r} on {self._spec.name!r}; "
+                f'{arena.arena} runs {arena.describe()}: {problem}'
+            )
         )
 
     def _subscribe(
