@@ -65,3 +65,61 @@ def test_the_trainer_gets_the_preset_and_its_initial_model_follows_it(tmp_path: 
 )
 def test_a_node_without_a_summary_is_reported_by_its_last_line(output, line):
     assert last_line(output) == line
+
+
+@pytest.fixture(scope='module')
+def speaker_listener_checkpoint(tmp_path_factory) -> Path:
+    """A LIOM execution checkpoint of speaker-listener (untrained)."""
+    from liom_trainer.launch import initial_checkpoint
+
+    return initial_checkpoint(parse_launch(['train', '--run-dir', str(tmp_path_factory.mktemp('initial'))]))
+
+
+@pytest.mark.parametrize(
+    ('argv', 'message'),
+    [
+        (['execute', '--env', 'speaker_listner'], "--env: unknown environment 'speaker_listner'"),
+        (['execute', '--copies', '0'], '--copies must be at least 1, got 0'),
+        (['execute', '--arenas', '0'], '--arenas must be at least 1, got 0'),
+        (['execute', '--episodes', '-1'], '--episodes must be at least 0'),
+        (
+            ['execute', '--opponent-ids', '3', '12'],
+            r'--opponent-ids: \[12\] do not exist; speaker_listener has opponents 0 to 9',
+        ),
+        (['execute', '--checkpoint', '{missing}'], r'--checkpoint .*absent.npz: no such file'),
+        (['execute', '--checkpoint', '{corrupt}'], r'--checkpoint: .*corrupt.npz: not a readable checkpoint'),
+        (
+            ['execute', '--env', 'double_speaker_listener', '--checkpoint', '{good}'],
+            r"is a 'liom' model of 'speaker_listener'; this launch has --env double_speaker_listener$",
+        ),
+        (
+            ['train', '--method', 'nom', '--checkpoint', '{good}'],
+            "is a 'liom' model of 'speaker_listener'; this launch has --env speaker_listener and "
+            '--method nom',
+        ),
+        (['record'], 'record needs --checkpoint'),
+    ],
+)
+def test_a_launch_mistake_is_refused_in_one_line_before_any_node_starts(
+    tmp_path, capsys, speaker_listener_checkpoint, argv, message
+):
+    import re
+
+    from liom_trainer.cli import main
+
+    (tmp_path / 'corrupt.npz').write_bytes(b'not an archive')
+    paths = {
+        '{missing}': str(tmp_path / 'absent.npz'),
+        '{corrupt}': str(tmp_path / 'corrupt.npz'),
+        '{good}': str(speaker_listener_checkpoint),
+    }
+    argv = [paths.get(a, a) for a in argv]
+    if '--checkpoint' not in argv and argv[0] != 'record':
+        argv += ['--checkpoint', str(speaker_listener_checkpoint)]
+    logs = tmp_path / 'logs'
+    assert main(['launch', *argv, '--log-dir', str(logs), '--run-dir', str(tmp_path / 'run')]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.count('\n') == 0, error
+    assert error.startswith('liom launch: error: ')
+    assert re.search(message, error), error
+    assert not logs.exists()  # no node was started

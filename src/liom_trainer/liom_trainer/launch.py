@@ -23,13 +23,22 @@ import time
 from pathlib import Path
 from types import FrameType
 
-from liom_agent_node.agent_model import save_execution_checkpoint
+from liom_agent_node.agent_model import load_execution_checkpoint, save_execution_checkpoint
 from liom_env_node.environments import load_environment
+from liom_msgs_py.archive import ArchiveError
 from liom_trainer.config import PRESETS, TrainConfig, step_count
 from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
 from liom_trainer.training import build_learner
 
-__all__ = ['add_parser', 'initial_checkpoint', 'last_line', 'parse_launch', 'profile_commands', 'start_order']
+__all__ = [
+    'add_parser',
+    'check_arguments',
+    'initial_checkpoint',
+    'last_line',
+    'parse_launch',
+    'profile_commands',
+    'start_order',
+]
 
 SUMMARY_TAGS = {
     'env': 'LIOM_ENV',
@@ -124,9 +133,33 @@ def initial_checkpoint(arguments: argparse.Namespace) -> Path:
     return path
 
 
-def _run(arguments: argparse.Namespace) -> int:
-    if arguments.arenas < 1 or arguments.copies < 1:
-        msg = '--arenas and --copies must be at least 1'
+def check_arguments(arguments: argparse.Namespace) -> None:
+    """Check what can be checked before any node starts; raise with one line naming the problem.
+
+    A node would refuse the same mistakes, but only after the profile started, with its message
+    in a log file; here they are refused before anything runs. The train profile without
+    ``--checkpoint`` gets its initial model here (:func:`initial_checkpoint`).
+
+    Raises:
+        ValueError: A count is out of range, the environment or an opponent id does not exist,
+            or the checkpoint is missing, unreadable, or of another environment or method.
+    """
+    for name in ('arenas', 'copies'):
+        if getattr(arguments, name) < 1:
+            msg = f'--{name} must be at least 1, got {getattr(arguments, name)}'
+            raise ValueError(msg)
+    if arguments.episodes < 0:
+        msg = f'--episodes must be at least 0 (0: until stopped), got {arguments.episodes}'
+        raise ValueError(msg)
+    try:
+        spec = load_environment(arguments.env)
+    except ValueError as error:
+        msg = f'--env: {error}'
+        raise ValueError(msg) from error
+    known = len(spec.make_opponents())
+    unknown = [i for i in arguments.opponent_ids if not 0 <= i < known]
+    if unknown:
+        msg = f'--opponent-ids: {unknown} do not exist; {spec.name} has opponents 0 to {known - 1}'
         raise ValueError(msg)
     if arguments.checkpoint is None:
         if arguments.profile != 'train':
@@ -136,6 +169,23 @@ def _run(arguments: argparse.Namespace) -> int:
     if not arguments.checkpoint.is_file():
         msg = f'--checkpoint {arguments.checkpoint}: no such file (the agent.npz of a liom train run)'
         raise ValueError(msg)
+    try:
+        config = load_execution_checkpoint(arguments.checkpoint).config
+    except ArchiveError as error:
+        msg = f'--checkpoint: {error}'
+        raise ValueError(msg) from error
+    training = arguments.profile == 'train' or (arguments.profile == 'record' and arguments.train)
+    if config.environment != spec.name or (training and config.method != arguments.method):
+        wanted = f'--env {spec.name}' + (f' and --method {arguments.method}' if training else '')
+        msg = (
+            f'--checkpoint {arguments.checkpoint} is a {config.method!r} model of '
+            f'{config.environment!r}; this launch has {wanted}'
+        )
+        raise ValueError(msg)
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    check_arguments(arguments)
     commands = profile_commands(arguments)
     stop = {'now': False}
 
