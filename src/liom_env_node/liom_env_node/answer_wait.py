@@ -10,14 +10,21 @@ run takes, never what it does:
 * A tick an answering agent leaves unanswered for ``timeout_s`` is given up: a fault path (a hung
   agent, or one killed so hard that DDS still lists it until its lease runs out), counted.
 * After giving up, the next tick is held until the agent is heard from again (any answer, even
-  to the abandoned tick) or a new agent is matched on both topics (one more ``agent/action``
-  publisher and one more ``agent/observation`` reader), instead of ticking episodes that are cut
-  at their first step. Both, because a tick reaches only the readers matched when it was sent.
+  to the abandoned tick) or a new agent is on the graph, instead of ticking episodes that are cut
+  at their first step. A new agent is one with an ``agent/action`` publisher and an
+  ``agent/observation`` reader that the abandoned tick was not sent to: a tick reaches only the
+  readers matched when it was sent, so an agent that appeared after it could never answer it.
+  Endpoints are told apart by their DDS ids, not counted: a restarted agent may be matched while
+  the killed one is still listed, and the killed one may leave the list later (a count that
+  included the new agent at the fault would then never rise again).
 """
 
 from __future__ import annotations
 
-__all__ = ['AnswerWait']
+__all__ = ['AnswerWait', 'Endpoints']
+
+Endpoints = frozenset[str]
+"""Ids of the endpoints on one topic (DDS GIDs, as hex)."""
 
 
 class AnswerWait:
@@ -30,8 +37,9 @@ class AnswerWait:
             raise ValueError(msg)
         self.timeout_s = timeout_s
         self._sent = 0.0
+        self._sent_to: tuple[Endpoints, Endpoints] = (frozenset(), frozenset())
         self._proven = False
-        self._floor: tuple[int, int] | None = None
+        self._floor: tuple[Endpoints, Endpoints] | None = None
 
     @property
     def proven(self) -> bool:
@@ -43,9 +51,14 @@ class AnswerWait:
         """Whether a fault holds the next tick until the agent is heard from or replaced."""
         return self._floor is not None
 
-    def sent(self, now: float) -> None:
-        """A tick went out at ``now``."""
+    def sent(self, now: float, agents: Endpoints, readers: Endpoints) -> None:
+        """A tick went out at ``now``, with ``agents`` publishing answers and ``readers`` matched.
+
+        ``agents`` are the ``agent/action`` publishers, ``readers`` the ``agent/observation``
+        readers on the graph when it was sent.
+        """
         self._sent = now
+        self._sent_to = (agents, readers)
 
     def answered(self) -> None:
         """Every copy of the tick in flight was answered."""
@@ -56,11 +69,11 @@ class AnswerWait:
         """An answer of this arena arrived (maybe to a tick already given up): the agent lives."""
         self._floor = None
 
-    def give_up(self, now: float, agents: int, readers: int) -> str | None:
+    def give_up(self, now: float, agents: int) -> str | None:
         """Why the tick in flight is given up now (``'timeout'`` or ``'agent lost'``), or ``None``.
 
-        ``agents`` is the number of ``agent/action`` publishers on the graph, ``readers`` the number
-        of ``agent/observation`` readers. Giving up holds the next tick (see :meth:`may_send`).
+        ``agents`` is the number of ``agent/action`` publishers on the graph. Giving up holds the
+        next tick (see :meth:`may_send`).
         """
         if agents == 0:
             reason = 'agent lost'
@@ -69,23 +82,16 @@ class AnswerWait:
         else:
             return None
         self._proven = False
-        self._floor = (agents, readers)
+        self._floor = self._sent_to
         return reason
 
-    def may_send(self, agents: int, readers: int) -> bool:
-        """Whether the next tick may go, given the agents' endpoints on the graph now.
-
-        ``agents`` and ``readers`` count as in :meth:`give_up`.
-        """
+    def may_send(self, agents: Endpoints, readers: Endpoints) -> bool:
+        """Whether the next tick may go, given the endpoints on the graph now (as in :meth:`sent`)."""
         if self._floor is None:
             return True
-        # A killed agent's endpoints stay listed until its lease runs out; a count dropping and
-        # rising again, or rising beside them, is a new agent's.
-        floor = (min(self._floor[0], agents), min(self._floor[1], readers))
-        if agents > floor[0] and readers > floor[1]:
+        if agents - self._floor[0] and readers - self._floor[1]:
             self._floor = None
             return True
-        self._floor = floor
         return False
 
     def waited(self, now: float) -> float:

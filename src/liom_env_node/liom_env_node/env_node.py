@@ -37,8 +37,9 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.task import Future
+from rclpy.topic_endpoint_info import TopicEndpointInfo
 
-from liom_env_node.answer_wait import AnswerWait
+from liom_env_node.answer_wait import AnswerWait, Endpoints
 from liom_env_node.arena import Arena
 from liom_env_node.environments import load_environment
 from liom_env_node.lockstep import Lockstep, Tick
@@ -171,6 +172,8 @@ class EnvNode(Node):
         self.create_subscription(ArenaSpecMessage, topics.ARENA_SPEC, self._on_spec, topics.spec_qos())
         self._started = False
         self._wait = AnswerWait(self._timeout_s)
+        self._endpoint_counts = (-1, -1)
+        self._endpoint_ids: tuple[Endpoints, Endpoints] = (frozenset(), frozenset())
         self._waiting_reported = False
         self._sent_ns = 0
         self._ticks = 0
@@ -225,10 +228,25 @@ class EnvNode(Node):
                 self._opp_pubs is None
                 or all(p.get_subscription_count() >= self._privileged_readers for p in self._opp_pubs)
             )
-        if not matched or not self._wait.may_send(agents, self._obs_pub.get_subscription_count()):
+        if not matched or not self._wait.may_send(*self._endpoints()):
             return False
         self._started = True
         return True
+
+    def _endpoints(self) -> tuple[Endpoints, Endpoints]:
+        """Ids of the ``agent/action`` publishers and ``agent/observation`` readers on the graph.
+
+        Asked of the graph only when one of the two counts changed since the last time: the
+        counts cost a fifth of the query, and this runs for every tick.
+        """
+        counts = (self._action_sub.get_publisher_count(), self._obs_pub.get_subscription_count())
+        if counts != self._endpoint_counts:
+            self._endpoint_counts = counts
+            self._endpoint_ids = (
+                _ids(self.get_publishers_info_by_topic(self._action_sub.topic_name)),
+                _ids(self.get_subscriptions_info_by_topic(self._obs_pub.topic_name)),
+            )
+        return self._endpoint_ids
 
     def _poll(self) -> None:
         if self._pending_tick is not None:
@@ -237,9 +255,7 @@ class EnvNode(Node):
                 self._publish(tick)
             return
         now = time.monotonic()
-        reason = self._wait.give_up(
-            now, self._action_sub.get_publisher_count(), self._obs_pub.get_subscription_count()
-        )
+        reason = self._wait.give_up(now, self._action_sub.get_publisher_count())
         if reason is None:
             first_answer = not self._wait.proven and not self._waiting_reported
             if first_answer and self._wait.waited(now) > self._timeout_s:
@@ -415,7 +431,7 @@ class EnvNode(Node):
         if last:
             return
         self._sent_ns = time.monotonic_ns()
-        self._wait.sent(self._sent_ns / 1e9)
+        self._wait.sent(self._sent_ns / 1e9, *self._endpoints())
         if self._first_tick is None:
             self._first_tick = time.perf_counter()
         self._published[topics.AGENT_OBSERVATION] += 1
@@ -481,6 +497,10 @@ def _keys(copy: np.ndarray, episode: np.ndarray, step: np.ndarray) -> StepKeys:
     return StepKeys(
         copy=copy.astype(np.uint32), episode=episode.astype(np.uint64), step=step.astype(np.uint32)
     )
+
+
+def _ids(endpoints: list[TopicEndpointInfo]) -> Endpoints:
+    return frozenset(bytes(endpoint.endpoint_gid).hex() for endpoint in endpoints)
 
 
 def _require(ok: bool, name: str, expected: str, value: object) -> None:

@@ -148,6 +148,11 @@ def check_arguments(arguments: argparse.Namespace) -> None:
         if getattr(arguments, name) < 1:
             msg = f'--{name} must be at least 1, got {getattr(arguments, name)}'
             raise ValueError(msg)
+    if arguments.respawn < 0 or not arguments.respawn_delay >= 0:
+        msg = (
+            f'--respawn and --respawn-delay must be >= 0, got {arguments.respawn}, {arguments.respawn_delay}'
+        )
+        raise ValueError(msg)
     if arguments.episodes < 0:
         msg = f'--episodes must be at least 0 (0: until stopped), got {arguments.episodes}'
         raise ValueError(msg)
@@ -195,32 +200,80 @@ def _run(arguments: argparse.Namespace) -> int:
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     log_dir = Path(arguments.log_dir) / time.strftime(f'{arguments.profile}_%Y%m%d_%H%M%S')
     codes: dict[str, int | None] = {}
+    error: str | None = None
     try:
         with ProcessGroup(log_dir=log_dir, grace_s=5.0) as group:
             for name in start_order(commands):
                 group.start(name, commands[name])
             print(f'liom launch {arguments.profile}: {", ".join(commands)} (logs in {log_dir})', flush=True)
-            ends = ['trainer'] if 'trainer' in commands else [n for n in commands if n.startswith('env')]
-            while not stop['now']:
-                if all(group.processes[n].returncode() is not None for n in ends):
-                    break
-                failed = [n for n, p in group.processes.items() if p.returncode() not in (None, 0)]
-                if failed:
-                    print(f'liom launch: {failed} exited with an error; stopping', file=sys.stderr)
-                    break
-                time.sleep(0.1)
+            error, restarts = _supervise(group, arguments, stop)
             codes = group.stop()
             for name, process in group.processes.items():
                 summary = summary_line(process.output(), SUMMARY_TAGS[name.rstrip('0123456789')])
+                restarted = f' after {restarts[name]} restart(s)' if restarts[name] else ''
                 if summary is not None:
-                    print(f'{name}: exit {codes[name]}, {json.dumps(summary)}')
+                    print(f'{name}: exit {codes[name]}{restarted}, {json.dumps(summary)}')
                 else:  # it stopped before its summary: its last words say why
                     words = last_line(process.output())
-                    print(f'{name}: exit {codes[name]}, no summary; its last line: {words}')
+                    print(f'{name}: exit {codes[name]}{restarted}, no summary; its last line: {words}')
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    if error is not None:
+        print(f'liom launch: error: {error}; the profile was stopped (logs in {log_dir})', file=sys.stderr)
+        return 1
     return 0 if all(code == 0 for code in codes.values()) else 1
+
+
+def _supervise(
+    group: ProcessGroup, arguments: argparse.Namespace, stop: dict[str, bool]
+) -> tuple[str | None, dict[str, int]]:
+    """Watch the profile until it is done, stopped, or a node fails for good.
+
+    A node that exits with an error is started again after ``--respawn-delay`` seconds, at most
+    ``--respawn`` times (as ROS 2 launch's ``respawn``); a bad configuration (exit code 2) never is,
+    since it would fail the same way. Returns the failure that ended the profile (``None``: it
+    finished or was stopped) and the restarts of each node.
+    """
+    names = list(group.processes)
+    ends = ['trainer'] if 'trainer' in names else [n for n in names if n.startswith('env')]
+    restarts = dict.fromkeys(names, 0)
+    due: dict[str, float] = {}
+    """Node -> when it is restarted."""
+    while not stop['now']:
+        now = time.monotonic()
+        for name in [n for n, at in due.items() if at <= now]:
+            del due[name]
+            group.restart(name)
+        if not due and all(group.processes[n].returncode() == 0 for n in ends):
+            return None, restarts
+        for name, process in group.processes.items():
+            code = process.returncode()
+            if code in (None, 0) or name in due:
+                continue
+            if code != 2 and restarts[name] < arguments.respawn:
+                restarts[name] += 1
+                print(
+                    f'liom launch: {name} {_exit_reason(code)}; restarting it in {arguments.respawn_delay} s '
+                    f'(restart {restarts[name]} of {arguments.respawn})',
+                    flush=True,
+                )
+                due[name] = now + arguments.respawn_delay
+                continue
+            reason = f'{name} {_exit_reason(code)}'
+            if code == 2:
+                return f'{reason} (a bad configuration: {last_line(process.output())})', restarts
+            if arguments.respawn:
+                return f'{reason} after {restarts[name]} restart(s), the most --respawn allows', restarts
+            return f'{reason} (pass --respawn N to restart crashed nodes)', restarts
+        time.sleep(0.1)
+    return None, restarts
+
+
+def _exit_reason(code: int) -> str:
+    if code < 0:
+        return f'was killed by {signal.Signals(-code).name}'
+    return f'exited with code {code}'
 
 
 def parse_launch(argv: list[str]) -> argparse.Namespace:
@@ -271,6 +324,15 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument('--bag-dir', type=Path, default=Path('bags'), help='record: where the bag goes')
     parser.add_argument('--log-dir', type=Path, default=Path('runs/launch-logs'), help="the nodes' output")
+    parser.add_argument(
+        '--respawn',
+        type=int,
+        default=0,
+        help='restart a node that crashes at most this many times (0: never)',
+    )
+    parser.add_argument(
+        '--respawn-delay', type=float, default=1.0, help='seconds before a crashed node is restarted'
+    )
     parser.set_defaults(run=_run)
 
 

@@ -74,6 +74,8 @@ class NodeProcess:
     argv: list[str]
     log_path: Path
     popen: subprocess.Popen[bytes]
+    env: Mapping[str, str] | None = None
+    """Extra environment variables it was started with (a restart gets them again)."""
 
     def returncode(self) -> int | None:
         """Return the exit code, or ``None`` while the process runs."""
@@ -126,20 +128,39 @@ class ProcessGroup:
             msg = f'process name {name!r} is already used in this group'
             raise ValueError(msg)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        log_path = self.log_dir / f'{name}.log'
+        return self._spawn(name, list(argv), self.log_dir / f'{name}.log', 'wb', env)
+
+    def restart(self, name: str) -> NodeProcess:
+        """Start the exited process ``name`` again with the same command, appending to its log.
+
+        Raises:
+            ValueError: ``name`` is not in this group, or it still runs.
+        """
+        old = self.processes.get(name)
+        if old is None or old.returncode() is None:
+            msg = f'process {name!r} is not an exited process of this group'
+            raise ValueError(msg)
+        with old.log_path.open('ab') as log:
+            log.write(f'\n--- restarted after exit code {old.returncode()} ---\n'.encode())
+        return self._spawn(name, old.argv, old.log_path, 'ab', old.env)
+
+    def _spawn(
+        self, name: str, argv: list[str], log_path: Path, mode: str, env: Mapping[str, str] | None
+    ) -> NodeProcess:
         full_env = dict(os.environ if self.env is None else self.env)
         full_env.update(env or {})
         full_env.setdefault('PYTHONUNBUFFERED', '1')
-        with log_path.open('wb') as log:
+        with log_path.open(mode) as log:
             popen = subprocess.Popen(
-                list(argv),
+                argv,
                 stdin=subprocess.DEVNULL,
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 env=full_env,
                 start_new_session=True,
+                preexec_fn=_die_with_parent if sys.platform == 'linux' else None,
             )
-        process = NodeProcess(name=name, argv=list(argv), log_path=log_path, popen=popen)
+        process = NodeProcess(name=name, argv=argv, log_path=log_path, popen=popen, env=env)
         self.processes[name] = process
         return process
 
@@ -187,6 +208,19 @@ class ProcessGroup:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(self.processes[name].popen.pid, signal.SIGKILL)
         return {name: self.processes[name].returncode() for name in chosen}
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: be killed when the supervisor dies, however it dies.
+
+    Each node runs in its own session, so nothing else would stop it when a supervisor is killed
+    with SIGKILL (a CI job cancelled, a test harness killed): the node would go on running in the
+    ROS domain and disturb the next run. Linux's PR_SET_PDEATHSIG does it.
+    """
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL('libc.so.6', use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
 
 
 def summary_line(output: str, tag: str) -> dict[str, Any] | None:

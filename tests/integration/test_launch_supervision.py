@@ -1,0 +1,100 @@
+"""`liom launch` supervising its nodes: a crashed node restarted when asked, else an error exit."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from liom_msgs.msg import AgentObservation
+from liom_msgs_py import topics
+from liom_trainer.launch import initial_checkpoint, parse_launch
+
+ARENA = '/arena_0'
+
+
+def _pid_of(marker: str, executable: str) -> int | None:
+    """The pid of the node whose command line holds ``marker`` (a path unique to the test)."""
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            command = (entry / 'cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
+        except OSError:
+            continue
+        if marker in command and f' {executable} ' in command:
+            return int(entry.name)
+    return None
+
+
+def _stop(launch: subprocess.Popen[str]) -> None:
+    """Stop a launch still running as Ctrl-C would (it stops its nodes), then for good."""
+    if launch.poll() is None:
+        launch.send_signal(signal.SIGINT)
+        try:
+            launch.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            launch.kill()
+
+
+def _launch(argv: list[str], log_dir: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, '-m', 'liom_trainer.cli', 'launch', *argv, '--log-dir', str(log_dir)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+@pytest.fixture
+def ticks(probe):
+    """Ticks of /arena_0 the probe has received (subscribed for one test)."""
+    received: list[AgentObservation] = []
+    subscription = probe.node.create_subscription(
+        AgentObservation, f'{ARENA}/{topics.AGENT_OBSERVATION}', received.append, topics.stream_qos()
+    )
+    yield received
+    probe.node.destroy_subscription(subscription)
+
+
+def test_a_killed_agent_is_restarted_when_asked_and_the_episodes_complete(ros_domain, probe, ticks, tmp_path):
+    checkpoint = initial_checkpoint(parse_launch(['train', '--run-dir', str(tmp_path / 'initial')]))
+    argv = ['execute', '--checkpoint', str(checkpoint), '--copies', '2', '--episodes', '400']
+    launch = _launch([*argv, '--respawn', '2', '--respawn-delay', '0.5'], tmp_path / 'logs')
+    try:
+        probe.spin_until(lambda: len(ticks) >= 100, 120, 'a hundred ticks')
+        pid = _pid_of(str(checkpoint), 'agent_node')
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        out, err = launch.communicate(timeout=300)
+    finally:
+        _stop(launch)
+    assert launch.returncode == 0, out + err
+    assert 'liom launch: agent0 was killed by SIGKILL; restarting it in 0.5 s (restart 1 of 2)' in out
+    assert 'agent0: exit 0 after 1 restart(s), {' in out
+    env = next(line for line in out.splitlines() if line.startswith('env0: exit 0, '))
+    assert '"episodes": 400' in env
+
+
+def test_a_killed_trainer_ends_the_launch_with_an_error_naming_it(ros_domain, probe, ticks, tmp_path):
+    run_dir = tmp_path / 'run'
+    launch = _launch(
+        ['train', '--copies', '2', '--steps', '10M', '--run-dir', str(run_dir)], tmp_path / 'logs'
+    )
+    try:
+        probe.spin_until(lambda: len(ticks) >= 20, 120, 'twenty ticks')
+        pid = _pid_of(str(run_dir), 'trainer_node')
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        out, err = launch.communicate(timeout=120)
+    finally:
+        _stop(launch)
+    assert launch.returncode == 1, out + err
+    assert (
+        'liom launch: error: trainer was killed by SIGKILL (pass --respawn N to restart crashed nodes)' in err
+    )
+    assert 'trainer: exit -9, no summary' in out
