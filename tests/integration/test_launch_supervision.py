@@ -74,6 +74,7 @@ def test_a_killed_agent_is_restarted_when_asked_and_the_episodes_complete(ros_do
     finally:
         _stop(launch)
     assert launch.returncode == 0, out + err
+    assert f"in ROS domain {ros_domain} (the shell's ROS_DOMAIN_ID; logs in" in out
     assert 'liom launch: agent0 was killed by SIGKILL; restarting it in 0.5 s (restart 1 of 2)' in out
     assert 'agent0: exit 0 after 1 restart(s), {' in out
     env = next(line for line in out.splitlines() if line.startswith('env0: exit 0, '))

@@ -98,6 +98,8 @@ def speaker_listener_checkpoint(tmp_path_factory) -> Path:
             '--method nom',
         ),
         (['record'], 'record needs --checkpoint'),
+        (['execute', '--domain', '300'], r'--domain: a ROS domain id is an integer in \[0, 232\]'),
+        (['execute', '--respawn', '-1'], '--respawn and --respawn-delay must be >= 0'),
     ],
 )
 def test_a_launch_mistake_is_refused_in_one_line_before_any_node_starts(

@@ -145,3 +145,32 @@ def test_a_summary_line_is_the_last_one_with_its_tag_and_strict_json():
     assert summary_line(output, 'LIOM_AGENT') is None
     with pytest.raises(ValueError, match='NaN in a summary line is not JSON'):
         summary_line('LIOM_ENV {"p50": NaN}', 'LIOM_ENV')
+
+
+def test_a_graph_runs_in_the_domain_asked_for_then_the_shells_then_a_free_reserved_one(monkeypatch):
+    from liom_trainer.processes import ros_domain
+
+    monkeypatch.setenv('ROS_DOMAIN_ID', '42')
+    with ros_domain(7) as (domain, chosen):
+        assert (domain, chosen) == (7, 'as asked (--domain)')
+    with ros_domain() as (domain, chosen):
+        assert (domain, chosen) == (42, "the shell's ROS_DOMAIN_ID")
+    monkeypatch.delenv('ROS_DOMAIN_ID')
+    with ros_domain() as (first, chosen), ros_domain() as (second, _):
+        assert chosen.startswith('a free one, reserved for this run')
+        assert first != second  # two runs on one host never share one
+
+
+@pytest.mark.parametrize(('requested', 'shell'), [(233, None), (-1, None), (None, 'seven'), (None, '300')])
+def test_a_domain_id_out_of_range_is_refused(monkeypatch, requested, shell):
+    from liom_trainer.processes import ros_domain
+
+    if shell is None:
+        monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
+    else:
+        monkeypatch.setenv('ROS_DOMAIN_ID', shell)
+    with (
+        pytest.raises(ValueError, match=r'a ROS domain id is an integer in \[0, 232\]'),
+        ros_domain(requested),
+    ):
+        pass

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import time
@@ -27,7 +28,7 @@ from liom_agent_node.agent_model import load_execution_checkpoint, save_executio
 from liom_env_node.environments import load_environment
 from liom_msgs_py.archive import ArchiveError
 from liom_trainer.config import PRESETS, TrainConfig, step_count
-from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
+from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, ros_domain, summary_line
 from liom_trainer.training import build_learner
 
 __all__ = [
@@ -202,10 +203,19 @@ def _run(arguments: argparse.Namespace) -> int:
     codes: dict[str, int | None] = {}
     error: str | None = None
     try:
-        with ProcessGroup(log_dir=log_dir, grace_s=5.0) as group:
+        with (
+            ros_domain(arguments.domain) as (domain, chosen),
+            ProcessGroup(
+                log_dir=log_dir, env={**os.environ, 'ROS_DOMAIN_ID': str(domain)}, grace_s=5.0
+            ) as group,
+        ):
             for name in start_order(commands):
                 group.start(name, commands[name])
-            print(f'liom launch {arguments.profile}: {", ".join(commands)} (logs in {log_dir})', flush=True)
+            print(
+                f'liom launch {arguments.profile}: {", ".join(commands)} in ROS domain {domain} '
+                f'({chosen}; logs in {log_dir})',
+                flush=True,
+            )
             error, restarts = _supervise(group, arguments, stop)
             codes = group.stop()
             for name, process in group.processes.items():
@@ -324,6 +334,12 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument('--bag-dir', type=Path, default=Path('bags'), help='record: where the bag goes')
     parser.add_argument('--log-dir', type=Path, default=Path('runs/launch-logs'), help="the nodes' output")
+    parser.add_argument(
+        '--domain',
+        type=int,
+        default=None,
+        help="ROS domain id of the profile (default: the shell's ROS_DOMAIN_ID, else a free one)",
+    )
     parser.add_argument(
         '--respawn',
         type=int,

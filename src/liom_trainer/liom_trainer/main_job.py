@@ -23,7 +23,7 @@ from typing import Any
 
 from liom_trainer.bags import message_counts
 from liom_trainer.config import step_count
-from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, summary_line
+from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, ros_domain, summary_line
 
 __all__ = ['main']
 
@@ -52,12 +52,18 @@ def _train(runs: Path, steps: int) -> None:
         print(f'  {(runs / f"{method}.log").read_text().strip().splitlines()[-1]}', flush=True)
 
 
-def _execute(checkpoints: dict[str, Path], bag: Path, episodes: int, log_dir: Path) -> dict[str, Any]:
+def _execute(
+    checkpoints: dict[str, Path], bag: Path, episodes: int, log_dir: Path, domain: int | None
+) -> dict[str, Any]:
     """Play each agent in its own arena (``/arena_liom``, ``/arena_nom``) at once, one recorder for both."""
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     arenas = [f'/arena_{name}' for name in checkpoints]
-    with ProcessGroup(log_dir=log_dir, env=env) as group:
+    with (
+        ros_domain(domain) as (chosen_domain, chosen),
+        ProcessGroup(log_dir=log_dir, env={**env, 'ROS_DOMAIN_ID': str(chosen_domain)}) as group,
+    ):
+        print(f'ROS domain {chosen_domain} ({chosen})', flush=True)
         recorder = group.start(
             'recorder',
             node_command(
@@ -112,6 +118,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--episodes', type=int, default=200, help='episodes each agent plays over ROS')
     parser.add_argument('--runs', type=Path, default=Path('runs/main_job'), help='training runs go here')
     parser.add_argument('--bags', type=Path, default=Path('bags'), help='bags go here')
+    parser.add_argument(
+        '--domain',
+        type=int,
+        default=None,
+        help="ROS domain id (default: the shell's ROS_DOMAIN_ID, else a free one)",
+    )
     args = parser.parse_args(argv)
     args.runs.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
@@ -128,7 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         flush=True,
     )
     checkpoints = {method: args.runs / method / 'agent.npz' for method in ('liom', 'nom')}
-    summaries = _execute(checkpoints, bag, args.episodes, args.runs / 'ros_logs')
+    summaries = _execute(checkpoints, bag, args.episodes, args.runs / 'ros_logs', args.domain)
     print()
     print('| agent | episodes over ROS | return (mean) | timeouts | dropped answers |')
     print('|---|---:|---:|---:|---:|')

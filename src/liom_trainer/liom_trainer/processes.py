@@ -14,13 +14,60 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-__all__ = ['NodeProcess', 'ProcessGroup', 'node_command', 'ros_arguments', 'summary_line']
+__all__ = [
+    'MAX_DOMAIN_ID',
+    'NodeProcess',
+    'ProcessGroup',
+    'node_command',
+    'ros_arguments',
+    'ros_domain',
+    'summary_line',
+]
+
+
+MAX_DOMAIN_ID = 232
+"""The largest ROS 2 domain id (the DDS port mapping leaves 0-232 usable on Linux)."""
+
+
+@contextlib.contextmanager
+def ros_domain(requested: int | None = None) -> Iterator[tuple[int, str]]:
+    """The ROS domain a graph of nodes runs in, and where that choice came from.
+
+    ``requested`` wins; then the shell's ``ROS_DOMAIN_ID``; else a domain no other graph on this
+    host uses, reserved (through ROS 2's ``domain_coordinator``) for as long as the block runs, so
+    that two runs or two users on one host never exchange messages.
+
+    Raises:
+        ValueError: ``requested`` or ``ROS_DOMAIN_ID`` is not an integer in [0, 232].
+    """
+    if requested is not None:
+        yield _domain(requested, '--domain'), 'as asked (--domain)'
+        return
+    shell = os.environ.get('ROS_DOMAIN_ID', '').strip()
+    if shell:
+        try:
+            value = int(shell)
+        except ValueError:
+            value = -1
+        yield _domain(value, f'ROS_DOMAIN_ID={shell!r}'), "the shell's ROS_DOMAIN_ID"
+        return
+    from domain_coordinator import domain_id
+
+    with domain_id() as free:
+        yield int(free), 'a free one, reserved for this run (set ROS_DOMAIN_ID or --domain to choose)'
+
+
+def _domain(value: int, what: str) -> int:
+    if not 0 <= value <= MAX_DOMAIN_ID:
+        msg = f'{what}: a ROS domain id is an integer in [0, {MAX_DOMAIN_ID}]'
+        raise ValueError(msg)
+    return value
 
 
 def node_command(package: str, executable: str, ros_args: Sequence[str] = ()) -> list[str]:
