@@ -91,6 +91,7 @@ def test_hand_gradient_equals_autograd(env, method_name):
         {'normalize_advantage': True},
         {'value_coef': 0.25, 'entropy_coef': 0.05},
         {'mmd_weight': 3.0, 'mmd_scale': 2.0},
+        {'mmd_prior_samples': 500},  # more prior draws than rows
         {'reward_normalization': False, 'bootstrap_truncated': False},
         _NORMALISED_TARGETS,
         {'action_reconstruction_weight': 0.3},
@@ -239,3 +240,12 @@ def test_the_batched_encoder_replay_equals_acting_step_by_step():
     for name, got in batched._asdict().items():
         want = getattr(stepwise, name)
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6, err_msg=name)
+
+
+@pytest.mark.parametrize(('prior_samples', 'expected'), [(0, 50), (20, 50), (500, 500)])
+def test_the_mmd_draws_at_least_one_prior_sample_per_row(prior_samples, expected):
+    learner, _ = _learner_and_chunk('speaker_listener', 'liom', mmd_prior_samples=prior_samples)
+    noise = learner.draw_noise(50)
+    assert noise is not None
+    assert noise.epsilon.shape == (50, 15)
+    assert noise.prior.shape == (expected, 15)

@@ -179,6 +179,9 @@ class TrainConfig:
     latent_dim: int = _option(0, "size of z; 0 = the paper's size for the environment (15, 20, 15; else 15)")
     mmd_weight: float = _option(1.0, 'lambda, the weight of the MMD term in the VAE loss (9)')
     mmd_scale: float = _option(0.0, 'Gaussian-kernel 2*sigma^2 of the MMD; 0 = the latent size')
+    mmd_prior_samples: int = _option(
+        0, 'prior samples drawn for each MMD estimate (eq. 3); 0 = as many as the batch has rows'
+    )
     action_reconstruction_weight: float = _option(
         1.0, "weight of the decoder's action term in the VAE loss (9)"
     )
@@ -238,6 +241,7 @@ class TrainConfig:
             'entropy_coef',
             'mmd_weight',
             'mmd_scale',
+            'mmd_prior_samples',
             'latent_dim',
             'stagger_steps',
             'a2c_warmup_steps',

@@ -392,21 +392,22 @@ class HandGradients:
         n, m = z.shape[0], prior.shape[0]
         both = np.concatenate([z, prior])
         norms = (both * both).sum(axis=1)
-        # The (n + m)^2 kernel is the largest array of the update: built in place.
-        kernel = both @ both.T
+        # Only the rows of z: the gradient needs k(z, .), and the prior's own kernel k_pp, a
+        # constant, only enters the logged value (taken over at most n prior draws when there are
+        # more, which leaves the gradient exact and the logged value an estimate of the same MMD).
+        kernel = z @ both.T
         kernel *= np.float32(-2.0)
-        kernel += norms[:, None]
+        kernel += norms[:n, None]
         kernel += norms[None, :]
         np.maximum(kernel, np.float32(0.0), out=kernel)
         kernel *= np.float32(-1.0 / scale)
         np.exp(kernel, out=kernel)
-        k_qq, k_pp, k_qp = kernel[:n, :n], kernel[n:, n:], kernel[:n, n:]
-        value = float(k_qq.mean() + k_pp.mean() - 2.0 * k_qp.mean())
+        k_qq, k_qp = kernel[:, :n], kernel[:, n:]
+        value = float(k_qq.mean() + _kernel_mean(prior[:n], scale) - 2.0 * k_qp.mean())
         # d/dz_a sum_b k(z_a, y_b) = -2/s sum_b k_ab (z_a - y_b); k_qq counts each pair twice.
-        weights = kernel[:n]
         k_qq *= np.float32(2.0 / n**2)
         k_qp *= np.float32(-2.0 / (n * m))
-        grad: Array = (z * weights.sum(axis=1, keepdims=True) - weights @ both) * np.float32(-2.0 / scale)
+        grad: Array = (z * kernel.sum(axis=1, keepdims=True) - kernel @ both) * np.float32(-2.0 / scale)
         return value, grad
 
     def _lstm_backward(self, chunk: ChunkArrays, record: EncoderPass, d_hidden: Array) -> None:
@@ -544,3 +545,10 @@ def record_acting(outputs: Sequence[ActingOutput], model_revision: int) -> Actin
         (policy[0], policy[1], policy[2]),
         stack_steps([trace.policy_output for trace in steps]),
     )
+
+
+def _kernel_mean(samples: Array, scale: np.float32) -> float:
+    """Mean of k(x, y) = exp(-||x - y||^2 / scale) over every pair of ``samples`` (diagonal included)."""
+    norms = (samples * samples).sum(axis=1)
+    squared = norms[:, None] + norms[None, :] - np.float32(2.0) * (samples @ samples.T)
+    return float(np.exp(-np.maximum(squared, np.float32(0.0)) / scale).mean())

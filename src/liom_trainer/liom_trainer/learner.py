@@ -171,12 +171,18 @@ class Learner:
         return embedding
 
     def draw_noise(self, rows: int) -> Noise | None:
-        """The VAE loss's random draws for ``rows`` steps (``None`` without an opponent model)."""
+        """The VAE loss's random draws for ``rows`` steps (``None`` without an opponent model).
+
+        The prior draws for the MMD number ``mmd_prior_samples`` (at least ``rows``): eq. (3)
+        leaves their number open, and each update draws them afresh, so their count sets how
+        much the estimate's gradient jitters the encoder from one update to the next.
+        """
         if self.model.encoder is None:
             return None
-        shape = (rows, self.model.config.latent_dim)
-        epsilon = torch.randn(shape, generator=self.generator).numpy()
-        prior = torch.randn(shape, generator=self.generator).numpy()
+        latent = self.model.config.latent_dim
+        epsilon = torch.randn((rows, latent), generator=self.generator).numpy()
+        prior_rows = max(rows, self.config.mmd_prior_samples)
+        prior = torch.randn((prior_rows, latent), generator=self.generator).numpy()
         if not self.config.latent_sampling:
             epsilon[...] = 0.0  # z = mu; drawn all the same, so the prior draws stay the same stream
         return Noise(epsilon, prior)
