@@ -221,3 +221,27 @@ def test_the_presets_differ_where_the_docs_say():
     assert TrainConfig.from_preset('default') == TrainConfig()
     with pytest.raises(ValueError, match="unknown preset 'mine': use one of default, paper, authors"):
         TrainConfig.from_preset('mine')
+
+
+def test_a_run_trained_past_the_steps_asked_for_says_so_instead_of_passing_for_them(tmp_path):
+    config = _small(total_steps=400)
+    train(config, tmp_path, progress_stream=None, log=lambda _: None)
+    said: list[str] = []
+    summary = train(
+        dataclasses.replace(config, total_steps=100), tmp_path, progress_stream=None, log=said.append
+    )
+    assert summary.progress.step >= 400
+    assert said[-1].startswith(f'{tmp_path} was trained to step ')
+    assert 'past the 100 asked for' in said[-1]
+    assert 'choose another --run-dir for a new run' in said[-1]
+
+
+def test_the_main_job_refuses_agents_trained_past_its_steps_before_doing_anything(tmp_path, capsys):
+    from liom_trainer.main_job import main as main_job
+
+    train(_small(method='nom', total_steps=400), tmp_path / 'nom', progress_stream=None, log=lambda _: None)
+    assert main_job(['--steps', '200', '--runs', str(tmp_path), '--bags', str(tmp_path / 'bags')]) == 2
+    error = capsys.readouterr().err
+    assert f'{tmp_path / "nom"} holds a nom agent trained to ' in error
+    assert 'more than the --steps 200 asked for; pass --runs DIR for new runs' in error
+    assert not (tmp_path / 'liom').exists()  # nothing was trained

@@ -27,6 +27,7 @@ __all__ = [
     'TrainingProgress',
     'load_training_checkpoint',
     'read_checkpoint_config',
+    'read_checkpoint_progress',
     'save_training_checkpoint',
 ]
 
@@ -87,6 +88,20 @@ def read_checkpoint_config(path: Path) -> TrainConfig:
         return TrainConfig.from_json(metadata['config'])
     except (KeyError, TypeError, ValueError) as error:
         msg = f'{path}: bad configuration in checkpoint: {error}'
+        raise ArchiveError(msg) from error
+
+
+def read_checkpoint_progress(path: Path) -> TrainingProgress:
+    """The counters stored in a training checkpoint (no weights are loaded).
+
+    Raises:
+        ArchiveError: The file is not a readable training checkpoint.
+    """
+    _, metadata = read_archive(path, TRAINING_CHECKPOINT)
+    try:
+        return TrainingProgress(**metadata['progress'])
+    except (KeyError, TypeError) as error:
+        msg = f'{path}: bad progress record in checkpoint: {error}'
         raise ArchiveError(msg) from error
 
 

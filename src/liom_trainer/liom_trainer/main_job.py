@@ -21,11 +21,31 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from liom_msgs_py.archive import ArchiveError
 from liom_trainer.bags import message_counts
+from liom_trainer.checkpoint import read_checkpoint_progress
 from liom_trainer.config import step_count
 from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, ros_domain, summary_line
 
 __all__ = ['main']
+
+
+def _check_earlier_runs(runs: Path, steps: int) -> None:
+    """Refuse runs in ``runs`` trained past ``steps``: their agents are not the ones asked for.
+
+    A run with fewer steps is resumed to ``steps`` (compatible); one with more would be reused as
+    it is, which the header's step count would misstate.
+    """
+    for method in ('liom', 'nom'):
+        checkpoint = runs / method / 'checkpoint.npz'
+        if checkpoint.exists():
+            done = read_checkpoint_progress(checkpoint).step
+            if done > steps:
+                msg = (
+                    f'{runs / method} holds a {method} agent trained to {done:,} steps, more than the '
+                    f'--steps {steps:,} asked for; pass --runs DIR for new runs, or remove {runs}'
+                )
+                raise ValueError(msg)
 
 
 def _train(runs: Path, steps: int) -> None:
@@ -125,6 +145,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="ROS domain id (default: the shell's ROS_DOMAIN_ID, else a free one)",
     )
     args = parser.parse_args(argv)
+    try:
+        _check_earlier_runs(args.runs, args.steps)
+    except (ValueError, ArchiveError) as error:
+        print(f'liom-main-job: error: {error}', file=sys.stderr)
+        return 2
     args.runs.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
     print(

@@ -308,6 +308,12 @@ def train(
         progress = TrainingProgress(0, 0, 0, segment=0, csv_rows=1, wall_time=0.0)
         save_training_checkpoint(files.checkpoint, config, learner, progress)
     last = _read_last_row(files.evaluation)
+    if progress.step > config.total_steps:
+        log(
+            f'{run_dir} was trained to step {progress.step:,}, past the {config.total_steps:,} asked for; '
+            f'its agent is that of step {progress.step:,} (choose another --run-dir for a new run)'
+        )
+        return RunSummary(progress, last[0], last[1], resumed)
     if progress.step >= config.total_steps:
         log(f'{run_dir} is complete at step {progress.step:,}')
         return RunSummary(progress, last[0], last[1], resumed)
