@@ -92,6 +92,7 @@ def test_hand_gradient_equals_autograd(env, method_name):
         {'value_coef': 0.25, 'entropy_coef': 0.05},
         {'mmd_weight': 3.0, 'mmd_scale': 2.0},
         {'mmd_prior_samples': 500},  # more prior draws than rows
+        {'value_huber_delta': 0.05},  # below the chunk's value errors: the linear part too
         {'reward_normalization': False, 'bootstrap_truncated': False},
         _NORMALISED_TARGETS,
         {'action_reconstruction_weight': 0.3},

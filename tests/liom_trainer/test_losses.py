@@ -89,3 +89,16 @@ def test_a2c_loss_terms():
     assert loss.policy_loss.item() == pytest.approx(expected_policy.item())
     assert loss.value_loss.item() == pytest.approx(expected_value)
     assert loss.total.item() == pytest.approx((expected_policy + expected_value - 0.1 * entropy).item())
+
+
+def test_the_huber_value_loss_moves_the_value_by_the_clipped_error_and_reports_half_the_squared_error():
+    value = torch.tensor([0.0, 0.0, 0.0], requires_grad=True)
+    returns = torch.tensor([0.5, -3.0, 10.0])
+    distribution = MultiCategorical(torch.zeros(3, 2), (2,))
+    action = torch.zeros(3, 1, dtype=torch.int64)
+    loss = a2c_loss(distribution, action, value, torch.zeros(3), returns, 0.0, 1.0, huber_delta=1.0)
+    loss.total.backward()
+    assert value.grad is not None
+    # d/dV of the mean Huber loss: -clip(R - V, -1, 1) / n.
+    torch.testing.assert_close(value.grad, torch.tensor([-0.5, 1.0, -1.0]) / 3)
+    torch.testing.assert_close(loss.value_loss, (0.5 * returns.pow(2)).mean())

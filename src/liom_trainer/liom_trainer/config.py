@@ -163,6 +163,9 @@ class TrainConfig:
     gae_lambda: float = _option(0.95, 'lambda of generalised advantage estimation')
     entropy_coef: float = _option(1e-2, 'entropy bonus beta in the A2C loss (8)')
     value_coef: float = _option(0.5, 'weight of the 1/2 squared value error in the A2C loss (8)')
+    value_huber_delta: float = _option(
+        0.0, 'value error beyond which the value loss grows linearly (Huber); 0 = squared error, as (8)'
+    )
     normalize_advantage: bool = _option(False, 'standardise advantages over each update batch')
     a2c_learning_rate: float = _option(3e-4, 'Adam learning rate of the actor-critic')
     a2c_warmup_steps: int = _option(
@@ -242,6 +245,7 @@ class TrainConfig:
             'mmd_weight',
             'mmd_scale',
             'mmd_prior_samples',
+            'value_huber_delta',
             'latent_dim',
             'stagger_steps',
             'a2c_warmup_steps',

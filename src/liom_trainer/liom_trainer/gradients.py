@@ -259,7 +259,12 @@ class HandGradients:
             d_logits[:, offset : offset + size] += config.entropy_coef * p * (log_p + entropy)
             offset += size
         d_out[:, :-1] = d_logits
-        d_out[:, -1] = config.value_coef * value_error
+        if config.value_huber_delta > 0:  # the Huber loss's gradient: the error, clipped to delta
+            d_out[:, -1] = config.value_coef * np.clip(
+                value_error, -config.value_huber_delta, config.value_huber_delta
+            )
+        else:
+            d_out[:, -1] = config.value_coef * value_error
         d_out /= np.float32(rows)
         layers = [layer.reshape(rows, -1) for layer in record.policy_layers]
         self.policy.backward(d_out, layers, input_grad=False)

@@ -288,6 +288,7 @@ class Learner:
             torch.from_numpy(returns),
             config.entropy_coef,
             config.value_coef,
+            config.value_huber_delta,
         )
         total = rl.total
         zero = torch.zeros(())

@@ -88,15 +88,22 @@ def a2c_loss(
     returns: Tensor,
     entropy_coef: float,
     value_coef: float = 1.0,
+    huber_delta: float = 0.0,
 ) -> A2CLoss:
     """-A log pi(a) + c 1/2 (R - V)^2 - beta H(pi), averaged over the batch.
 
-    ``advantage`` and the value target ``returns`` carry no gradient.
+    ``advantage`` and the value target ``returns`` carry no gradient. With ``huber_delta`` > 0 the
+    value term minimised is the Huber loss: 1/2 (R - V)^2 where |R - V| <= delta, linear beyond, so
+    one large value error moves the shared trunk no more than an error of delta would. The
+    ``value_loss`` reported is 1/2 (R - V)^2 either way.
     """
     policy_loss = -(advantage.detach() * distribution.log_prob(action)).mean()
     value_loss = 0.5 * (returns.detach() - value).pow(2).mean()
+    minimised = value_loss
+    if huber_delta > 0:
+        minimised = torch.nn.functional.huber_loss(value, returns.detach(), delta=huber_delta)
     entropy = distribution.entropy().mean()
-    total = policy_loss + value_coef * value_loss - entropy_coef * entropy
+    total = policy_loss + value_coef * minimised - entropy_coef * entropy
     return A2CLoss(total, policy_loss, value_loss, entropy)
 
 
