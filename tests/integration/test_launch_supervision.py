@@ -14,6 +14,8 @@ from liom_msgs.msg import AgentObservation
 from liom_msgs_py import topics
 from liom_trainer.launch import initial_checkpoint, parse_launch
 
+pytestmark = pytest.mark.ros
+
 ARENA = '/arena_0'
 
 

@@ -67,15 +67,22 @@ def stream_qos() -> QoSProfile:
 
 
 def live_qos() -> QoSProfile:
-    """QoS of the agent node's ``agent/observation`` reader: as :func:`stream_qos`, but volatile.
+    """QoS of the agent node's ``agent/observation`` reader: reliable, transient-local, depth 2.
 
-    A joining or restarted agent must not act on old ticks; it answers from the next one on.
+    Lockstep keeps at most two messages in flight to the agent (the final observations of
+    episodes that ended, then the tick that waits for answers), so a history of two is all it
+    needs, and a joining or restarted agent gets at most the last two messages written, never a
+    backlog of old ticks. Transient-local because the env node sends its first tick once its
+    writer has matched the agent's reader, while the reader's side of that match may complete
+    later: a volatile reader then never received the first tick, and the env waited for its
+    answer forever (seen once in a CI run on a loaded machine). An answer to an old tick is
+    dropped by the env as stale, and tells it that the agent lives.
     """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=1000,
+        depth=2,
         reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.VOLATILE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
 
 

@@ -262,9 +262,14 @@ def _die_with_parent() -> None:
 
     Each node runs in its own session, so nothing else would stop it when a supervisor is killed
     with SIGKILL (a CI job cancelled, a test harness killed): the node would go on running in the
-    ROS domain and disturb the next run. Linux's PR_SET_PDEATHSIG does it.
+    ROS domain and disturb the next run. Linux's PR_SET_PDEATHSIG does it. SIGINT and SIGTERM get
+    their default handling back: a supervisor started in the background by a shell ignores
+    SIGINT, the child would inherit that, and the group's SIGINT would not stop it.
     """
     import ctypes
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
     pr_set_pdeathsig = 1
     ctypes.CDLL('libc.so.6', use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
