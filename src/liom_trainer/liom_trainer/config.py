@@ -87,6 +87,7 @@ _PAPER: dict[str, Any] = {
     'separate_vae_clipping': False,
     'vae_replay': 0,
     'a2c_warmup_steps': 0,
+    'value_huber_delta': 0.0,
 }
 """Appendix D as written (where the paper is silent: the field's default)."""
 
@@ -164,7 +165,7 @@ class TrainConfig:
     entropy_coef: float = _option(1e-2, 'entropy bonus beta in the A2C loss (8)')
     value_coef: float = _option(0.5, 'weight of the 1/2 squared value error in the A2C loss (8)')
     value_huber_delta: float = _option(
-        0.0, 'value error beyond which the value loss grows linearly (Huber); 0 = squared error, as (8)'
+        1.0, 'value error beyond which the value loss grows linearly (Huber); 0 = squared error, as (8)'
     )
     normalize_advantage: bool = _option(False, 'standardise advantages over each update batch')
     a2c_learning_rate: float = _option(3e-4, 'Adam learning rate of the actor-critic')
