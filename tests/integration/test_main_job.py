@@ -34,6 +34,8 @@ def test_the_main_job_trains_executes_over_ros_and_records(ros_domain, tmp_path)
     )
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'RESULT: PASS' in done.stdout
+    for method in ('liom', 'nom'):  # every evaluation is shown while the agents train
+        assert f'  {method}: step 0 of 5,000, evaluation return ' in done.stdout
     rows = [line for line in done.stdout.splitlines() if line.startswith(('| liom |', '| nom |'))]
     assert len(rows) == 2, done.stdout
     for row in rows:

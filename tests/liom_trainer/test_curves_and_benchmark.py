@@ -110,6 +110,7 @@ def test_benchmark_measures_each_method_and_the_pettingzoo_path_in_its_own_proce
         ]
     )
     out = capsys.readouterr().out
+    assert 'each row its own process (3 rows)' in out  # the plan, announced before the first row
     rows = ROW.findall(out)
     assert [(env, m, source) for env, m, source, *_ in rows] == [
         ('speaker_listener', 'liom', 'batched'),

@@ -96,22 +96,27 @@ def _run(arguments: argparse.Namespace) -> int:
         load_environment(env)
     for name in arguments.method:
         method(name)
-    rows: list[Throughput] = []
+    plan: list[tuple[str, str, bool]] = []
     for env in arguments.env:
-        for name in arguments.method:
-            rows.append(_measure_in_subprocess(env, name, True, arguments.seconds, arguments.copies))
+        plan += [(env, name, True) for name in arguments.method]
         if arguments.pettingzoo:
-            rows.append(_measure_in_subprocess(env, 'liom', False, arguments.seconds, arguments.copies))
+            plan.append((env, 'liom', False))
+    # Each row is printed as soon as it is measured: a long benchmark shows its progress.
     print(
         f'# {platform.processor() or platform.machine()}, torch {torch.__version__}, 1 torch thread, '
-        f'{arguments.copies} copies, {arguments.seconds:g} s per row, each row its own process'
+        f'{arguments.copies} copies, {arguments.seconds:g} s per row, each row its own process '
+        f'({len(plan)} rows)',
+        flush=True,
     )
     print('| environment | method | environments | steps/s (updates included) | peak memory MiB |')
-    print('|---|---|---|---:|---:|')
-    for row in rows:
+    print('|---|---|---|---:|---:|', flush=True)
+    rows: list[Throughput] = []
+    for env, name, from_batched in plan:
+        row = _measure_in_subprocess(env, name, from_batched, arguments.seconds, arguments.copies)
+        rows.append(row)
         source = 'batched' if row.batched else 'PettingZoo'
         rate, memory = f'{row.steps_per_second:,.0f}', f'{row.peak_memory_mib:,.0f}'
-        print(f'| {row.environment} | {row.method} | {source} | {rate} | {memory} |')
+        print(f'| {row.environment} | {row.method} | {source} | {rate} | {memory} |', flush=True)
     missed = []
     for env in arguments.env:
         liom = [r for r in rows if r.environment == load_environment(env).name and r.method == 'liom']

@@ -12,6 +12,8 @@
 from __future__ import annotations
 
 import argparse
+import csv
+import io
 import json
 import os
 import subprocess
@@ -63,13 +65,38 @@ def _train(runs: Path, steps: int) -> None:
         argv += ['--run-dir', str(runs / method), '--no-progress']
         log = (runs / f'{method}.log').open('w')
         processes.append((method, subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT), log))
+    # Each evaluation the runs log is shown as it lands: the training takes minutes.
+    shown = {method: 0 for method, _, _ in processes}
+    while True:
+        finished = all(process.poll() is not None for _, process, _ in processes)
+        for method, _, _ in processes:
+            rows = _evaluations(runs / method)
+            for row in rows[shown[method] :]:
+                print(
+                    f'  {method}: step {int(row["step"]):,} of {steps:,}, '
+                    f'evaluation return {float(row["eval_return_mean"]):.2f}',
+                    flush=True,
+                )
+            shown[method] = len(rows)
+        if finished:
+            break
+        time.sleep(1.0)
     for method, process, log in processes:
-        code = process.wait()
         log.close()
-        if code != 0:
-            msg = f'training {method} failed (exit {code}); see {runs / f"{method}.log"}'
+        if process.returncode != 0:
+            msg = f'training {method} failed (exit {process.returncode}); see {runs / f"{method}.log"}'
             raise RuntimeError(msg)
         print(f'  {(runs / f"{method}.log").read_text().strip().splitlines()[-1]}', flush=True)
+
+
+def _evaluations(run: Path) -> list[dict[str, str]]:
+    """The complete rows of a run's evaluation.csv so far (none before it exists)."""
+    path = run / 'evaluation.csv'
+    if not path.exists():
+        return []
+    text = path.read_text()
+    complete = text[: text.rfind('\n') + 1]  # a row being written is not read half
+    return list(csv.DictReader(io.StringIO(complete)))
 
 
 def _execute(
