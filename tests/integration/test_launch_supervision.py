@@ -52,6 +52,26 @@ def _launch(argv: list[str], log_dir: Path) -> subprocess.Popen[str]:
     )
 
 
+def _kill_mid_run(
+    launch: subprocess.Popen[str],
+    probe,
+    ticks,
+    after_ticks: int,
+    marker: str,
+    executable: str,
+    timeout_s: float,
+) -> tuple[str, str]:
+    """Once ``after_ticks`` ticks went out, SIGKILL the node; the launch's output when it ends."""
+    try:
+        probe.spin_until(lambda: len(ticks) >= after_ticks, 120, f'{after_ticks} ticks')
+        pid = _pid_of(marker, executable)
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        return launch.communicate(timeout=timeout_s)
+    finally:
+        _stop(launch)
+
+
 @pytest.fixture
 def ticks(probe):
     """Ticks of /arena_0 the probe has received (subscribed for one test)."""
@@ -67,14 +87,7 @@ def test_a_killed_agent_is_restarted_when_asked_and_the_episodes_complete(ros_do
     checkpoint = initial_checkpoint(parse_launch(['train', '--run-dir', str(tmp_path / 'initial')]))
     argv = ['execute', '--checkpoint', str(checkpoint), '--copies', '2', '--episodes', '400']
     launch = _launch([*argv, '--respawn', '2', '--respawn-delay', '0.5'], tmp_path / 'logs')
-    try:
-        probe.spin_until(lambda: len(ticks) >= 100, 120, 'a hundred ticks')
-        pid = _pid_of(str(checkpoint), 'agent_node')
-        assert pid is not None
-        os.kill(pid, signal.SIGKILL)
-        out, err = launch.communicate(timeout=300)
-    finally:
-        _stop(launch)
+    out, err = _kill_mid_run(launch, probe, ticks, 100, str(checkpoint), 'agent_node', timeout_s=300)
     assert launch.returncode == 0, out + err
     assert f"in ROS domain {ros_domain} (the shell's ROS_DOMAIN_ID; logs in" in out
     assert 'liom launch: agent0 was killed by SIGKILL; restarting it in 0.5 s (restart 1 of 2)' in out
@@ -88,14 +101,7 @@ def test_a_killed_trainer_ends_the_launch_with_an_error_naming_it(ros_domain, pr
     launch = _launch(
         ['train', '--copies', '2', '--steps', '10M', '--run-dir', str(run_dir)], tmp_path / 'logs'
     )
-    try:
-        probe.spin_until(lambda: len(ticks) >= 20, 120, 'twenty ticks')
-        pid = _pid_of(str(run_dir), 'trainer_node')
-        assert pid is not None
-        os.kill(pid, signal.SIGKILL)
-        out, err = launch.communicate(timeout=120)
-    finally:
-        _stop(launch)
+    out, err = _kill_mid_run(launch, probe, ticks, 20, str(run_dir), 'trainer_node', timeout_s=120)
     assert launch.returncode == 1, out + err
     assert (
         'liom launch: error: trainer was killed by SIGKILL (pass --respawn N to restart crashed nodes)' in err
