@@ -14,27 +14,20 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
 
 from liom_agent_node.agent_model import load_execution_checkpoint, load_weights, model_weights
 from liom_env_node.environments import load_environment
-from liom_msgs_py import (
-    MessageError,
-    decode_agent_action,
-    decode_agent_observation,
-    decode_opponent_action,
-    decode_opponent_observation,
-)
 from liom_msgs_py.archive import write_archive
-from liom_trainer.bags import read_messages
+from liom_trainer.bag_batches import SkippedRecords, arena_batches
 from liom_trainer.config import TrainConfig
 from liom_trainer.learner import Chunk, Learner
-from liom_trainer.stream_join import ArenaStream
+from liom_trainer.stream_join import JOINED_TOPICS, ArenaStream, Joinable
 from liom_trainer.training import build_learner, configure_compute
 
 __all__ = [
@@ -45,45 +38,6 @@ __all__ = [
     'decoder_accuracy',
     'train_opponent_model',
 ]
-
-_DECODE = {
-    'agent/observation': ('add_observation', decode_agent_observation),
-    'agent/action': ('add_action', decode_agent_action),
-    'opponent/observation': ('add_opponent_observation', decode_opponent_observation),
-    'opponent/action': ('add_opponent_action', decode_opponent_action),
-}
-
-
-@dataclass
-class SkippedRecords:
-    """Bag records left out of training, counted by topic and reason, with the first error of each.
-
-    A recorder stores what it received, malformed messages included; offline training skips what it
-    cannot use instead of failing on it, and says what it skipped.
-    """
-
-    counts: dict[tuple[str, str], int] = field(default_factory=dict)
-    """(topic, reason) -> records skipped."""
-    first_error: dict[tuple[str, str], str] = field(default_factory=dict)
-    """(topic, reason) -> the error of the first such record."""
-
-    def add(self, topic: str, reason: str, error: str) -> None:
-        """Count one skipped record."""
-        key = (topic, reason)
-        self.counts[key] = self.counts.get(key, 0) + 1
-        self.first_error.setdefault(key, error)
-
-    @property
-    def total(self) -> int:
-        """Records skipped in all."""
-        return sum(self.counts.values())
-
-    def lines(self) -> list[str]:
-        """One line per (topic, reason): the count and the first error."""
-        return [
-            f'{topic}: {count} {reason} (first: {self.first_error[(topic, reason)]})'
-            for (topic, reason), count in sorted(self.counts.items())
-        ]
 
 
 def bag_chunks(
@@ -98,28 +52,10 @@ def bag_chunks(
     streams: dict[str, ArenaStream] = {}
     config = learner.config
     skipped = SkippedRecords() if skipped is None else skipped
-
-    def undecodable(topic: str, error: str) -> None:
-        skipped.add(topic, 'undecodable', error)
-
-    for recorded in read_messages(path, on_undecodable=undecodable):
-        topic = recorded.topic
-        name = next((suffix for suffix in _DECODE if topic.endswith('/' + suffix)), None)
-        if name is None:
-            continue
-        arena = topic[: -len(name) - 1]
-        method, decode = _DECODE[name]
-        try:
-            batch = decode(recorded.message)
-        except MessageError as error:
-            skipped.add(topic, 'malformed', str(error))
-            continue
-        if batch.arena != arena:
-            skipped.add(topic, 'other arena', f'{batch.arena!r} on {topic}')
-            continue
-        stream = streams.get(arena)
+    for record in arena_batches(path, skipped, JOINED_TOPICS):
+        stream = streams.get(record.arena)
         if stream is None:
-            stream = streams[arena] = ArenaStream(
+            stream = streams[record.arena] = ArenaStream(
                 learner.model,
                 config.rollout_length,
                 config.bootstrap_truncated,
@@ -127,9 +63,9 @@ def bag_chunks(
                 learner.opponent_widths,
             )
         try:
-            getattr(stream, method)(batch)
+            stream.add(cast(Joinable, record.batch))  # only JOINED_TOPICS were read
         except (ValueError, IndexError) as error:
-            skipped.add(topic, 'does not fit', str(error))
+            skipped.add(record.topic, 'does not fit', str(error))
             continue
         while stream.ready():
             chunk = stream.chunk()

@@ -1,10 +1,12 @@
 """From keyed topic streams to learner chunks: the ROS trainer's data source, without ROS.
 
 An arena's streams (``agent/observation``, ``agent/action``, ``opponent/observation``,
-``opponent/action``) arrive in any order, message by message. :class:`ArenaStream` joins them
+``opponent/action``) arrive in any order, message by message. :class:`TransitionJoin` joins them
 exactly on (copy, episode, step) into *transitions* t = (o_t, a_t, o_-1,t, a_-1,t, r_t, end of
-episode), one per copy and step, and assembles T consecutive transitions of every copy into a
-:class:`~liom_trainer.learner.Chunk`, the same structure the in-process rollout gives the learner.
+episode), one per copy and step; it needs no model, so a bag export reads the same transitions.
+:class:`ArenaStream` is that join for a learner: it assembles T consecutive transitions of every
+copy into a :class:`~liom_trainer.learner.Chunk`, the same structure the in-process rollout gives
+the learner.
 
 A transition is complete once its successor's observation is in: tick t+1 was published (the
 episode goes on), or the env published a final observation (the episode ended with step t:
@@ -22,6 +24,7 @@ trainer's own weights, replaying the steps as in-process acting would have compu
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +34,7 @@ from numpy.typing import NDArray
 from liom_agent_node.agent_model import AgentModel
 from liom_agent_node.encoder import EncoderState
 from liom_agent_node.inference import NumpyActing, one_hot_codes
+from liom_msgs_py import topics
 from liom_msgs_py.batches import (
     AgentActionBatch,
     AgentObservationBatch,
@@ -40,10 +44,21 @@ from liom_msgs_py.batches import (
 from liom_trainer.learner import Chunk
 from liom_trainer.time_major import stack_steps
 
-__all__ = ['ArenaStream', 'Transition']
+__all__ = ['JOINED_TOPICS', 'WIDTH_KEYS', 'ArenaStream', 'Joinable', 'Transition', 'TransitionJoin']
 
 Array = NDArray[np.float32]
 Key = tuple[int, int, int]
+
+JOINED_TOPICS = (
+    topics.AGENT_OBSERVATION,
+    topics.AGENT_ACTION,
+    topics.OPPONENT_OBSERVATION,
+    topics.OPPONENT_ACTION,
+)
+"""The topics (relative to an arena) whose messages a join takes."""
+
+Joinable = AgentObservationBatch | AgentActionBatch | OpponentObservationBatch | OpponentActionBatch
+"""A batch of one of :data:`JOINED_TOPICS`."""
 
 
 @dataclass
@@ -82,51 +97,56 @@ class Transition:
 
 
 @dataclass
-class _Copy:
+class _JoinedCopy:
     transitions: list[Transition] = field(default_factory=list)
+    """Joined and not yet taken, in step order."""
     last_joined: Key | None = None
     """Key of the last transition joined, while its episode may still be cut by a timeout."""
+
+
+@dataclass
+class _EncoderCarry:
+    """What acting carries from one chunk of a copy into the next."""
+
     hidden: Array | None = None
     cell: Array | None = None
     previous_action: Array | None = None
     previous_reward: float = 0.0
 
 
-class ArenaStream:
-    """Joins one arena's streams and cuts them into chunks of ``steps`` transitions per copy.
+WIDTH_KEYS = ('observation', 'action', 'opponent observation', 'opponent action')
+"""The streams whose row widths a join checks (an action's width is its number of components)."""
+
+
+class TransitionJoin:
+    """Joins one arena's streams exactly on (copy, episode, step) into transitions, copy by copy.
 
     Args:
-        model: The trainer's model (its weights are read, never changed, here).
-        steps: Transitions per copy in a chunk (the rollout length T).
-        bootstrap_truncated: Compute V(last observation) of truncated episodes.
-        privileged: The chunks need the opponent's streams (a model with a decoder).
-        opponent_widths: The opponent's observation width and number of action components, which
-            its messages are checked against (``None``: not checked).
+        privileged: A transition waits for the opponent's observation and action too.
+        widths: Row width by stream (see :data:`WIDTH_KEYS`) that messages are checked against; a
+            stream not named takes the width of its first message.
+        expected_by: Who expects the widths, as the error message says it (``'this model needs'``).
     """
 
     def __init__(
         self,
-        model: AgentModel,
-        steps: int,
-        bootstrap_truncated: bool,
         privileged: bool,
-        opponent_widths: tuple[int, int] | None = None,
+        widths: Mapping[str, int] | None = None,
+        expected_by: str = 'earlier messages had',
     ) -> None:
-        self.model = model
-        self.opponent_widths = opponent_widths
-        self.acting = NumpyActing(model)
-        self.steps = steps
-        self.bootstrap_truncated = bootstrap_truncated
+        unknown = set(widths or {}) - set(WIDTH_KEYS)
+        if unknown:
+            msg = f'no such stream: {sorted(unknown)}; the streams are {list(WIDTH_KEYS)}'
+            raise ValueError(msg)
         self.privileged = privileged
+        self.widths: dict[str, int] = dict(widths or {})
+        """Row width by stream: as given, or as the stream's first message had it."""
+        self._expected_by = expected_by
         self._pending: dict[Key, _Pending] = {}
-        self._copies: dict[int, _Copy] = {}
+        self._copies: dict[int, _JoinedCopy] = {}
         self.finished_returns: list[float] = []
         self._returns: dict[int, float] = {}
         self.joined = 0
-        self.chunk_steps = np.zeros((0, 0), np.int64)
-        """Episode step t of every entry of the last chunk, (T, E) (for per-step evaluation)."""
-        self.chunk_model_versions = np.zeros((0, 0), np.int64)
-        """The model version that chose every action of the last chunk, (T, E) (policy lag)."""
 
     # --- input --------------------------------------------------------------------------
 
@@ -136,17 +156,32 @@ class ArenaStream:
             entry = self._pending[key] = _Pending()
         return entry
 
+    def add(self, batch: Joinable) -> None:
+        """A message of any joined topic, by its type (see the ``add_*`` methods).
+
+        Raises:
+            ValueError: Its rows are not of the expected width.
+        """
+        if isinstance(batch, AgentObservationBatch):
+            self.add_observation(batch)
+        elif isinstance(batch, AgentActionBatch):
+            self.add_action(batch)
+        elif isinstance(batch, OpponentObservationBatch):
+            self.add_opponent_observation(batch)
+        else:
+            self.add_opponent_action(batch)
+
     def add_observation(self, batch: AgentObservationBatch) -> None:
         """A tick (live rows) or final observations (rows with a done flag).
 
         Raises:
-            ValueError: The observations are not of the model's width.
+            ValueError: The observations are not of the expected width.
         """
-        _require_width('observation', batch.observation.shape[1], self.model.config.observation_dim)
+        self._check_width('observation', batch.observation.shape[1])
         for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
             entry = self._entry(key)
             reward = float(batch.reward[row])
-            self._copies.setdefault(key[0], _Copy())
+            self._copies.setdefault(key[0], _JoinedCopy())
             if batch.terminated[row] or batch.truncated[row]:
                 entry.final = (
                     batch.observation[row],
@@ -164,9 +199,9 @@ class ArenaStream:
         """The agent's answers a_t.
 
         Raises:
-            ValueError: The actions do not have the model's number of components.
+            ValueError: The actions do not have the expected number of components.
         """
-        _require_width('action', batch.action.shape[1], len(self.model.config.action_sizes))
+        self._check_width('action', batch.action.shape[1])
         for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
             entry = self._entry(key)
             entry.action, entry.model_version = batch.action[row].astype(np.int64), batch.model_version
@@ -176,10 +211,9 @@ class ArenaStream:
         """o_-1,t.
 
         Raises:
-            ValueError: The observations are not of the opponent's width.
+            ValueError: The observations are not of the expected width.
         """
-        if self.opponent_widths is not None:
-            _require_width('opponent observation', batch.observation.shape[1], self.opponent_widths[0])
+        self._check_width('opponent observation', batch.observation.shape[1])
         for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
             self._entry(key).opponent_observation = batch.observation[row]
             self._settle(key)
@@ -188,18 +222,49 @@ class ArenaStream:
         """a_-1,t.
 
         Raises:
-            ValueError: The actions do not have the opponent's number of components.
+            ValueError: The actions do not have the expected number of components.
         """
-        if self.opponent_widths is not None:
-            _require_width('opponent action', batch.action.shape[1], self.opponent_widths[1])
+        self._check_width('opponent action', batch.action.shape[1])
         for row, key in enumerate(_keys(batch.keys.copy, batch.keys.episode, batch.keys.step)):
             self._entry(key).opponent_action = batch.action[row].astype(np.int64)
             self._settle(key)
+
+    def _check_width(self, stream: str, width: int) -> None:
+        expected = self.widths.setdefault(stream, width)
+        if width != expected:
+            msg = f'{stream} rows have {width} values, {self._expected_by} {expected}'
+            raise ValueError(msg)
 
     @property
     def pending(self) -> int:
         """Keys seen but not yet part of a transition."""
         return len(self._pending)
+
+    # --- output -------------------------------------------------------------------------
+
+    @property
+    def copies(self) -> list[int]:
+        """The copies seen so far, in index order."""
+        return sorted(self._copies)
+
+    def waiting(self, copy: int) -> int:
+        """Transitions of ``copy`` joined and not yet taken."""
+        record = self._copies.get(copy)
+        return 0 if record is None else len(record.transitions)
+
+    def take(self, copy: int, count: int | None = None) -> list[Transition]:
+        """Remove and return the first ``count`` (``None``: all) waiting transitions of ``copy``.
+
+        A timeout that later cuts the episode of a transition taken already closes only the
+        episode's return (:attr:`finished_returns`), not the transition.
+        """
+        record = self._copies.get(copy)
+        if record is None:
+            return []
+        end = len(record.transitions) if count is None else count
+        taken = record.transitions[:end]
+        del record.transitions[:end]
+        return taken
 
     # --- joining ------------------------------------------------------------------------
 
@@ -277,11 +342,46 @@ class ArenaStream:
         del self._pending[key]
         return True
 
-    # --- chunks -------------------------------------------------------------------------
+
+class ArenaStream(TransitionJoin):
+    """Joins one arena's streams and cuts them into chunks of ``steps`` transitions per copy.
+
+    Args:
+        model: The trainer's model (its weights are read, never changed, here).
+        steps: Transitions per copy in a chunk (the rollout length T).
+        bootstrap_truncated: Compute V(last observation) of truncated episodes.
+        privileged: The chunks need the opponent's streams (a model with a decoder).
+        opponent_widths: The opponent's observation width and number of action components, which
+            its messages are checked against (``None``: against the first message of each).
+    """
+
+    def __init__(
+        self,
+        model: AgentModel,
+        steps: int,
+        bootstrap_truncated: bool,
+        privileged: bool,
+        opponent_widths: tuple[int, int] | None = None,
+    ) -> None:
+        widths = {'observation': model.config.observation_dim, 'action': len(model.config.action_sizes)}
+        if opponent_widths is not None:
+            widths['opponent observation'], widths['opponent action'] = opponent_widths
+        super().__init__(privileged, widths, 'this model needs')
+        self.model = model
+        self.opponent_widths = opponent_widths
+        self.acting = NumpyActing(model)
+        self.steps = steps
+        self.bootstrap_truncated = bootstrap_truncated
+        self._carry: dict[int, _EncoderCarry] = {}
+        self.chunk_steps = np.zeros((0, 0), np.int64)
+        """Episode step t of every entry of the last chunk, (T, E) (for per-step evaluation)."""
+        self.chunk_model_versions = np.zeros((0, 0), np.int64)
+        """The model version that chose every action of the last chunk, (T, E) (policy lag)."""
 
     def ready(self) -> bool:
         """Every copy has ``steps`` transitions waiting."""
-        return bool(self._copies) and all(len(c.transitions) >= self.steps for c in self._copies.values())
+        copies = self.copies
+        return bool(copies) and all(self.waiting(c) >= self.steps for c in copies)
 
     def chunk(self) -> Chunk:
         """The next T transitions of every copy (copies in index order) as a learner chunk.
@@ -292,14 +392,13 @@ class ArenaStream:
         if not self.ready():
             msg = 'not every copy has a full chunk of transitions yet'
             raise RuntimeError(msg)
-        copies = [self._copies[c] for c in sorted(self._copies)]
-        rows = [c.transitions[: self.steps] for c in copies]
+        indices = self.copies
+        rows = [self.take(c, self.steps) for c in indices]
+        copies = [self._carry.setdefault(c, _EncoderCarry()) for c in indices]
         self.chunk_steps = np.array([[row[t].step for row in rows] for t in range(self.steps)], np.int64)
         self.chunk_model_versions = np.array(
             [[row[t].model_version for row in rows] for t in range(self.steps)], np.int64
         )
-        for c in copies:
-            del c.transitions[: self.steps]
         config = self.model.config
         sizes = config.action_sizes
         n = len(copies)
@@ -392,12 +491,6 @@ class ArenaStream:
             opponent_action=torch.from_numpy(stack_steps(column('opponent_action')).astype(np.int64)),
             initial_state=initial,
         )
-
-
-def _require_width(what: str, width: int, expected: int) -> None:
-    if width != expected:
-        msg = f'{what} rows have {width} values, this model needs {expected}'
-        raise ValueError(msg)
 
 
 def _keys(copy: NDArray[np.uint32], episode: NDArray[np.uint64], step: NDArray[np.uint32]) -> list[Key]:
