@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>liom_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <!-- pettingzoo, gymnasium, mpe2 and lbforaging have no rosdep keys: they come pinned from PyPI
        through scripts/install.sh (requirements.lock). -->

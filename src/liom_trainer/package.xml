@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>liom_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>liom_env_node</exec_depend>
   <exec_depend>liom_agent_node</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -8,6 +8,9 @@ Topics (relative, so the node's namespace is its arena, e.g. ``/arena_0``):
   for the trainer and the recorder) unless ``publish_privileged`` is false, in which case those
   publishers are not even created;
 * subscribes ``agent/action``;
+* publishes ``markers`` (``visualization_msgs/MarkerArray``, :func:`~liom_msgs_py.topics.view_qos`)
+  every 1 / ``markers_hz`` seconds when ``markers_hz`` > 0: the live view of copy ``markers_copy``
+  (:mod:`liom_env_node.arena_markers`). Off by default: training never pays for it;
 * publishes ``env/spec`` once (transient-local): the environment and its sizes, which the agent
   and the trainer check their model against. It reads the topic too: a second env node in the
   same arena (two lockstep loops on one set of topics drop each other's answers) stops with exit
@@ -38,9 +41,11 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.task import Future
 from rclpy.topic_endpoint_info import TopicEndpointInfo
+from visualization_msgs.msg import MarkerArray
 
 from liom_env_node.answer_wait import AnswerWait, Endpoints
 from liom_env_node.arena import Arena
+from liom_env_node.arena_markers import arena_markers, require_view
 from liom_env_node.environments import load_environment
 from liom_env_node.lockstep import Lockstep, Tick
 from liom_env_node.pettingzoo_vector import make_vector_env
@@ -118,6 +123,8 @@ class EnvNode(Node):
             1,
             'hold the first tick until agent/observation has this many readers (agent, recorder, ...)',
         )
+        markers_hz = self._number('markers_hz', 0.0, 'publish the arena view on markers this often (0: off)')
+        self._markers_copy = self._integer('markers_copy', 0, 'the copy the arena view shows')
         _require(1 <= copies <= MAX_COPIES, 'copies', f'an integer in [1, {MAX_COPIES}]', copies)
         _require(seed >= 0, 'seed', 'an integer >= 0', seed)
         _require(self._timeout_s > 0, 'action_timeout_s', 'a number > 0', self._timeout_s)
@@ -130,6 +137,10 @@ class EnvNode(Node):
             'an integer >= 0',
             self._privileged_readers,
         )
+        _require(markers_hz >= 0, 'markers_hz', 'a number >= 0', markers_hz)
+        _require(
+            0 <= self._markers_copy < copies, 'markers_copy', f'a copy, 0 to {copies - 1}', self._markers_copy
+        )
         try:
             spec = load_environment(environment)
             opponents = spec.make_opponents()
@@ -138,6 +149,12 @@ class EnvNode(Node):
         except ValueError as error:
             msg = f'parameter {"opponent_ids" if "opponent" in str(error) else "environment"!r}: {error}'
             raise ValueError(msg) from error
+        if markers_hz > 0:
+            try:
+                require_view(arena.env)
+            except ValueError as error:
+                msg = f"parameter 'markers_hz': {error}"
+                raise ValueError(msg) from error
         self._spec = spec
         self._lockstep = Lockstep(arena, seed)
         self._arena_name = self.get_namespace()
@@ -190,6 +207,9 @@ class EnvNode(Node):
         self._published: dict[str, int] = defaultdict(int)
         self._pending_tick: Tick | None = self._lockstep.reset()
         self._timer = self.create_timer(0.005, self._poll)
+        if markers_hz > 0:
+            self._markers_pub = self.create_publisher(MarkerArray, topics.ARENA_MARKERS, topics.view_qos())
+            self.create_timer(1.0 / markers_hz, self._publish_markers)
         self.get_logger().info(
             f'{spec.name}: {copies} copies, opponents {arena.opponent_ids.tolist()}, '
             f'privileged topics {"on" if self._privileged else "off"}'
@@ -448,6 +468,17 @@ class EnvNode(Node):
                 stamp,
             )
         )
+
+    def _publish_markers(self) -> None:
+        # The opponent's id is privileged: shown only where the opponent's topics are published.
+        view = arena_markers(
+            self._lockstep.arena,
+            self._markers_copy,
+            self.get_clock().now().nanoseconds,
+            show_opponent=self._privileged,
+        )
+        self._published[topics.ARENA_MARKERS] += 1
+        self._markers_pub.publish(view)
 
     def summary(self) -> dict[str, object]:
         """What the node did: returns per opponent, ticks, timeouts, drops, round trips."""

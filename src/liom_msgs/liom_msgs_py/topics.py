@@ -20,7 +20,9 @@ __all__ = [
     'AGENT_EMBEDDING',
     'AGENT_OBSERVATION',
     'ANSWER_HISTORY',
+    'ARENA_MARKERS',
     'ARENA_SPEC',
+    'EMBEDDING_MARKERS',
     'LOCAL_TOPICS',
     'MODEL',
     'OPPONENT_ACTION',
@@ -32,6 +34,7 @@ __all__ = [
     'model_qos',
     'spec_qos',
     'stream_qos',
+    'view_qos',
 ]
 
 AGENT_OBSERVATION = 'agent/observation'
@@ -41,10 +44,14 @@ OPPONENT_OBSERVATION = 'opponent/observation'
 OPPONENT_ACTION = 'opponent/action'
 OPPONENT_EPISODE = 'opponent/episode'
 ARENA_SPEC = 'env/spec'
+ARENA_MARKERS = 'markers'
+EMBEDDING_MARKERS = 'embedding_markers'
 MODEL = '/liom/model'
 
 LOCAL_TOPICS = (AGENT_OBSERVATION, AGENT_ACTION, AGENT_EMBEDDING)
 PRIVILEGED_TOPICS = (OPPONENT_OBSERVATION, OPPONENT_ACTION, OPPONENT_EPISODE)
+# The views (visualization_msgs/MarkerArray, for people) show privileged state too: the listener's
+# goal, the opponent's identity. Neither is under agent/, and no agent subscribes to them.
 
 
 def stream_qos() -> QoSProfile:
@@ -128,4 +135,21 @@ def spec_qos() -> QoSProfile:
         depth=16,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def view_qos() -> QoSProfile:
+    """QoS of the views (``markers``, ``embedding_markers``): reliable, volatile, keep last 1.
+
+    A view shows the latest state, and a frame a viewer missed is superseded by the next one, so
+    the writer keeps only the last: a slow viewer never holds a backlog in the publisher. Reliable
+    because RViz's marker displays subscribe reliable by default and a reliable reader does not
+    match a best-effort writer (a best-effort reader does match a reliable writer). Volatile: a
+    viewer that joins late waits one period for the next frame rather than getting an old one.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
     )
