@@ -47,3 +47,42 @@ def test_entropy_and_deterministic_share_against_a_direct_computation():
     )
     assert share_both == pytest.approx(1 / 3)
     assert both == pytest.approx(entropy + direct[[1, 1, 0]].mean(), rel=1e-6)
+
+
+@pytest.mark.parametrize('env', ['speaker_listener', 'level_based_foraging'])
+def test_kept_embeddings_are_one_row_per_state_visited_and_change_nothing_else(env: str) -> None:
+    config = TrainConfig(env=env, method='liom', eval_episodes=12)
+    spec = builtin_environment(env)
+    model = build_learner(config, spec, spec.spaces()).model
+    plain = evaluate(build_arena(config, spec, 12, seed=0), model, method('liom'), seed=4)
+    kept = evaluate(
+        build_arena(config, spec, 12, seed=0), model, method('liom'), seed=4, keep_embeddings=True
+    )
+    np.testing.assert_array_equal(kept.returns, plain.returns)
+    assert plain.embeddings is None
+    embeddings = kept.embeddings
+    assert embeddings is not None
+    assert embeddings.mean.shape == (embeddings.episode.size, config.latent_size)
+    lengths = []
+    for episode in range(12):
+        rows = embeddings.episode == episode
+        steps = embeddings.step[rows]
+        np.testing.assert_array_equal(steps, np.arange(steps.size))  # every step, in order
+        assert set(embeddings.opponent_id[rows].tolist()) == {int(plain.opponent_ids[episode])}
+        lengths.append(steps.size)
+        # The encoder's mean moves as the episode goes on.
+        assert np.abs(np.diff(embeddings.mean[rows], axis=0)).max() > 0
+    if env == 'speaker_listener':
+        assert lengths == [25] * 12
+    else:  # foraging ends early when the field is cleared; every episode lasts 1 to 50 steps
+        assert all(1 <= n <= 50 for n in lengths)
+
+
+def test_a_model_without_an_encoder_keeps_no_embeddings() -> None:
+    config = TrainConfig(method='nom', eval_episodes=4)
+    spec = builtin_environment('speaker_listener')
+    model = build_learner(config, spec, spec.spaces()).model
+    result = evaluate(
+        build_arena(config, spec, 4, seed=0), model, method('nom'), seed=1, keep_embeddings=True
+    )
+    assert result.embeddings is None

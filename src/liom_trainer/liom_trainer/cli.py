@@ -59,13 +59,20 @@ def _add_config_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def train_parser(parser: argparse.ArgumentParser) -> None:
-    """Options of ``liom train``: one per :class:`TrainConfig` field, plus the run directory."""
+    """Options of ``liom train``: one per :class:`TrainConfig` field, plus the outputs (not configuration)."""
     _add_config_arguments(parser)
     parser.add_argument(
         '--run-dir',
         type=Path,
         default=None,
         help='run directory (default: runs/<env>/<method>/seed<seed>); rerun on it to resume',
+    )
+    parser.add_argument(
+        '--tensorboard',
+        type=Path,
+        default=None,
+        metavar='DIR',
+        help="also log evaluation.csv's figures and the last evaluation's embeddings for TensorBoard here",
     )
     parser.add_argument('--no-progress', action='store_true', help='no live progress line')
 
@@ -94,7 +101,12 @@ def _train(arguments: argparse.Namespace) -> int:
         arguments.run_dir
         or Path('runs') / config.env.replace(':', '_') / config.method / f'seed{config.seed}'
     )
-    train(config, run_dir, progress_stream=None if arguments.no_progress else sys.stderr)
+    train(
+        config,
+        run_dir,
+        progress_stream=None if arguments.no_progress else sys.stderr,
+        tensorboard=arguments.tensorboard,
+    )
     return 0
 
 

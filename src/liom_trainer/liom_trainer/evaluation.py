@@ -17,7 +17,13 @@ from liom_trainer.methods import Method
 from liom_trainer.rollout import ArenaActor
 from liom_trainer.statistics import confidence_interval
 
-__all__ = ['DETERMINISTIC_PROBABILITY', 'Evaluation', 'evaluate', 'policy_entropy_and_determinism']
+__all__ = [
+    'DETERMINISTIC_PROBABILITY',
+    'Evaluation',
+    'EvaluationEmbeddings',
+    'evaluate',
+    'policy_entropy_and_determinism',
+]
 
 DETERMINISTIC_PROBABILITY = 0.99
 """A state is played deterministically when one action has more than this probability."""
@@ -46,6 +52,20 @@ def policy_entropy_and_determinism(
 
 
 @dataclass(frozen=True)
+class EvaluationEmbeddings:
+    """mu(z_t) at every state an evaluation visited, and where each was: one row per state."""
+
+    mean: NDArray[np.float32]
+    """(states, latent_dim)."""
+    episode: NDArray[np.int64]
+    """The episode of each state (the evaluation plays episode k in copy k)."""
+    step: NDArray[np.int64]
+    """Its step t within the episode, from 0."""
+    opponent_id: NDArray[np.int64]
+    """The opponent that played the episode."""
+
+
+@dataclass(frozen=True)
 class Evaluation:
     """Returns of one evaluation, one entry per episode."""
 
@@ -57,6 +77,8 @@ class Evaluation:
     """Mean policy entropy over every state the evaluation visited."""
     deterministic_share: float
     """Share of those states on which the policy is deterministic (see :data:`DETERMINISTIC_PROBABILITY`)."""
+    embeddings: EvaluationEmbeddings | None = None
+    """The embedding means, when asked for and the model has an encoder."""
 
     @property
     def mean(self) -> float:
@@ -69,11 +91,14 @@ class Evaluation:
         return float(confidence_interval(self.returns))
 
 
-def evaluate(arena: Arena, model: AgentModel, method: Method, seed: int) -> Evaluation:
+def evaluate(
+    arena: Arena, model: AgentModel, method: Method, seed: int, keep_embeddings: bool = False
+) -> Evaluation:
     """Play one episode in every copy of ``arena`` (so ``arena.copies`` episodes) and report them.
 
     The arena is reset with ``seed`` (environments, opponent draws and action sampling), so the
-    same weights and seed give the same evaluation.
+    same weights and seed give the same evaluation. ``keep_embeddings`` keeps mu(z_t) of every
+    state visited (:attr:`Evaluation.embeddings`; ``None`` for a model without an encoder).
     """
     actor = ArenaActor(arena, model, method)
     actor.reset(seed)
@@ -83,9 +108,12 @@ def evaluate(arena: Arena, model: AgentModel, method: Method, seed: int) -> Eval
     opponent_returns = np.zeros(copies)
     finished = np.zeros(copies, np.bool_)
     entropy_sum, deterministic_sum, states = 0.0, 0.0, 0
+    kept: list[tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64]]] = []
     while not finished.all():
         acted = actor.step()
         live = ~finished
+        if keep_embeddings and acted.acting.mean is not None:
+            kept.append((acted.acting.mean[live], np.flatnonzero(live), acted.arena.opponent_id[live]))
         entropy, deterministic = policy_entropy_and_determinism(
             acted.acting.logits[live], model.config.action_sizes
         )
@@ -99,6 +127,19 @@ def evaluate(arena: Arena, model: AgentModel, method: Method, seed: int) -> Eval
         opponent_ids[first] = acted.arena.opponent_id[first]
         opponent_returns[first] = result.opponent_episode_return[first]
         finished |= result.done
+    embeddings = None
+    if kept:  # one entry per step, the same step in every copy (all episodes start together)
+        embeddings = EvaluationEmbeddings(
+            mean=np.concatenate([mean for mean, _, _ in kept]),
+            episode=np.concatenate([episode for _, episode, _ in kept]),
+            step=np.concatenate([np.full(len(episode), t) for t, (_, episode, _) in enumerate(kept)]),
+            opponent_id=np.concatenate([opponent for _, _, opponent in kept]),
+        )
     return Evaluation(
-        returns, opponent_ids, opponent_returns, entropy_sum / states, deterministic_sum / states
+        returns,
+        opponent_ids,
+        opponent_returns,
+        entropy_sum / states,
+        deterministic_sum / states,
+        embeddings,
     )

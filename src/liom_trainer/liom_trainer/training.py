@@ -7,6 +7,10 @@ A run lives in one directory::
     checkpoint.npz    the last resumable checkpoint (atomic replace)
     agent.npz         the last exported execution checkpoint (encoder + policy + config)
 
+With a TensorBoard directory (``liom train --tensorboard DIR``, an output like the run directory,
+not part of the configuration) every row of the CSV is logged there too, from the first, and the
+last evaluation's mu(z) goes to the projector (:mod:`liom_trainer.tensorboard_log`).
+
 Training is cut into segments at the evaluation points (every ``eval_every_episodes`` training
 episodes, and the end). At the end of a segment the agent is evaluated, the CSV row and the
 checkpoint are written, and every random stream is re-derived from (seed, segment) with fresh
@@ -41,11 +45,12 @@ from liom_trainer.checkpoint import (
 )
 from liom_trainer.config import TrainConfig
 from liom_trainer.decoder import OpponentDecoder
-from liom_trainer.evaluation import evaluate
+from liom_trainer.evaluation import Evaluation, evaluate
 from liom_trainer.learner import METRICS, Learner
 from liom_trainer.methods import Method, method
 from liom_trainer.progress import ProgressLine
 from liom_trainer.rollout import ArenaActor, RolloutCollector, encoder_input_dim
+from liom_trainer.tensorboard_log import TensorBoardLog
 
 __all__ = [
     'CSV_COLUMNS',
@@ -241,6 +246,11 @@ def _truncate_csv(path: Path, rows: int) -> None:
         csv.writer(stream).writerows(lines[: rows + 1])
 
 
+def _read_rows(path: Path) -> list[dict[str, float]]:
+    with path.open(newline='') as stream:
+        return [{name: float(value) for name, value in row.items()} for row in csv.DictReader(stream)]
+
+
 def _append_row(path: Path, row: dict[str, float]) -> None:
     with path.open('a', newline='') as stream:
         csv.writer(stream).writerow([_format(row[column]) for column in CSV_COLUMNS])
@@ -255,8 +265,12 @@ def train(
     run_dir: Path,
     progress_stream: TextIO | None = sys.stderr,
     log: Callable[[str], None] = print,
+    tensorboard: Path | None = None,
 ) -> RunSummary:
     """Train (or resume) the run in ``run_dir`` until ``config.total_steps``.
+
+    ``tensorboard``, when given, receives every row of ``evaluation.csv`` (those of earlier runs of
+    this command too) and the last evaluation's embeddings.
 
     Raises:
         ValueError: ``run_dir`` holds a run of another configuration, or its files disagree.
@@ -275,10 +289,14 @@ def train(
     collector = RolloutCollector(actor, config.rollout_length)
     run_dir.mkdir(parents=True, exist_ok=True)
 
+    def evaluation(progress: TrainingProgress, keep_embeddings: bool = False) -> Evaluation:
+        seed = segment_seeds(config.seed, progress.segment)[2]
+        return evaluate(eval_arena, learner.model, chosen, seed, keep_embeddings)
+
     def evaluation_row(
         progress: TrainingProgress, metrics: list[float], train_returns: list[float], rate: float
     ) -> dict[str, float]:
-        result = evaluate(eval_arena, learner.model, chosen, segment_seeds(config.seed, progress.segment)[2])
+        result = evaluation(progress)
         return {
             'step': progress.step,
             'episodes': progress.episodes,
@@ -308,15 +326,38 @@ def train(
         progress = TrainingProgress(0, 0, 0, segment=0, csv_rows=1, wall_time=0.0)
         save_training_checkpoint(files.checkpoint, config, learner, progress)
     last = _read_last_row(files.evaluation)
+    board = None
+    if tensorboard is not None:
+        board = TensorBoardLog(tensorboard)
+        for logged in _read_rows(files.evaluation):
+            board.add_scalars(int(logged['step']), logged)
+
+    def finish(progress: TrainingProgress) -> RunSummary:
+        if board is not None:
+            # The last row's evaluation again (the same weights and seed, so the same episodes),
+            # keeping what the row has no room for: the embedding of every state.
+            result = evaluation(progress, keep_embeddings=True)
+            kept = result.embeddings
+            if kept is not None:
+                labels = {
+                    'opponent': kept.opponent_id,
+                    'episode': kept.episode,
+                    'step': kept.step,
+                    'episode_return': result.returns[kept.episode],
+                }
+                board.add_embedding(progress.step, kept.mean, labels)
+            board.close()
+        return RunSummary(progress, last[0], last[1], resumed)
+
     if progress.step > config.total_steps:
         log(
             f'{run_dir} was trained to step {progress.step:,}, past the {config.total_steps:,} asked for; '
             f'its agent is that of step {progress.step:,} (choose another --run-dir for a new run)'
         )
-        return RunSummary(progress, last[0], last[1], resumed)
+        return finish(progress)
     if progress.step >= config.total_steps:
         log(f'{run_dir} is complete at step {progress.step:,}')
-        return RunSummary(progress, last[0], last[1], resumed)
+        return finish(progress)
 
     bar = ProgressLine(config.total_steps, progress_stream) if progress_stream is not None else None
     if bar is not None:
@@ -358,6 +399,8 @@ def train(
         rate = (step - segment_start_step) / max(elapsed, 1e-9)
         row = evaluation_row(progress, (metrics / max(1, metrics_count)).tolist(), segment_returns, rate)
         _append_row(files.evaluation, row)
+        if board is not None:
+            board.add_scalars(step, row)
         save_training_checkpoint(files.checkpoint, config, learner, progress)
         if chosen.local_inputs is not None or not chosen.has_opponent_model:
             save_execution_checkpoint(files.agent, learner.model)
@@ -365,7 +408,7 @@ def train(
     if bar is not None:
         bar.close()
     log(f'{run_dir}: step {step:,}, evaluation return {last[0]:.3f} +- {last[1]:.3f} (95% CI)')
-    return RunSummary(progress, last[0], last[1], resumed)
+    return finish(progress)
 
 
 def _read_last_row(path: Path) -> tuple[float, float]:
