@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -107,3 +109,34 @@ def test_a_killed_trainer_ends_the_launch_with_an_error_naming_it(ros_domain, pr
         'liom launch: error: trainer was killed by SIGKILL (pass --respawn N to restart crashed nodes)' in err
     )
     assert 'trainer: exit -9, no summary' in out
+
+
+def test_a_running_profile_prints_a_status_line_per_node(ros_domain, tmp_path):
+    checkpoint = initial_checkpoint(parse_launch(['train', '--run-dir', str(tmp_path / 'initial')]))
+    argv = ['record', '--checkpoint', str(checkpoint), '--episodes', '0', '--bag-dir', str(tmp_path / 'bags')]
+    launch = _launch([*argv, '--status-every', '0.5'], tmp_path / 'logs')
+    assert launch.stdout is not None
+    seen: dict[str, str] = {}
+    try:
+        # Until each node has reported progress (the statuses come every 0.5 s however slow the
+        # nodes are; 300 s is a fault path only).
+        deadline = time.monotonic() + 300
+        while not {'env0', 'agent0', 'recorder'} <= {n for n, text in seen.items() if _progressed(text)}:
+            assert time.monotonic() < deadline, seen
+            line = launch.stdout.readline()
+            assert line, 'the launch ended early'
+            match = re.fullmatch(r'liom launch \[\d+ s\] (\w+): (.*)\n', line)
+            if match:
+                seen[match[1]] = match[2]
+    finally:
+        _stop(launch)
+    assert re.fullmatch(r'[\d,]+ episodes \(mean return -?[\d.]+\), [\d,]+ ticks, 0 timeouts', seen['env0'])
+    assert re.fullmatch(r'[\d,]+ ticks answered, model version \d+', seen['agent0'])
+    assert re.fullmatch(r'[\d,]+ messages in .*', seen['recorder'])
+    assert launch.returncode == 0
+
+
+def _progressed(status: str) -> bool:
+    """Whether a status line shows a node that has done something (a count above 0 first)."""
+    first = status.split(' ', 1)[0].replace(',', '')
+    return first.isdigit() and int(first) > 0

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import subprocess
-import sys
+from pathlib import Path
 
 import pytest
 
@@ -12,12 +12,15 @@ from liom_trainer.bags import message_counts
 pytestmark = pytest.mark.ros
 
 
+ROOT = Path(__file__).resolve().parents[2]
+
+
 def test_the_main_job_trains_executes_over_ros_and_records(ros_domain, tmp_path):
+    # README's first command as written, on a small budget (the docs test relies on this one).
     done = subprocess.run(
         [
-            sys.executable,
-            '-m',
-            'liom_trainer.main_job',
+            'bash',
+            str(ROOT / 'scripts/main.sh'),
             '--steps',
             '5000',
             '--episodes',

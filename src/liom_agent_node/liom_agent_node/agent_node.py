@@ -367,7 +367,14 @@ def main(args: list[str] | None = None) -> int:
         print('LIOM_AGENT ' + json.dumps(summary, sort_keys=True), flush=True)
         return 0
 
-    return run_node('agent_node', AgentNode, args, done=lambda node: node.done, exit_code=report)
+    return run_node(
+        'agent_node',
+        AgentNode,
+        args,
+        done=lambda node: node.done,
+        exit_code=report,
+        summary=lambda node: node.summary(),
+    )
 
 
 if __name__ == '__main__':

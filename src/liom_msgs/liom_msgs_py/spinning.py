@@ -12,6 +12,10 @@ threads for itself (the trainer's ``torch_threads``) sets them after this cap. T
 command line sets ``OPENBLAS_NUM_THREADS=1`` for itself and its children for the same reason, but
 a node may be started without it (``ros2 run``), so the node caps its own pools here.
 
+A node run with ``status_period_s`` > 0 (a parameter every node has; 0, the default, is off)
+prints ``LIOM_STATUS <json>`` that often while it runs: the same fields as its summary line at the
+end, so a supervisor (``liom launch``) can show a one-line status per node.
+
 rclpy's own signal handler shuts the context down from the handler, so a callback that is
 publishing at that moment fails with "publisher's context is invalid". Here the signals only set
 a flag, which the loop checks between callbacks.
@@ -19,12 +23,13 @@ a flag, which the loop checks between callbacks.
 
 from __future__ import annotations
 
+import json
 import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
 from types import FrameType
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import rclpy
 from rclpy.duration import Duration
@@ -37,7 +42,12 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from threadpoolctl import threadpool_limits
 
-__all__ = ['run_node', 'spin_until_stopped', 'wait_for_acknowledgements']
+from liom_msgs_py.parameters import declare_number
+
+__all__ = ['STATUS_TAG', 'run_node', 'spin_until_stopped', 'wait_for_acknowledgements']
+
+STATUS_TAG = 'LIOM_STATUS'
+"""Prefix of the status lines a node prints while it runs (see ``status_period_s``)."""
 
 NodeT = TypeVar('NodeT', bound=Node)
 
@@ -96,6 +106,7 @@ def run_node(
     *,
     done: Callable[[NodeT], Future | None] = lambda node: None,
     exit_code: Callable[[NodeT, bool], int] = lambda node, stopped: 0,
+    summary: Callable[[NodeT], dict[str, Any]] | None = None,
 ) -> int:
     """Run a node as a process's ``main`` and return the process exit code.
 
@@ -109,6 +120,8 @@ def run_node(
             announcement shows it does not fit) completes it with a ``ValueError``: printed as a
             bad configuration, exit code 2, and ``exit_code`` is not called.
         exit_code: Called with the node and whether a signal stopped it; returns the exit code.
+        summary: What the node has done so far; printed as a ``LIOM_STATUS`` line every
+            ``status_period_s`` seconds (a parameter declared here) when that is above 0.
 
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -117,6 +130,8 @@ def run_node(
     try:
         try:
             node = make_node()
+            if summary is not None:
+                _print_status_periodically(node, summary)
         except (ValueError, ParameterException) as exc:
             print(f'{name}: bad configuration: {exc}', flush=True)
             return 2
@@ -133,3 +148,16 @@ def run_node(
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _print_status_periodically(node: NodeT, summary: Callable[[NodeT], dict[str, Any]]) -> None:
+    period_s = declare_number(
+        node, 'status_period_s', 0.0, f'seconds between {STATUS_TAG} lines on stdout (0: none)'
+    )
+    if period_s < 0:
+        msg = f'parameter status_period_s must be >= 0, got {period_s}'
+        raise ValueError(msg)
+    if period_s > 0:
+        node.create_timer(
+            period_s, lambda: print(f'{STATUS_TAG} {json.dumps(summary(node), sort_keys=True)}', flush=True)
+        )

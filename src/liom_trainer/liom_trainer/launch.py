@@ -10,7 +10,9 @@ Profiles (each arena is one env node and one agent node in namespace ``/arena_<k
 
 The run ends when the env nodes have played ``--episodes`` episodes (execute) or the trainer has
 trained ``--steps`` steps (train), or on Ctrl-C / SIGTERM; every process is then stopped (SIGINT,
-then SIGTERM, then SIGKILL) and the nodes' summary lines are printed.
+then SIGTERM, then SIGKILL) and the nodes' summary lines are printed. While it runs, every
+``--status-every`` seconds it prints one status line per node, read from the ``LIOM_STATUS``
+lines the nodes print (their ``status_period_s``).
 """
 
 from __future__ import annotations
@@ -23,10 +25,12 @@ import sys
 import time
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 from liom_agent_node.agent_model import load_execution_checkpoint, save_execution_checkpoint
 from liom_env_node.environments import load_environment
 from liom_msgs_py.archive import ArchiveError
+from liom_msgs_py.spinning import STATUS_TAG
 from liom_trainer.config import PRESETS, TrainConfig, step_count
 from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, ros_domain, summary_line
 from liom_trainer.training import build_learner
@@ -39,6 +43,7 @@ __all__ = [
     'parse_launch',
     'profile_commands',
     'start_order',
+    'status_text',
 ]
 
 SUMMARY_TAGS = {
@@ -58,6 +63,9 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
     # Exact on-policy: each arena waits for the update learned from its last chunk (lag 0, as
     # in-process); pipelined: it collects the next chunk meanwhile (lag about 1).
     chunks_ahead = arguments.publish_every + (1 if arguments.pipelined else 0)
+    status: dict[str, object] = (
+        {'status_period_s': float(arguments.status_every)} if arguments.status_every > 0 else {}
+    )
     for index, arena in enumerate(arenas):
         env_parameters: dict[str, object] = {
             'environment': arguments.env,
@@ -72,6 +80,7 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
             'wait_for_readers': 1 + int(training) + int(arguments.profile == 'record'),
             'wait_for_privileged_readers': int(training and arguments.method == 'liom')
             + int(arguments.profile == 'record'),
+            **status,
         }
         if arguments.opponent_ids:
             env_parameters['opponent_ids'] = arguments.opponent_ids
@@ -81,6 +90,7 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
             # The env, plus the trainer and the recorder when they run, read from the first answer.
             'wait_for_readers': 1 + int(training) + int(arguments.profile == 'record'),
             'wait_for_embedding_readers': int(arguments.profile == 'record'),
+            **status,
         }
         if training:
             agent_parameters['ticks_ahead'] = rollout * chunks_ahead
@@ -100,10 +110,11 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
             'total_steps': arguments.steps,
             'publish_every_updates': arguments.publish_every,
             'preset': arguments.preset,
+            **status,
         }
         commands['trainer'] = node_command('liom_trainer', 'trainer_node', ros_arguments(None, trainer))
     if arguments.profile == 'record':
-        recorder: dict[str, object] = {'arenas': arenas, 'bag_dir': str(arguments.bag_dir)}
+        recorder: dict[str, object] = {'arenas': arenas, 'bag_dir': str(arguments.bag_dir), **status}
         commands['recorder'] = node_command('liom_trainer', 'recorder_node', ros_arguments(None, recorder))
     return commands
 
@@ -156,6 +167,9 @@ def check_arguments(arguments: argparse.Namespace) -> None:
         raise ValueError(msg)
     if arguments.episodes < 0:
         msg = f'--episodes must be at least 0 (0: until stopped), got {arguments.episodes}'
+        raise ValueError(msg)
+    if not arguments.status_every >= 0:
+        msg = f'--status-every must be >= 0 (0: no status lines), got {arguments.status_every}'
         raise ValueError(msg)
     try:
         spec = load_environment(arguments.env)
@@ -250,8 +264,13 @@ def _supervise(
     restarts = dict.fromkeys(names, 0)
     due: dict[str, float] = {}
     """Node -> when it is restarted."""
+    started = time.monotonic()
+    next_status = started + arguments.status_every
     while not stop['now']:
         now = time.monotonic()
+        if arguments.status_every > 0 and now >= next_status:
+            next_status += arguments.status_every
+            _print_statuses(group, now - started)
         for name in [n for n, at in due.items() if at <= now]:
             del due[name]
             group.restart(name)
@@ -278,6 +297,43 @@ def _supervise(
             return f'{reason} (pass --respawn N to restart crashed nodes)', restarts
         time.sleep(0.1)
     return None, restarts
+
+
+def status_text(name: str, status: dict[str, Any]) -> str:
+    """One line saying how far node ``name`` is, from its latest ``LIOM_STATUS`` fields."""
+    kind = name.rstrip('0123456789')
+    if kind == 'env':
+        return (
+            f'{status["episodes"]:,} episodes (mean return {_mean(status["return_mean"])}), '
+            f'{status["ticks"]:,} ticks, {status["timeouts"]} timeouts'
+        )
+    if kind == 'agent':
+        return f'{status["ticks_answered"]:,} ticks answered, model version {status["model_version"]}'
+    if kind == 'trainer':
+        return (
+            f'step {status["steps"]:,}, {status["updates"]:,} updates, mean return of the last 100 '
+            f'episodes {_mean(status["recent_return"])}'
+        )
+    if kind == 'recorder':
+        return f'{sum(status["messages"].values()):,} messages in {status["bag"]}'
+    msg = f'no status format for node {name!r}'
+    raise ValueError(msg)
+
+
+def _mean(value: float | None) -> str:
+    return 'n/a' if value is None else f'{value:.2f}'
+
+
+def _print_statuses(group: ProcessGroup, elapsed_s: float) -> None:
+    for name, process in group.processes.items():
+        if process.returncode() is not None:
+            text = f'exited ({process.returncode()})'
+        else:
+            output = process.output()
+            # Only whole lines: the node may be writing its next one.
+            status = summary_line(output[: output.rfind('\n') + 1], STATUS_TAG)
+            text = 'starting' if status is None else status_text(name, status)
+        print(f'liom launch [{elapsed_s:.0f} s] {name}: {text}', flush=True)
 
 
 def _exit_reason(code: int) -> str:
@@ -348,6 +404,12 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument(
         '--respawn-delay', type=float, default=1.0, help='seconds before a crashed node is restarted'
+    )
+    parser.add_argument(
+        '--status-every',
+        type=float,
+        default=30.0,
+        help='seconds between the status lines of the nodes while they run (0: none)',
     )
     parser.set_defaults(run=_run)
 

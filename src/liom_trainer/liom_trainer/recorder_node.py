@@ -120,7 +120,9 @@ def main(args: list[str] | None = None) -> int:
         print('LIOM_RECORDER ' + json.dumps(node.summary(), sort_keys=True), flush=True)
         return 0
 
-    return run_node('recorder_node', RecorderNode, args, exit_code=report)
+    return run_node(
+        'recorder_node', RecorderNode, args, exit_code=report, summary=lambda node: node.summary()
+    )
 
 
 if __name__ == '__main__':

@@ -416,7 +416,14 @@ def main(args: list[str] | None = None) -> int:
         print('LIOM_TRAINER ' + json.dumps(node.summary(), sort_keys=True), flush=True)
         return 0
 
-    return run_node('trainer_node', TrainerNode, args, done=lambda node: node.done, exit_code=report)
+    return run_node(
+        'trainer_node',
+        TrainerNode,
+        args,
+        done=lambda node: node.done,
+        exit_code=report,
+        summary=lambda node: node.summary(),
+    )
 
 
 if __name__ == '__main__':
