@@ -62,8 +62,11 @@ def test_curves_without_methods_draw_those_with_runs_as_png_and_svg(tmp_path, ca
     with out.with_suffix('.csv').open(newline='') as stream:
         assert [r['method'] for r in csv.DictReader(stream)] == ['liom', 'liom', 'nom', 'nom']
     assert out.with_suffix('.svg').read_text().lstrip().startswith('<?xml')
-    assert 'LIOM: mean of 1 seed, 95% CI' in out.with_suffix('.svg').read_text()
-    assert 'sl.svg' in capsys.readouterr().out
+    assert 'LIOM: one seed' in out.with_suffix('.svg').read_text()  # no interval to name
+    printed = capsys.readouterr().out
+    assert 'sl.svg' in printed
+    assert '| liom | 1 | 1,000 | -1.00 (one seed: no CI) | 10 |' in printed
+    assert 'nan' not in printed
 
 
 def test_curves_of_a_folder_without_runs_say_so(tmp_path, capsys):

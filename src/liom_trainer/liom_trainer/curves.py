@@ -154,7 +154,9 @@ def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, titl
             curve.step,
             mean,
             linewidth=1.8,
-            label=f'{curve.method.upper()}: mean of {seeds} seed{"s" * (seeds != 1)}, 95% CI',
+            label=f'{curve.method.upper()}: mean of {seeds} seeds, 95% CI'
+            if seeds > 1
+            else f'{curve.method.upper()}: one seed',
         )
         colour = line.get_color()
         axes.fill_between(curve.step, mean - half, mean + half, color=colour, alpha=0.2, linewidth=0)
@@ -193,9 +195,11 @@ def _run(arguments: argparse.Namespace) -> int:
     print('| method | seeds | final step | final return (mean +- 95% CI) | wall time per seed (s) |')
     print('|---|---:|---:|---:|---:|')
     for curve in curves:
+        # One seed has no interval; "+- nan" would read as a broken run.
+        spread = f'+- {curve.ci95[-1]:.2f}' if len(curve.seeds) > 1 else '(one seed: no CI)'
         print(
             f'| {curve.method} | {len(curve.seeds)} | {int(curve.step[-1]):,} | '
-            f'{curve.mean[-1]:.2f} +- {curve.ci95[-1]:.2f} | {curve.wall_time.mean():.0f} |'
+            f'{curve.mean[-1]:.2f} {spread} | {curve.wall_time.mean():.0f} |'
         )
     return 0
 
