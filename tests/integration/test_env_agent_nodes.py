@@ -13,6 +13,7 @@ import torch
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from tests.launching import run_launch
 from tests.model_configs import liom_config
+from tests.recording import checkpoint, start_recorded_arena
 
 from liom_agent_node.agent_model import AgentModel, save_execution_checkpoint
 from liom_agent_node.local_agent import model_update
@@ -37,13 +38,6 @@ ARENA = '/arena_0'
 
 def ros_args(**parameters: object) -> list[str]:
     return ros_arguments(ARENA, parameters)
-
-
-def checkpoint(tmp_path: Path, seed: int = 0) -> Path:
-    torch.manual_seed(seed)
-    path = tmp_path / f'agent{seed}.npz'
-    save_execution_checkpoint(path, AgentModel(liom_config()))
-    return path
 
 
 def published_by(probe, node: str) -> set[str]:
@@ -377,33 +371,6 @@ def test_an_agent_without_a_usable_checkpoint_stops_with_a_message(nodes, tmp_pa
     assert "parameter 'checkpoint':" in missing.output()
     assert 'no such checkpoint file' in missing.output()
     assert "parameter 'checkpoint' must name an execution checkpoint file" in unset.output()
-
-
-def start_recorded_arena(
-    nodes,
-    probe,
-    tmp_path: Path,
-    bag: str,
-    recorder_parameters: dict[str, object] | None = None,
-    **env_parameters: object,
-):
-    """A recorder of every topic into ``tmp_path/bag``, then the agent and env node it records."""
-    recording = {'bag_dir': tmp_path, 'name': bag, **(recorder_parameters or {})}
-    recorder = nodes.start(
-        'recorder', node_command('liom_trainer', 'recorder_node', ros_arguments(None, recording))
-    )
-    probe.spin_until(lambda: 'recording 7 topics' in recorder.output(), 30, 'the recorder to subscribe')
-    # The env and the recorder read the agent's answers from the first one.
-    answer_readers = {'wait_for_readers': 2, 'wait_for_embedding_readers': 1}
-    agent = nodes.start(
-        'agent',
-        node_command(
-            'liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path), **answer_readers)
-        ),
-    )
-    readers = {'wait_for_readers': 2, 'wait_for_privileged_readers': 1}  # the agent and the recorder
-    env = nodes.start('env', node_command('liom_env_node', 'env_node', ros_args(**readers, **env_parameters)))
-    return recorder, agent, env
 
 
 def test_a_recorded_bag_reads_back_with_the_published_counts_and_values(nodes, probe, tmp_path):

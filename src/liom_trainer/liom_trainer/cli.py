@@ -21,9 +21,11 @@ from liom_trainer import (
     bag_recovery,
     benchmark,
     curves,
+    export,
     launch,
     offline,
     opponent_training,
+    render,
     ros_benchmark,
     summary,
 )
@@ -125,6 +127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     launch.add_parser(commands)
     offline.add_parser(commands)
     bag_recovery.add_parser(commands)
+    export.add_parser(commands)
+    render.add_parser(commands)
     ros_benchmark.add_parser(commands)
     summary.add_parser(commands)
     arguments = parser.parse_args(argv)
