@@ -13,6 +13,14 @@ checkpoint and the execution checkpoint to ``run_dir``. Started again on the sam
 resumes from there, numbering its models above any it may have published after that checkpoint. It stops
 after ``total_steps`` joined environment steps, printing one ``LIOM_TRAINER`` JSON line.
 
+With ``embedding_view_hz`` > 0 (LIOM only; off by default) it also reads each arena's
+``agent/embedding`` and publishes ``<arena>/embedding_markers`` that often: mu(z) of the arena's
+last ``embedding_view_episodes`` episodes on their first two principal components, coloured by
+the opponent its ``opponent/episode`` names (:mod:`liom_trainer.embedding_view`). With
+``tensorboard_dir`` it logs, at every checkpoint, the losses and entropy of the updates since the
+previous one, the training episodes' return, steps/s and the policy lag for TensorBoard
+(:mod:`liom_trainer.tensorboard_log`).
+
 It reads each arena's ``env/spec``: an arena whose environment or sizes differ from the
 trainer's stops it with exit code 2 and a message naming both sides (after writing its
 checkpoint, if it has learned anything).
@@ -44,13 +52,16 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.task import Future
+from visualization_msgs.msg import MarkerArray
 
 from liom_agent_node.agent_model import save_execution_checkpoint
 from liom_agent_node.local_agent import model_update
 from liom_env_node.environments import load_environment
 from liom_msgs.msg import (
     AgentAction,
+    AgentEmbedding,
     AgentObservation,
     ArenaSpec,
     ModelUpdate,
@@ -62,6 +73,7 @@ from liom_msgs_py import (
     MessageError,
     declare_number,
     decode_agent_action,
+    decode_agent_embedding,
     decode_agent_observation,
     decode_opponent_action,
     decode_opponent_episode,
@@ -79,8 +91,12 @@ from liom_trainer.checkpoint import (
     save_training_checkpoint,
 )
 from liom_trainer.config import TrainConfig, field_help
+from liom_trainer.embedding_markers import embedding_markers
+from liom_trainer.embedding_view import EmbeddingWindow
+from liom_trainer.learner import METRICS
 from liom_trainer.methods import method
 from liom_trainer.stream_join import ArenaStream
+from liom_trainer.tensorboard_log import TensorBoardLog
 from liom_trainer.training import build_learner, configure_compute
 
 __all__ = ['TrainerNode', 'main']
@@ -143,6 +159,23 @@ class TrainerNode(Node):
                 ParameterDescriptor(description='updates between checkpoints (also written at the end)'),
             ).value
         )
+        view_hz = declare_number(
+            self, 'embedding_view_hz', 0.0, "publish each arena's embedding view this often (0: off)"
+        )
+        view_episodes = int(
+            self.declare_parameter(
+                'embedding_view_episodes',
+                50,
+                ParameterDescriptor(description='episodes the embedding view projects, the most recent'),
+            ).value
+        )
+        tensorboard_dir = str(
+            self.declare_parameter(
+                'tensorboard_dir',
+                '',
+                ParameterDescriptor(description='log losses, return and steps/s here at each checkpoint'),
+            ).value
+        )
         if values['method'] not in _EXECUTABLE_METHODS:
             allowed = ', '.join(_EXECUTABLE_METHODS)
             msg = f"parameter 'method' must be one of {allowed}, got {values['method']!r}"
@@ -155,6 +188,15 @@ class TrainerNode(Node):
             raise ValueError(msg)
         if self._checkpoint_every < 1:
             msg = f"parameter 'checkpoint_every_updates' must be >= 1, got {self._checkpoint_every}"
+            raise ValueError(msg)
+        if view_hz < 0:
+            msg = f"parameter 'embedding_view_hz' must be a number >= 0, got {view_hz}"
+            raise ValueError(msg)
+        if view_episodes < 1:
+            msg = f"parameter 'embedding_view_episodes' must be >= 1, got {view_episodes}"
+            raise ValueError(msg)
+        if view_hz > 0 and not method(values['method']).has_opponent_model:
+            msg = f"parameter 'embedding_view_hz': method {values['method']!r} has no embedding to show"
             raise ValueError(msg)
         try:
             config = TrainConfig(**values)
@@ -187,6 +229,18 @@ class TrainerNode(Node):
             )
             save_training_checkpoint(self._checkpoint, config, self._learner, self._progress)
             self.get_logger().info(f'resuming {run_dir} at update {self._progress.updates}')
+        self._board: TensorBoardLog | None = None
+        if tensorboard_dir:
+            try:
+                # What a run killed after its checkpoint logged is hidden: it is learned again.
+                resumed_at = self._progress.step + 1 if self._progress.updates else 0
+                self._board = TensorBoardLog(Path(tensorboard_dir), first_step=resumed_at)
+            except ValueError as error:
+                msg = f"parameter 'tensorboard_dir': {error}"
+                raise ValueError(msg) from error
+        self._metrics = np.zeros(len(METRICS))
+        self._metric_updates = 0
+        self._logged_at = (self._progress.step, self._progress.wall_time)
         # The topics' writers keep a history for readers that match late; what they published
         # before this trainer started (a restart) is not learned from. Stamps of other hosts
         # are compared with this one's clock: keep the hosts' clocks synchronised.
@@ -197,6 +251,8 @@ class TrainerNode(Node):
         self._streams: dict[str, ArenaStream] = {}
         self._dropped: dict[str, int] = defaultdict(int)
         self._received: dict[str, int] = defaultdict(int)
+        self._views: dict[str, tuple[EmbeddingWindow, Publisher]] = {}
+        self._views_published = 0
         for arena in arenas:
             stream = ArenaStream(
                 self._learner.model,
@@ -206,6 +262,21 @@ class TrainerNode(Node):
                 self._learner.opponent_widths,
             )
             self._streams[arena] = stream
+            window = None
+            if view_hz > 0:
+                window = EmbeddingWindow(view_episodes)
+                view = self.create_publisher(
+                    MarkerArray, f'{arena}/{topics.EMBEDDING_MARKERS}', topics.view_qos()
+                )
+                self._views[arena] = (window, view)
+                self._subscribe(
+                    arena,
+                    AgentEmbedding,
+                    topics.AGENT_EMBEDDING,
+                    decode_agent_embedding,
+                    window.add_embeddings,
+                    topics.answer_qos(),
+                )
             self.create_subscription(
                 ArenaSpec, f'{arena}/{topics.ARENA_SPEC}', self._on_spec, topics.spec_qos()
             )
@@ -242,14 +313,14 @@ class TrainerNode(Node):
                     stream.add_opponent_action,
                     topics.stream_qos(),
                 )
-                # Not learned from (the identity is for evaluation); read so that an env node
-                # waiting for a reader of every opponent topic starts.
+                # Not learned from (the identity is for evaluation and the embedding view); read
+                # also so that an env node waiting for a reader of every opponent topic starts.
                 self._subscribe(
                     arena,
                     OpponentEpisode,
                     topics.OPPONENT_EPISODE,
                     decode_opponent_episode,
-                    lambda batch: None,
+                    (lambda batch: None) if window is None else window.add_opponents,
                     topics.stream_qos(),
                 )
         self._model_pub = self.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
@@ -260,6 +331,8 @@ class TrainerNode(Node):
         self._lag = {'sum': 0, 'steps': 0, 'max': 0}
         """Policy lag of the steps learned from: updates between the acting and the learning model."""
         self._publish()
+        if view_hz > 0:
+            self.create_timer(1.0 / view_hz, self._publish_views)
         self.get_logger().info(
             f'training {config.method} on {config.env} from {len(arenas)} arena(s) {arenas}, '
             f'{config.total_steps:,} steps'
@@ -339,7 +412,8 @@ class TrainerNode(Node):
                 self._lag['sum'] += int(lag.sum())
                 self._lag['steps'] += lag.size
                 self._lag['max'] = max(self._lag['max'], int(lag.max()))
-            self._learner.update(chunk)
+            self._metrics += self._learner.update(chunk)
+            self._metric_updates += 1
             self._trained_arenas.append(arena)
             steps = chunk.action.shape[0] * chunk.action.shape[1]
             finished = stream.finished_returns
@@ -365,6 +439,7 @@ class TrainerNode(Node):
         if checkpoint:
             save_training_checkpoint(self._checkpoint, self._config, self._learner, progress)
             save_execution_checkpoint(self._run_dir / 'agent.npz', self._learner.model)
+            self._log_figures(progress)
         self._model_pub.publish(
             encode_model_update(
                 model_update(
@@ -380,6 +455,34 @@ class TrainerNode(Node):
                 f'model version {version}: step {progress.step:,}, updates {progress.updates}, '
                 f'mean return of the last 100 episodes {recent} (checkpoint written)'
             )
+
+    def _log_figures(self, progress: TrainingProgress) -> None:
+        """Log the figures since the last checkpoint for TensorBoard (checkpoints with updates only)."""
+        if self._board is None or self._metric_updates == 0:
+            return
+        step, wall_time = self._logged_at
+        elapsed = progress.wall_time - wall_time
+        lag = self._lag
+        figures = {
+            **dict(zip(METRICS, (self._metrics / self._metric_updates).tolist(), strict=True)),
+            'train_return_mean': float(np.mean(self._returns)) if self._returns else float('nan'),
+            'steps_per_second': (progress.step - step) / elapsed if elapsed > 0 else float('nan'),
+            'policy_lag_mean': lag['sum'] / lag['steps'] if lag['steps'] else float('nan'),
+            'updates': progress.updates,
+            'episodes': progress.episodes,
+        }
+        self._board.add_scalars(progress.step, figures)
+        self._metrics[:] = 0.0
+        self._metric_updates = 0
+        self._logged_at = (progress.step, progress.wall_time)
+
+    def _publish_views(self) -> None:
+        stamp = self.get_clock().now().nanoseconds
+        for arena, (window, publisher) in self._views.items():
+            points = window.points()
+            if points is not None:
+                publisher.publish(embedding_markers(points, stamp, arena))
+                self._views_published += 1
 
     def _current_version(self) -> int:
         """The version under which the current weights are (or would be) published."""
@@ -400,6 +503,7 @@ class TrainerNode(Node):
             'received': dict(self._received),
             'dropped': dict(self._dropped),
             'pending': {arena: stream.pending for arena, stream in self._streams.items()},
+            'embedding_views': self._views_published,
         }
 
     def close(self) -> None:
