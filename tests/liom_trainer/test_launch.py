@@ -54,6 +54,26 @@ def test_the_trainer_gets_the_preset_and_its_initial_model_follows_it(tmp_path: 
 
 
 @pytest.mark.parametrize(
+    ('profile', 'method', 'embedding_view'),
+    [('execute', 'liom', None), ('train', 'liom', '2.5'), ('train', 'nom', None)],
+)
+def test_views_turn_on_every_arena_view_and_a_liom_trainers_embedding_view(
+    tmp_path: Path, profile: str, method: str, embedding_view: str | None
+) -> None:
+    base = [profile, '--arenas', '2', '--method', method, '--checkpoint', str(tmp_path / 'a.npz')]
+    commands = profile_commands(parse_launch([*base, '--views', '2.5']))
+    assert [_parameters(commands[f'env{k}']).get('markers_hz') for k in (0, 1)] == ['2.5', '2.5']
+    if profile == 'train':
+        assert _parameters(commands['trainer']).get('embedding_view_hz') == embedding_view
+        logged = profile_commands(parse_launch([*base, '--tensorboard', str(tmp_path / 'board')]))
+        assert _parameters(logged['trainer'])['tensorboard_dir'] == str(tmp_path / 'board')
+    quiet = profile_commands(parse_launch(base))
+    assert all(
+        'view' not in name and 'markers' not in name for c in quiet.values() for name in _parameters(c)
+    )
+
+
+@pytest.mark.parametrize(
     ('output', 'line'),
     [
         (
@@ -100,6 +120,11 @@ def speaker_listener_checkpoint(tmp_path_factory) -> Path:
         (['record'], 'record needs --checkpoint'),
         (['execute', '--domain', '300'], r'--domain: a ROS domain id is an integer in \[0, 232\]'),
         (['execute', '--respawn', '-1'], '--respawn and --respawn-delay must be >= 0'),
+        (['execute', '--views', '-1'], r'--views must be >= 0 \(0: no views\), got -1.0'),
+        (
+            ['execute', '--env', 'liom_env_node.example_environment:signal_game', '--views', '5'],
+            '--views: PettingZooVectorEnv has no arena view',
+        ),
     ],
 )
 def test_a_launch_mistake_is_refused_in_one_line_before_any_node_starts(

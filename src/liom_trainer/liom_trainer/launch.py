@@ -12,7 +12,9 @@ The run ends when the env nodes have played ``--episodes`` episodes (execute) or
 trained ``--steps`` steps (train), or on Ctrl-C / SIGTERM; every process is then stopped (SIGINT,
 then SIGTERM, then SIGKILL) and the nodes' summary lines are printed. While it runs, every
 ``--status-every`` seconds it prints one status line per node, read from the ``LIOM_STATUS``
-lines the nodes print (their ``status_period_s``).
+lines the nodes print (their ``status_period_s``). With ``--views HZ`` the env nodes publish their
+arena view and a LIOM trainer its embedding view that often, and with ``--tensorboard DIR`` the
+trainer logs for TensorBoard (``docs/views.md``).
 """
 
 from __future__ import annotations
@@ -28,7 +30,9 @@ from types import FrameType
 from typing import Any
 
 from liom_agent_node.agent_model import load_execution_checkpoint, save_execution_checkpoint
+from liom_env_node.arena_markers import require_view
 from liom_env_node.environments import load_environment
+from liom_env_node.pettingzoo_vector import make_vector_env
 from liom_msgs_py.archive import ArchiveError
 from liom_msgs_py.spinning import STATUS_TAG
 from liom_trainer.config import PRESETS, TrainConfig, step_count
@@ -84,6 +88,8 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
         }
         if arguments.opponent_ids:
             env_parameters['opponent_ids'] = arguments.opponent_ids
+        if arguments.views > 0:
+            env_parameters['markers_hz'] = arguments.views
         agent_parameters: dict[str, object] = {
             'checkpoint': str(arguments.checkpoint),
             'seed': arguments.seed + index,
@@ -112,6 +118,10 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
             'preset': arguments.preset,
             **status,
         }
+        if arguments.views > 0 and arguments.method == 'liom':  # NOM has no embedding
+            trainer['embedding_view_hz'] = arguments.views
+        if arguments.tensorboard is not None:
+            trainer['tensorboard_dir'] = str(arguments.tensorboard)
         commands['trainer'] = node_command('liom_trainer', 'trainer_node', ros_arguments(None, trainer))
     if arguments.profile == 'record':
         recorder: dict[str, object] = {'arenas': arenas, 'bag_dir': str(arguments.bag_dir), **status}
@@ -171,11 +181,20 @@ def check_arguments(arguments: argparse.Namespace) -> None:
     if not arguments.status_every >= 0:
         msg = f'--status-every must be >= 0 (0: no status lines), got {arguments.status_every}'
         raise ValueError(msg)
+    if not arguments.views >= 0:
+        msg = f'--views must be >= 0 (0: no views), got {arguments.views}'
+        raise ValueError(msg)
     try:
         spec = load_environment(arguments.env)
     except ValueError as error:
         msg = f'--env: {error}'
         raise ValueError(msg) from error
+    if arguments.views > 0:
+        try:
+            require_view(make_vector_env(spec, 1))
+        except ValueError as error:
+            msg = f'--views: {error}'
+            raise ValueError(msg) from error
     known = len(spec.make_opponents())
     unknown = [i for i in arguments.opponent_ids if not 0 <= i < known]
     if unknown:
@@ -388,6 +407,12 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         '--run-dir', type=Path, default=Path('runs/ros'), help="train: the trainer's checkpoints"
     )
+    parser.add_argument(
+        '--tensorboard',
+        type=Path,
+        metavar='DIR',
+        help='train: the trainer logs its losses, return and steps/s for TensorBoard here',
+    )
     parser.add_argument('--bag-dir', type=Path, default=Path('bags'), help='record: where the bag goes')
     parser.add_argument('--log-dir', type=Path, default=Path('runs/launch-logs'), help="the nodes' output")
     parser.add_argument(
@@ -410,6 +435,13 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         type=float,
         default=30.0,
         help='seconds between the status lines of the nodes while they run (0: none)',
+    )
+    parser.add_argument(
+        '--views',
+        type=float,
+        default=0.0,
+        metavar='HZ',
+        help='publish the arena views (train with liom: also the embedding views) this often (0: off)',
     )
     parser.set_defaults(run=_run)
 
