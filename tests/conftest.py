@@ -99,6 +99,7 @@ def make_samples(rng: np.random.Generator, n: int = 3) -> dict[str, Any]:
             },
             trained_arenas=('/arena_1', '/arena_0', '/arena_1'),
             rollout_length=5,
+            learned_chunks={'/arena_0': 7, '/arena_1': 9},
         ),
     }
 

@@ -203,3 +203,35 @@ def test_without_pacing_every_tick_is_answered() -> None:
         pace.answered()
     with pytest.raises(ValueError, match='ticks_ahead must be >= 0'):
         TrainingPace(-1, '/arena_0')
+
+
+def _counted(total: int, arenas: tuple[str, ...] = ()) -> ModelWeights:
+    return ModelWeights(
+        1,
+        'speaker_listener',
+        'liom',
+        {},
+        trained_arenas=arenas,
+        rollout_length=5,
+        learned_chunks={'/arena_0': total, '/arena_1': 3 * total},
+    )
+
+
+def test_an_update_that_never_arrived_is_made_up_for_by_the_next_ones_count() -> None:
+    pace = TrainingPace(5, '/arena_0')
+    pace.learned(_counted(0))
+    assert _answer_until_held(pace) == 5
+    # The update that learned from our chunk was replaced on the topic before it reached us; the
+    # next one names only another arena, but its count says our chunk was learned from.
+    assert pace.learned(_counted(1, ('/arena_1',)))
+    assert _answer_until_held(pace) == 5
+    assert not pace.learned(_counted(1, ('/arena_1',)))  # nothing new of ours
+    assert not pace.may_answer()
+
+
+def test_a_falling_count_is_another_trainer_whose_own_chunks_count() -> None:
+    pace = TrainingPace(10, '/arena_0')
+    pace.learned(_counted(40))
+    assert _answer_until_held(pace) == 10
+    pace.learned(_counted(1, ('/arena_0',)))  # a restarted trainer counts from 0 again
+    assert pace.ahead == 5

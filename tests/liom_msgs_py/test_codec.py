@@ -179,3 +179,10 @@ def test_model_update_bad_config_is_rejected(samples, text, problem):
 def test_model_weights_reject_nan():
     with pytest.raises(MessageError, match=r"ModelUpdate\.tensors\['w'\] contains NaN"):
         ModelWeights(1, 'e', 'liom', {}, {'w': np.array([1.0, np.nan], np.float32)})
+
+
+def test_model_update_with_counts_for_other_arenas_than_named_is_rejected(samples):
+    msg = _model_msg(samples)
+    msg.learned_arenas = ['/arena_0']  # two counts
+    with pytest.raises(MessageError, match='ModelUpdate has 1 learned_arenas but 2 learned_chunks'):
+        decode_model_update(msg)

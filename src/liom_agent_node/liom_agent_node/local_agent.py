@@ -138,6 +138,8 @@ class TrainingPace:
         """Ticks answered that no update has reported learned from yet."""
         self.started = ticks_ahead == 0
         """Whether a trainer's model has arrived (or waiting for one was given up)."""
+        self._learned_total: int | None = None
+        """The trainer's count of chunks learned from this arena, as of the last update heard."""
 
     def may_answer(self) -> bool:
         """Whether the next tick may be answered now."""
@@ -150,9 +152,19 @@ class TrainingPace:
     def learned(self, update: ModelWeights) -> bool:
         """Account for what ``update`` learned from this arena; return whether it learned from any.
 
-        Never below zero: a trainer may learn from ticks a previous agent of this arena answered.
+        The chunks learned are the rise of the trainer's running count for this arena since the
+        last update heard (:attr:`ModelWeights.learned_chunks`), so an update that never arrived
+        (the model topic keeps only the latest) is made up for by the next one; at the first
+        update heard, or when the count falls (another trainer), and from a trainer without
+        counts, they are the update's own ``trained_arenas``. Never below zero: a trainer may
+        learn from ticks a previous agent of this arena answered.
         """
         chunks = update.trained_arenas.count(self.arena)
+        if update.learned_chunks:
+            total = update.learned_chunks.get(self.arena, 0)
+            if self._learned_total is not None and total >= self._learned_total:
+                chunks = total - self._learned_total
+            self._learned_total = total
         self.ahead = max(0, self.ahead - chunks * update.rollout_length)
         first, self.started = not self.started, True
         return chunks > 0 or first
@@ -164,12 +176,17 @@ class TrainingPace:
 
 
 def model_update(
-    model: AgentModel, version: int, trained_arenas: tuple[str, ...] = (), rollout_length: int = 0
+    model: AgentModel,
+    version: int,
+    trained_arenas: tuple[str, ...] = (),
+    rollout_length: int = 0,
+    learned_chunks: dict[str, int] | None = None,
 ) -> ModelWeights:
     """The model as a model update of ``version`` (what a trainer publishes).
 
     ``trained_arenas`` names the arena of every chunk of ``rollout_length`` steps per copy learned
-    from since the previous update.
+    from since the previous update; ``learned_chunks`` counts each arena's chunks learned from
+    since the trainer started.
     """
     return ModelWeights(
         version=version,
@@ -179,6 +196,7 @@ def model_update(
         tensors=model_weights(model),
         trained_arenas=trained_arenas,
         rollout_length=rollout_length,
+        learned_chunks=dict(learned_chunks or {}),
     )
 
 

@@ -215,6 +215,8 @@ class ModelWeights:
     """The arena of every chunk learned from since the previous update (empty: none)."""
     rollout_length: int = 0
     """Steps per copy in each of those chunks: the ticks of its arena each one learned from."""
+    learned_chunks: dict[str, int] = field(default_factory=dict)
+    """Arena -> chunks learned from since the trainer started (empty: a trainer that does not say)."""
 
     def __post_init__(self) -> None:
         """Check that every tensor is finite and float32-convertible."""

@@ -248,7 +248,18 @@ def encode_model_update(weights: ModelWeights, stamp_ns: int) -> ModelUpdate:
     msg.checksum = model_checksum(weights.tensors)
     msg.trained_arenas = list(weights.trained_arenas)
     msg.rollout_length = weights.rollout_length
+    msg.learned_arenas = list(weights.learned_chunks)
+    msg.learned_chunks = _wire(np.asarray(list(weights.learned_chunks.values()), dtype=np.uint64))
     return msg
+
+
+def _learned_chunks(msg: ModelUpdate) -> dict[str, int]:
+    chunks = _numpy(msg.learned_chunks, np.uint64)
+    if len(msg.learned_arenas) != chunks.shape[0]:
+        names = len(msg.learned_arenas)
+        text = f'ModelUpdate has {names} learned_arenas but {chunks.shape[0]} learned_chunks'
+        raise MessageError(text)
+    return {arena: int(count) for arena, count in zip(msg.learned_arenas, chunks, strict=True)}
 
 
 def decode_model_update(msg: ModelUpdate) -> ModelWeights:
@@ -284,6 +295,7 @@ def decode_model_update(msg: ModelUpdate) -> ModelWeights:
         tensors=tensors,
         trained_arenas=tuple(msg.trained_arenas),
         rollout_length=msg.rollout_length,
+        learned_chunks=_learned_chunks(msg),
     )
     expected = model_checksum(weights.tensors)
     if msg.checksum != expected:

@@ -14,3 +14,6 @@ liom_msgs/Tensor[] tensors
 string checksum
 string[] trained_arenas      # the arena of every chunk learned from since the previous update, in order
 uint32 rollout_length        # steps per copy in each of those chunks (ticks of its arena learned from)
+string[] learned_arenas      # every arena learned from since the trainer started ...
+uint64[] learned_chunks      # ... and the chunks of it learned from in all: an agent that missed an
+                             # update (keep-last 1 replaces it) still knows what was learned

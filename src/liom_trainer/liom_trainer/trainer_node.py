@@ -30,7 +30,10 @@ with the same name, type and default; ``method`` must be ``liom`` or ``nom`` (mo
 node can run).
 
 A2C learns from the policy it updates. Each publication names the arena of every chunk learned
-from since the previous one (``ModelUpdate.trained_arenas``), and an agent node with
+from since the previous one (``ModelUpdate.trained_arenas``) and how many chunks of each arena it
+has learned from in all (``learned_chunks``: the model topic keeps only the latest update, and an
+agent that missed one, as one across a network did, would otherwise wait forever for it), and an
+agent node with
 ``ticks_ahead`` holds its arena's next tick until the trainer has learned from all but that many
 of its answered ticks (:class:`~liom_agent_node.local_agent.TrainingPace`). The summary line
 reports the resulting policy lag: the updates between the model that chose an action and the one
@@ -327,6 +330,8 @@ class TrainerNode(Node):
         self._started = time.perf_counter()
         self._returns: list[float] = []
         self._trained_arenas: list[str] = []
+        self._learned_chunks: dict[str, int] = dict.fromkeys(arenas, 0)
+        """Chunks learned from per arena since this node started (in every model update)."""
         """The arena of every chunk learned from since the last publication."""
         self._lag = {'sum': 0, 'steps': 0, 'max': 0}
         """Policy lag of the steps learned from: updates between the acting and the learning model."""
@@ -415,6 +420,7 @@ class TrainerNode(Node):
             self._metrics += self._learner.update(chunk)
             self._metric_updates += 1
             self._trained_arenas.append(arena)
+            self._learned_chunks[arena] += 1
             steps = chunk.action.shape[0] * chunk.action.shape[1]
             finished = stream.finished_returns
             self._returns = (self._returns + finished)[-100:]
@@ -443,7 +449,11 @@ class TrainerNode(Node):
         self._model_pub.publish(
             encode_model_update(
                 model_update(
-                    self._learner.model, version, tuple(self._trained_arenas), self._config.rollout_length
+                    self._learner.model,
+                    version,
+                    tuple(self._trained_arenas),
+                    self._config.rollout_length,
+                    self._learned_chunks,
                 ),
                 self.get_clock().now().nanoseconds,
             )
