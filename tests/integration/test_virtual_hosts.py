@@ -36,7 +36,11 @@ HOST_OF = {'trainer': 0, 'env0': 1, 'agent0': 1, 'env1': 2, 'agent1': 2}
 
 @contextmanager
 def _training(
-    hosts: VirtualHosts, domain: int, tmp_path: Path, steps: str, copies: int
+    hosts: VirtualHosts,
+    domain: int,
+    tmp_path: Path,
+    steps: str,
+    copies: int,
 ) -> Iterator[ProcessGroup]:
     arguments = parse_launch(
         [
@@ -85,8 +89,8 @@ def _wait_for(group: ProcessGroup, condition: Callable[[dict[str, Any]], bool], 
 
 @pytest.mark.timeout(600)
 def test_an_arena_spread_over_two_hosts_plays_over_lossy_slow_links(ros_domain, tmp_path):
-    # Online training over these links is not covered: it stalled on the model updates (one
-    # update in 135 s, with the profile below); see README, "Arenas on other machines".
+    # Online training over these links is not covered: it crawled on the model updates (2
+    # updates in 120 s, with the profile below); see README, "Arenas on other machines".
     checkpoint = initial_checkpoint(parse_launch(['train', '--run-dir', str(tmp_path / 'run')]))
     arguments = parse_launch(['execute', '--checkpoint', str(checkpoint), '--copies', '2', '--episodes', '8'])
     commands = profile_commands(arguments)
