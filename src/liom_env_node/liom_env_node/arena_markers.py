@@ -47,7 +47,7 @@ from liom_env_node.markers import (
     text_marker,
 )
 from liom_env_node.particle_batched import BatchedParticleEnv
-from liom_env_node.particles import ParticleState
+from liom_env_node.particles import LANDMARK_RGBA, ParticleState
 from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
 from liom_env_node.vector import BatchedEnv
 
@@ -55,7 +55,6 @@ __all__ = [
     'CELL',
     'CONTROLLED_RGBA',
     'FOOD_RGBA',
-    'LANDMARK_RGBA',
     'OPPONENT_RGBA',
     'ParticleRoles',
     'arena_markers',
@@ -67,12 +66,6 @@ CONTROLLED_RGBA: Rgba = (1.0, 0.8, 0.1, 1.0)
 """The controlled agent: gold."""
 OPPONENT_RGBA: Rgba = (0.85, 0.3, 0.85, 1.0)
 """The opponent: magenta."""
-LANDMARK_RGBA: tuple[Rgba, Rgba, Rgba] = (
-    (0.65, 0.15, 0.15, 1.0),
-    (0.15, 0.65, 0.15, 1.0),
-    (0.15, 0.15, 0.65, 1.0),
-)
-"""Red, green and blue landmarks, in landmark order (mpe2's colours)."""
 FOOD_RGBA: Rgba = (0.55, 0.8, 0.3, 1.0)
 """Foods: apple green."""
 _GRID_RGBA: Rgba = (0.5, 0.5, 0.5, 0.6)

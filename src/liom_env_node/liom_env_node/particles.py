@@ -21,6 +21,7 @@ __all__ = [
     'DAMPING',
     'DT',
     'GOAL_COSTS',
+    'LANDMARK_RGBA',
     'MESSAGE_SIZE',
     'MOVEMENTS',
     'SENSITIVITY',
@@ -34,6 +35,12 @@ __all__ = [
 
 DT = 0.1
 """Simulation time step of mpe2's World."""
+LANDMARK_RGBA: tuple[tuple[float, float, float, float], ...] = (
+    (0.65, 0.15, 0.15, 1.0),
+    (0.15, 0.65, 0.15, 1.0),
+    (0.15, 0.15, 0.65, 1.0),
+)
+"""mpe2's colours of the three landmarks (red, green, blue), in the observations' order."""
 DAMPING = 0.25
 """Fraction of velocity lost per step."""
 SENSITIVITY = 5.0

@@ -27,13 +27,11 @@ from matplotlib.patches import Circle, Rectangle
 from numpy.typing import NDArray
 
 from liom_env_node.foraging import FOODS, SIGHT
-from liom_env_node.particles import MOVEMENTS
+from liom_env_node.particles import LANDMARK_RGBA, MOVEMENTS
 from liom_trainer.bag_steps import BagSteps
 
 __all__ = ['SCENES', 'Scene', 'scene_for']
 
-LANDMARK_COLOURS = ('tab:red', 'tab:green', 'tab:blue')
-"""The landmarks in the observations' order (red, green, blue)."""
 AGENT_COLOUR = 'black'
 OPPONENT_COLOUR = 'tab:orange'
 WINDOW = 2 * SIGHT + 1
@@ -116,7 +114,7 @@ def _title(axes: Axes, steps: BagSteps, index: int, what: str) -> None:
 
 
 def _draw_landmarks(axes: Axes, landmarks: NDArray[np.float64]) -> None:
-    for position, colour in zip(landmarks, LANDMARK_COLOURS, strict=True):
+    for position, colour in zip(landmarks, LANDMARK_RGBA, strict=True):
         axes.add_patch(Circle((position[0], position[1]), 0.06, color=colour, alpha=0.8))
 
 
