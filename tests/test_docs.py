@@ -196,12 +196,14 @@ def launch_profiles(ws: Workspace, commands: tuple[str, ...]) -> None:
     assert nodes['env0']['summary']['episodes'] >= 10  # type: ignore[index]
     stdout = ws.succeed(with_budget(record, episodes='10'), timeout_s=300)
     (bag,) = (ws.path / 'bags').iterdir()
+    assert f'liom launch record: outputs: bag bags/{bag.name}; logs ' in stdout
     counts = message_counts(bag)
     assert counts['/arena_0/agent/action'] == counts['/arena_0/opponent/observation'] > 0, stdout
     stdout = ws.succeed(with_budget(train, steps='2000'), timeout_s=600)
     trainer = launch_summaries(stdout)['trainer']['summary']
     assert trainer['steps'] >= 2000, stdout  # type: ignore[index]
     assert (ws.path / 'runs/ros/checkpoint.npz').exists()
+    assert 'liom launch train: outputs: model runs/ros/agent.npz (resumable checkpoint' in stdout
 
 
 def environment_benchmark(ws: Workspace, commands: tuple[str, ...]) -> None:

@@ -259,6 +259,7 @@ def _run(arguments: argparse.Namespace) -> int:
                 else:  # it stopped before its summary: its last words say why
                     words = last_line(process.output())
                     print(f'{name}: exit {codes[name]}{restarted}, no summary; its last line: {words}')
+            print(_outputs(arguments, group, log_dir))
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -337,6 +338,22 @@ def status_text(name: str, status: dict[str, Any]) -> str:
         return f'{sum(status["messages"].values()):,} messages in {status["bag"]}'
     msg = f'no status format for node {name!r}'
     raise ValueError(msg)
+
+
+def _outputs(arguments: argparse.Namespace, group: ProcessGroup, log_dir: Path) -> str:
+    """Where the profile's results went: the trained model, the bag, the nodes' logs."""
+    places = []
+    if 'trainer' in group.processes:
+        run_dir = Path(arguments.run_dir)
+        places.append(f'model {run_dir / "agent.npz"} (resumable checkpoint {run_dir / "checkpoint.npz"})')
+    if 'recorder' in group.processes:
+        recorder = summary_line(group.processes['recorder'].output(), SUMMARY_TAGS['recorder'])
+        if recorder is None:
+            places.append('a bag that was not closed (liom recover-bag)')
+        else:
+            places.append(f'bag {recorder["bag"]}')
+    places.append(f'logs {log_dir}')
+    return f'liom launch {arguments.profile}: outputs: {"; ".join(places)}'
 
 
 def _mean(value: float | None) -> str:
