@@ -45,7 +45,7 @@ publish() {
     for method in liom fiom nom; do
         [ -d "$out/$env/$method" ] && groups+=("results/paper_budget/$env/$method")
     done
-    (cd "$root" && "$LIOM" summary "${groups[@]}") | tee "$out/$env.md"
+    (cd "$root" && "$LIOM" summary --per-seed "${groups[@]}") | tee "$out/$env.md"
 }
 
 for env in ${@:-speaker_listener double_speaker_listener level_based_foraging}; do

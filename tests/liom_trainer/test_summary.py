@@ -59,3 +59,13 @@ def test_a_group_without_evaluations_is_refused(tmp_path, capsys):
         summarise(tmp_path / 'g')
     assert main(['summary', str(tmp_path / 'empty')]) == 2
     assert 'liom summary: error:' in capsys.readouterr().err
+
+
+def test_per_seed_rows_are_each_runs_last_evaluation_with_collapse_flagged(tmp_path, capsys):
+    _write_run(tmp_path / 'g' / 'seed0', [_row(0, -40), _row(900, -10, 0.1, 0.8, 0.02)])
+    _write_run(tmp_path / 'g' / 'seed1', [_row(0, -40), _row(480, -60, 0.4, 0.01, 0.97)])
+    assert main(['summary', '--per-seed', str(tmp_path / 'g')]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith(f'| {tmp_path}/g/seed')]
+    assert len(rows) == 2
+    assert rows[0].endswith('| 900 | -10.00 +- nan | 0.800 | 0.020 | no |')
+    assert rows[1].endswith('| 480 | -60.00 +- nan | 0.010 | 0.970 | yes |')

@@ -3,7 +3,10 @@
 A group is a directory holding one run directory per seed (``<group>/seed<k>/evaluation.csv``).
 Each row gives the last evaluation that every seed of the group has reached: the return's mean
 and Student-t 95% CI over seeds, the VAE's observation term, the policy entropy and the share of
-states played deterministically (for collapse), and the preset the runs used.
+states played deterministically (for collapse), and the preset the runs used. With
+``--per-seed`` a second table gives every run at its own last evaluation: its return, entropy and
+deterministic share, and whether it ended degenerate (more than half of its states played with
+one action above 99% probability).
 """
 
 from __future__ import annotations
@@ -18,7 +21,19 @@ import numpy as np
 
 from liom_trainer.statistics import confidence_interval
 
-__all__ = ['GroupSummary', 'add_parser', 'format_table', 'summarise']
+__all__ = [
+    'DEGENERATE_SHARE',
+    'GroupSummary',
+    'SeedFinal',
+    'add_parser',
+    'final_evaluations',
+    'format_seed_table',
+    'format_table',
+    'summarise',
+]
+
+DEGENERATE_SHARE = 0.5
+"""A run whose last evaluation played more of its states deterministically than this is degenerate."""
 
 
 @dataclass(frozen=True)
@@ -35,6 +50,24 @@ class GroupSummary:
     deterministic_share: float
     preset: str
     per_seed: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SeedFinal:
+    """One run at its own last evaluation."""
+
+    run: str
+    step: int
+    return_mean: float
+    return_ci95: float
+    """Over the evaluation's episodes."""
+    entropy: float
+    deterministic_share: float
+
+    @property
+    def degenerate(self) -> bool:
+        """Whether the policy collapsed to (mostly) one action per state."""
+        return self.deterministic_share > DEGENERATE_SHARE
 
 
 def _rows(run: Path) -> list[dict[str, str]]:
@@ -78,6 +111,38 @@ def summarise(group: Path) -> GroupSummary:
     )
 
 
+def final_evaluations(group: Path) -> list[SeedFinal]:
+    """Every run under ``group`` (``seed*/``) at its last evaluation, in seed order."""
+    finals = []
+    for path in sorted(group.glob('seed*/evaluation.csv')):
+        last = _rows(path.parent)[-1]
+        finals.append(
+            SeedFinal(
+                run=str(path.parent),
+                step=int(last['step']),
+                return_mean=float(last['eval_return_mean']),
+                return_ci95=float(last.get('eval_return_ci95') or 'nan'),
+                entropy=float(last.get('eval_entropy') or 'nan'),
+                deterministic_share=float(last.get('eval_deterministic_share') or 'nan'),
+            )
+        )
+    return finals
+
+
+def format_seed_table(finals: list[SeedFinal]) -> str:
+    """A Markdown table of ``finals``, one row per run."""
+    lines = [
+        '| run | step | return (mean +- 95% CI over episodes) | entropy | deterministic share | degenerate |',
+        '|---|---:|---:|---:|---:|---|',
+    ]
+    for f in finals:
+        lines.append(
+            f'| {f.run} | {f.step:,} | {f.return_mean:.2f} +- {f.return_ci95:.2f} | {f.entropy:.3f} '
+            f'| {f.deterministic_share:.3f} | {"yes" if f.degenerate else "no"} |'
+        )
+    return '\n'.join(lines)
+
+
 def format_table(summaries: list[GroupSummary]) -> str:
     """A Markdown table of ``summaries``."""
     lines = [
@@ -96,6 +161,9 @@ def format_table(summaries: list[GroupSummary]) -> str:
 
 def _run(arguments: argparse.Namespace) -> int:
     print(format_table([summarise(group) for group in arguments.groups]))
+    if arguments.per_seed:
+        print()
+        print(format_seed_table([f for group in arguments.groups for f in final_evaluations(group)]))
     return 0
 
 
@@ -103,4 +171,7 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     """Register ``liom summary``."""
     parser = commands.add_parser('summary', help='a table of groups of seeds: return, VAE term, collapse')
     parser.add_argument('groups', type=Path, nargs='+', help='directories holding seed<k>/ run directories')
+    parser.add_argument(
+        '--per-seed', action='store_true', help='also every run at its own last evaluation, collapse flagged'
+    )
     parser.set_defaults(run=_run)
