@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -140,3 +141,35 @@ def _progressed(status: str) -> bool:
     """Whether a status line shows a node that has done something (a count above 0 first)."""
     first = status.split(' ', 1)[0].replace(',', '')
     return first.isdigit() and int(first) > 0
+
+
+def _child_of(launch: subprocess.Popen[str], executable: str) -> int:
+    """The pid of the launch's node process running ``executable``."""
+    children = Path(f'/proc/{launch.pid}/task/{launch.pid}/children').read_text().split()
+    for child in children:
+        command = Path(f'/proc/{child}/cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
+        if f' {executable} ' in command:
+            return int(child)
+    msg = f'no {executable} among the launch processes {children}'
+    raise AssertionError(msg)
+
+
+def test_a_killed_env_is_restarted_and_training_goes_on_to_its_steps(ros_domain, probe, ticks, tmp_path):
+    run_dir = tmp_path / 'run'
+    launch = _launch(
+        ['train', '--copies', '2', '--steps', '3000', '--run-dir', str(run_dir), '--respawn', '1'],
+        tmp_path / 'logs',
+    )
+    try:
+        probe.spin_until(lambda: len(ticks) >= 100, 120, '100 ticks')
+        os.kill(_child_of(launch, 'env_node'), signal.SIGKILL)
+        out, err = launch.communicate(timeout=240)  # a fault path: the run ends on its steps
+    finally:
+        _stop(launch)
+    assert launch.returncode == 0, out + err
+    assert 'liom launch: env0 was killed by SIGKILL; restarting it' in out
+    trainer = json.loads(next(line for line in out.splitlines() if line.startswith('trainer: exit 0, '))[17:])
+    assert trainer['steps'] >= 3000
+    assert trainer['env_restarts'] == {ARENA: 1}
+    agent = json.loads(next(line for line in out.splitlines() if line.startswith('agent0: exit 0, '))[16:])
+    assert agent['env_restarts'] == 1

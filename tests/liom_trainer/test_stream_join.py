@@ -223,6 +223,22 @@ def test_a_timeout_after_the_chunk_was_cut_closes_the_episode_and_the_next_start
     assert stream.finished_returns == [-3.0]  # episode 1 goes on
 
 
+def test_a_new_env_closes_the_old_ones_episodes_and_its_own_start_afresh() -> None:
+    stream = _nom_stream(steps=3)
+    _two_answered_steps_and_the_third_tick(stream, 0)
+    stream.add_action(AgentActionBatch(ARENA, keys([0], [0], [2]), np.array([[2]], np.int32)))
+    assert not stream.ready()  # the env was killed before tick 3: step 2 never completes
+    assert stream.restart() == 1  # step 2, answered, whose next tick never came
+    assert stream.pending == 0
+    assert stream.finished_returns == [-3.0]
+    _two_answered_steps_and_the_third_tick(stream, 0)  # the new env numbers from episode 0 again
+    chunk = stream.chunk()
+    assert chunk.done[:, 0].tolist() == [False, True, False]  # the old episode cut where it stopped
+    assert chunk.truncated[:, 0].tolist() == [False, True, False]
+    assert chunk.episode_start[:, 0].tolist() == [True, False, True, False]
+    assert chunk.reward[:, 0].tolist() == [-1.0, -2.0, -1.0]
+
+
 def test_a_timeout_at_the_first_step_leaves_nothing_pending() -> None:
     stream = _nom_stream(steps=2)
     observations = np.random.default_rng(0).normal(size=(1, 13)).astype(np.float32)

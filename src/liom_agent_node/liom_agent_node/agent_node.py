@@ -60,6 +60,7 @@ from liom_msgs_py import (
 )
 from liom_msgs_py.archive import ArchiveError
 from liom_msgs_py.arena_spec import decode_arena_spec
+from liom_msgs_py.publishers import Incarnations
 
 __all__ = ['REJECTIONS_KEPT', 'AgentNode', 'main']
 
@@ -151,6 +152,8 @@ class AgentNode(Node):
         self._held_since = 0.0
         self._unpaced = 0
         self._released_by_new_trainer = 0
+        self._env_incarnations = Incarnations()
+        self._env_restarts = 0
         self._trainer_seen = False
         self._trainer_left = False
         self._dropped: dict[str, int] = defaultdict(int)
@@ -272,6 +275,13 @@ class AgentNode(Node):
         self.get_logger().warning(f'rejected model update, keeping version {self._version}: {reason}')
 
     def _on_observation(self, msg: AgentObservation) -> None:
+        if self._env_incarnations.observe(msg.header.frame_id):
+            # A new env node took the arena: the ticks answered to the one before will never be
+            # learned from, so they no longer count against the pace.
+            self._env_restarts += 1
+            self._pace.forgive()
+            self._held = None
+            self.get_logger().info('a new env node took the arena; its ticks are paced afresh')
         try:
             batch = decode_agent_observation(msg)
         except MessageError as error:
@@ -356,6 +366,7 @@ class AgentNode(Node):
             'rejected_model_count': self._rejected_count,
             'unpaced_ticks': self._unpaced,
             'released_by_new_trainer': self._released_by_new_trainer,
+            'env_restarts': self._env_restarts,
         }
 
 

@@ -35,10 +35,12 @@ from collections import defaultdict
 from dataclasses import replace
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.task import Future
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from visualization_msgs.msg import MarkerArray
@@ -390,13 +392,20 @@ class EnvNode(Node):
 
     # --- publishing -------------------------------------------------------------------------
 
+    def _send(self, publisher: Publisher, msg: Any) -> None:
+        # Every data message names this env node (ArenaSpec.env_id): a reader tells a restarted
+        # env by it (liom_msgs_py.publishers). None of them is spatial, so frame_id is free.
+        msg.header.frame_id = self.arena_spec.env_id
+        publisher.publish(msg)
+
     def _publish(self, tick: Tick, last: bool = False) -> None:
         stamp = self.get_clock().now().nanoseconds
         arena = self._arena_name
         if tick.finals is not None:
             final = tick.finals
             self._published[topics.AGENT_OBSERVATION] += 1
-            self._obs_pub.publish(
+            self._send(
+                self._obs_pub,
                 encode_agent_observation(
                     AgentObservationBatch(
                         arena=arena,
@@ -407,7 +416,7 @@ class EnvNode(Node):
                         truncated=final.truncated,
                     ),
                     stamp,
-                )
+                ),
             )
         copies = np.arange(self._lockstep.copies)
         keys = _keys(copies, tick.episode, tick.step)
@@ -416,18 +425,20 @@ class EnvNode(Node):
             if tick.acted is not None:
                 copy, episode, step, action = tick.acted
                 self._published[topics.OPPONENT_ACTION] += 1
-                action_pub.publish(
+                self._send(
+                    action_pub,
                     encode_opponent_action(
                         OpponentActionBatch(
                             arena=arena, keys=_keys(copy, episode, step), action=action.astype(np.int32)
                         ),
                         stamp,
-                    )
+                    ),
                 )
             if tick.started is not None and not last:
                 copy, episode, opponent = tick.started
                 self._published[topics.OPPONENT_EPISODE] += 1
-                episode_pub.publish(
+                self._send(
+                    episode_pub,
                     encode_opponent_episode(
                         OpponentEpisodeBatch(
                             arena=arena,
@@ -437,16 +448,17 @@ class EnvNode(Node):
                             opponent_id=opponent.astype(np.uint32),
                         ),
                         stamp,
-                    )
+                    ),
                 )
             if last:
                 return
             self._published[topics.OPPONENT_OBSERVATION] += 1
-            observation_pub.publish(
+            self._send(
+                observation_pub,
                 encode_opponent_observation(
                     OpponentObservationBatch(arena=arena, keys=keys, observation=tick.opponent_observation),
                     stamp,
-                )
+                ),
             )
         if last:
             return
@@ -455,7 +467,8 @@ class EnvNode(Node):
         if self._first_tick is None:
             self._first_tick = time.perf_counter()
         self._published[topics.AGENT_OBSERVATION] += 1
-        self._obs_pub.publish(
+        self._send(
+            self._obs_pub,
             encode_agent_observation(
                 AgentObservationBatch(
                     arena=arena,
@@ -466,7 +479,7 @@ class EnvNode(Node):
                     truncated=np.zeros(len(copies), np.bool_),
                 ),
                 stamp,
-            )
+            ),
         )
 
     def _publish_markers(self) -> None:

@@ -240,6 +240,27 @@ class TransitionJoin:
         """Keys seen but not yet part of a transition."""
         return len(self._pending)
 
+    def restart(self) -> int:
+        """A new env node took the arena; its episodes are numbered afresh. Close the old one's.
+
+        Each copy's open episode ends, truncated, at its last joined transition (if that was part
+        of a chunk already, only the episode's return is closed), and what is still pending (the
+        ticks in flight when the old env stopped) can never complete: it is dropped. Returns how
+        many keys were dropped.
+        """
+        dropped = len(self._pending)
+        self._pending.clear()
+        for copy, record in self._copies.items():
+            if record.last_joined is None:
+                continue
+            if record.transitions:
+                last = record.transitions[-1]
+                if (copy, last.episode, last.step) == record.last_joined:
+                    record.transitions[-1] = dataclasses.replace(last, done=True, truncated=True)
+            record.last_joined = None
+            self.finished_returns.append(self._returns.pop(copy, 0.0))
+        return dropped
+
     # --- output -------------------------------------------------------------------------
 
     @property

@@ -87,6 +87,7 @@ from liom_msgs_py import (
 )
 from liom_msgs_py.archive import ArchiveError
 from liom_msgs_py.arena_spec import decode_arena_spec
+from liom_msgs_py.publishers import Incarnations
 from liom_trainer.checkpoint import (
     TrainingProgress,
     load_training_checkpoint,
@@ -105,6 +106,8 @@ from liom_trainer.training import build_learner, configure_compute
 __all__ = ['TrainerNode', 'main']
 
 _EXECUTABLE_METHODS = ('liom', 'nom')
+_ENV_TOPICS = (topics.AGENT_OBSERVATION, topics.OPPONENT_OBSERVATION, topics.OPPONENT_ACTION)
+"""The joined topics the env node publishes: the id in their headers tells a restarted env."""
 
 
 class TrainerNode(Node):
@@ -330,6 +333,8 @@ class TrainerNode(Node):
         self._started = time.perf_counter()
         self._returns: list[float] = []
         self._trained_arenas: list[str] = []
+        self._env_incarnations = {arena: Incarnations() for arena in arenas}
+        self._env_restarts = dict.fromkeys(arenas, 0)
         self._learned_chunks: dict[str, int] = dict.fromkeys(arenas, 0)
         """Chunks learned from per arena since this node started (in every model update)."""
         """The arena of every chunk learned from since the last publication."""
@@ -385,6 +390,15 @@ class TrainerNode(Node):
             if msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec < self._start_ns:
                 self._dropped[f'{topic} from before the start'] += 1
                 return
+            if topic in _ENV_TOPICS and self._env_incarnations[arena].observe(msg.header.frame_id):
+                # A restarted env numbers its episodes afresh: the old one's open episodes end
+                # here, and its ticks in flight can never complete.
+                lost = self._streams[arena].restart()
+                self._env_restarts[arena] += 1
+                self.get_logger().warning(
+                    f'a new env node took {arena}: its open episodes end truncated, '
+                    f'{lost} steps in flight are dropped'
+                )
             try:
                 batch = decode(msg)
             except MessageError as error:
@@ -511,6 +525,7 @@ class TrainerNode(Node):
             'wall_time_s': round(p.wall_time, 3),
             'recent_return': float(np.mean(self._returns)) if self._returns else None,
             'received': dict(self._received),
+            'env_restarts': dict(self._env_restarts),
             'dropped': dict(self._dropped),
             'pending': {arena: stream.pending for arena, stream in self._streams.items()},
             'embedding_views': self._views_published,
