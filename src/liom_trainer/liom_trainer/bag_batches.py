@@ -86,6 +86,15 @@ class SkippedRecords:
             for (topic, reason), count in sorted(self.counts.items())
         ]
 
+    def report(self, why: str) -> str:
+        """What a command prints of them: a header saying ``why`` they were left out, then :meth:`lines`.
+
+        Empty when nothing was skipped.
+        """
+        if not self.total:
+            return ''
+        return '\n'.join([f'skipped {self.total} records {why}:', *(f'  {line}' for line in self.lines())])
+
 
 @dataclass(frozen=True)
 class ArenaBatch:

@@ -161,9 +161,7 @@ def _run(arguments: argparse.Namespace) -> int:
         keys = ', '.join(f'{arena} {count}' for arena, count in unjoined.items())
         print(f'keys of no complete step (such as the last tick of each copy): {keys}')
     if skipped.total:
-        print(f'skipped {skipped.total} records the bag holds but the export cannot use:')
-        for line in skipped.lines():
-            print(f'  {line}')
+        print(skipped.report('the bag holds but the export cannot use'))
     return 0
 
 

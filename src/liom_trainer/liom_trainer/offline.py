@@ -168,9 +168,7 @@ def _run(arguments: argparse.Namespace) -> int:
         arguments.checkpoint, arguments.bags, arguments.held_out, arguments.epochs, arguments.seed, skipped
     )
     if skipped.total:
-        print(f'skipped {skipped.total} records the bags hold but training cannot use:')
-        for line in skipped.lines():
-            print(f'  {line}')
+        print(skipped.report('the bags hold but training cannot use'))
     for epoch, accuracy in enumerate(history):
         at = accuracy.at_step.get(20)
         print(

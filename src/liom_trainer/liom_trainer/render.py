@@ -278,9 +278,7 @@ def _run(arguments: argparse.Namespace) -> int:
     else:
         print(summary.embedding_note)
     if skipped.total:
-        print(f'skipped {skipped.total} records the bag holds but cannot be drawn:')
-        for line in skipped.lines():
-            print(f'  {line}')
+        print(skipped.report('the bag holds but cannot be drawn'))
     return 0
 
 
