@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
-from liom_trainer.launch import SUMMARY_TAGS
+from liom_trainer.launch import read_summaries
 
 
 def run_launch(argv: list[str], log_dir: Path, timeout_s: float) -> dict[str, dict[str, Any]]:
@@ -25,10 +24,4 @@ def run_launch(argv: list[str], log_dir: Path, timeout_s: float) -> dict[str, di
         check=False,
     )
     assert done.returncode == 0, done.stdout + done.stderr
-    summaries: dict[str, dict[str, Any]] = {}
-    for line in done.stdout.splitlines():
-        name, separator, rest = line.partition(': exit ')
-        if separator and name.rstrip('0123456789') in SUMMARY_TAGS:
-            code, _, summary = rest.partition(', ')
-            summaries[name] = {'exit': int(code), 'summary': json.loads(summary)}
-    return summaries
+    return read_summaries(done.stdout)

@@ -8,9 +8,12 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    # The Fast DDS profile for lossy links (README, "Arenas on other machines").
+    package_data={package_name: ['config/*.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', ['liom_trainer/config/fastdds_lossy_links.xml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -224,7 +224,7 @@ def test_a_paced_agent_holds_for_a_slow_trainer_and_for_a_gone_one_until_a_train
                     terminated=np.zeros(1, np.bool_),
                     truncated=np.zeros(1, np.bool_),
                 ),
-                0,
+                time.time_ns(),  # published now, not replayed history
             )
         )
 
@@ -254,6 +254,140 @@ def test_a_paced_agent_holds_for_a_slow_trainer_and_for_a_gone_one_until_a_train
     assert summary is not None, agent.output()
     assert (summary['released_by_new_trainer'], summary['unpaced_ticks']) == (1, 0), summary
     assert summary['model_version'] == 1
+
+
+def test_a_trainer_restarted_before_the_old_one_left_the_graph_releases_the_hold(
+    nodes, probe, publish, tmp_path
+):
+    # A trainer killed with SIGKILL stays matched until its DDS lease ends, and its replacement
+    # may publish before that: the new trainer is told by the id in the update's header.
+    arena = '/arena_retrained'
+    config = liom_config()
+    answers: list[AgentAction] = []
+    answer_sub = probe.node.create_subscription(
+        AgentAction, f'{arena}/{topics.AGENT_ACTION}', answers.append, topics.answer_qos()
+    )
+    observation_pub = publish(AgentObservation, f'{arena}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
+    trainer = probe.node.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
+
+    def update(version: int, trainer_id: str) -> ModelUpdate:
+        msg = encode_model_update(model_update(AgentModel(config), version=version), 0)
+        msg.header.frame_id = trainer_id
+        return msg
+
+    trainer.publish(update(1, 'first trainer'))
+    agent = nodes.start(
+        'agent',
+        node_command(
+            'liom_agent_node',
+            'agent_node',
+            ros_arguments(arena, {'checkpoint': checkpoint(tmp_path), 'ticks_ahead': 2}),
+        ),
+    )
+    probe.spin_until(
+        lambda: observation_pub.get_subscription_count() >= 1 and answer_sub.get_publisher_count() >= 1,
+        30,
+        'the agent to subscribe and publish',
+    )
+    for step in range(3):
+        keys = StepKeys(
+            copy=np.zeros(1, np.uint32), episode=np.zeros(1, np.uint64), step=np.full(1, step, np.uint32)
+        )
+        observation_pub.publish(
+            encode_agent_observation(
+                AgentObservationBatch(
+                    arena=arena,
+                    keys=keys,
+                    observation=np.zeros((1, config.observation_dim), np.float32),
+                    reward=np.zeros(1, np.float32),
+                    terminated=np.zeros(1, np.bool_),
+                    truncated=np.zeros(1, np.bool_),
+                ),
+                time.time_ns(),  # published now, not replayed history
+            )
+        )
+        if step < 2:
+            probe.spin_until(lambda n=step + 1: len(answers) >= n, 60, f'the answer to tick {step}')
+    # Tick 2 is held: the first trainer never reports learning from ticks 0 and 1. The model topic
+    # keeps one publisher throughout (the graph never loses its trainer), as after a quick restart.
+    deadline = time.monotonic() + 1.0  # time for tick 2 to arrive (without it, nothing is held)
+    while time.monotonic() < deadline:
+        probe.executor.spin_once(timeout_sec=0.05)
+    assert len(answers) == 2
+    trainer.publish(update(2, 'second trainer'))
+    probe.spin_until(lambda: len(answers) >= 3, 60, 'the held tick answered for the new trainer')
+    assert decode_agent_action(answers[2]).keys.step.tolist() == [2]
+    assert decode_agent_action(answers[2]).model_version == 2
+    probe.node.destroy_publisher(trainer)
+    probe.node.destroy_subscription(answer_sub)
+    nodes.stop([agent.name])
+    summary = summary_line(agent.output(), 'LIOM_AGENT')
+    assert summary is not None, agent.output()
+    assert (summary['released_by_new_trainer'], summary['unpaced_ticks']) == (1, 0), summary
+
+
+def test_a_restarted_agent_does_not_count_the_replayed_history_against_the_pace(
+    nodes, probe, publish, tmp_path
+):
+    # The observation topic is transient-local: an agent started after an env gets the last
+    # ticks it published. The env drops answers to all but the tick it holds, so these answers
+    # must not hold the arena's next ticks (they did: the arena then waited for ever).
+    arena = '/arena_replayed'
+    config = liom_config()
+    answers: list[AgentAction] = []
+    answer_sub = probe.node.create_subscription(
+        AgentAction, f'{arena}/{topics.AGENT_ACTION}', answers.append, topics.answer_qos()
+    )
+    observation_pub = publish(AgentObservation, f'{arena}/{topics.AGENT_OBSERVATION}', topics.stream_qos())
+    trainer = probe.node.create_publisher(ModelUpdate, topics.MODEL, topics.model_qos())
+    trainer.publish(encode_model_update(model_update(AgentModel(config), version=1), 0))
+
+    def tick(step: int) -> None:
+        keys = StepKeys(
+            copy=np.zeros(1, np.uint32), episode=np.zeros(1, np.uint64), step=np.full(1, step, np.uint32)
+        )
+        observation_pub.publish(
+            encode_agent_observation(
+                AgentObservationBatch(
+                    arena=arena,
+                    keys=keys,
+                    observation=np.zeros((1, config.observation_dim), np.float32),
+                    reward=np.zeros(1, np.float32),
+                    terminated=np.zeros(1, np.bool_),
+                    truncated=np.zeros(1, np.bool_),
+                ),
+                time.time_ns(),
+            )
+        )
+
+    for step in range(4):  # before the agent exists: its history
+        tick(step)
+    agent = nodes.start(
+        'agent',
+        node_command(
+            'liom_agent_node',
+            'agent_node',
+            ros_arguments(arena, {'checkpoint': checkpoint(tmp_path), 'ticks_ahead': 2}),
+        ),
+    )
+    probe.spin_until(lambda: len(answers) >= 1, 60, 'answers to the replayed history')
+    replayed = len(answers)
+    for step in (4, 5):  # within ticks_ahead of what the agent answered since it started
+        tick(step)
+        probe.spin_until(lambda n=replayed + step - 3: len(answers) >= n, 60, f'the answer to tick {step}')
+    tick(6)  # beyond: held
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline:
+        probe.executor.spin_once(timeout_sec=0.05)
+    steps = [decode_agent_action(m).keys.step.tolist()[0] for m in answers]
+    probe.node.destroy_publisher(trainer)
+    probe.node.destroy_subscription(answer_sub)
+    nodes.stop([agent.name])
+    summary = summary_line(agent.output(), 'LIOM_AGENT')
+    assert summary is not None, agent.output()
+    assert steps[-2:] == [4, 5], steps
+    assert all(step < 4 for step in steps[:-2]), steps
+    assert summary['unlearnable_answers'] == len(steps) - 2, summary
 
 
 def test_malformed_messages_are_dropped_and_counted_and_nobody_crashes(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import signal
@@ -86,19 +85,6 @@ def ticks(probe):
     probe.node.destroy_subscription(subscription)
 
 
-def test_a_killed_agent_is_restarted_when_asked_and_the_episodes_complete(ros_domain, probe, ticks, tmp_path):
-    checkpoint = initial_checkpoint(parse_launch(['train', '--run-dir', str(tmp_path / 'initial')]))
-    argv = ['execute', '--checkpoint', str(checkpoint), '--copies', '2', '--episodes', '400']
-    launch = _launch([*argv, '--respawn', '2', '--respawn-delay', '0.5'], tmp_path / 'logs')
-    out, err = _kill_mid_run(launch, probe, ticks, 100, str(checkpoint), 'agent_node', timeout_s=300)
-    assert launch.returncode == 0, out + err
-    assert f"in ROS domain {ros_domain} (the shell's ROS_DOMAIN_ID; logs in" in out
-    assert 'liom launch: agent0 was killed by SIGKILL; restarting it in 0.5 s (restart 1 of 2)' in out
-    assert 'agent0: exit 0 after 1 restart(s), {' in out
-    env = next(line for line in out.splitlines() if line.startswith('env0: exit 0, '))
-    assert '"episodes": 400' in env
-
-
 def test_a_killed_trainer_ends_the_launch_with_an_error_naming_it(ros_domain, probe, ticks, tmp_path):
     run_dir = tmp_path / 'run'
     launch = _launch(
@@ -141,35 +127,3 @@ def _progressed(status: str) -> bool:
     """Whether a status line shows a node that has done something (a count above 0 first)."""
     first = status.split(' ', 1)[0].replace(',', '')
     return first.isdigit() and int(first) > 0
-
-
-def _child_of(launch: subprocess.Popen[str], executable: str) -> int:
-    """The pid of the launch's node process running ``executable``."""
-    children = Path(f'/proc/{launch.pid}/task/{launch.pid}/children').read_text().split()
-    for child in children:
-        command = Path(f'/proc/{child}/cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
-        if f' {executable} ' in command:
-            return int(child)
-    msg = f'no {executable} among the launch processes {children}'
-    raise AssertionError(msg)
-
-
-def test_a_killed_env_is_restarted_and_training_goes_on_to_its_steps(ros_domain, probe, ticks, tmp_path):
-    run_dir = tmp_path / 'run'
-    launch = _launch(
-        ['train', '--copies', '2', '--steps', '3000', '--run-dir', str(run_dir), '--respawn', '1'],
-        tmp_path / 'logs',
-    )
-    try:
-        probe.spin_until(lambda: len(ticks) >= 100, 120, '100 ticks')
-        os.kill(_child_of(launch, 'env_node'), signal.SIGKILL)
-        out, err = launch.communicate(timeout=240)  # a fault path: the run ends on its steps
-    finally:
-        _stop(launch)
-    assert launch.returncode == 0, out + err
-    assert 'liom launch: env0 was killed by SIGKILL; restarting it' in out
-    trainer = json.loads(next(line for line in out.splitlines() if line.startswith('trainer: exit 0, '))[17:])
-    assert trainer['steps'] >= 3000
-    assert trainer['env_restarts'] == {ARENA: 1}
-    agent = json.loads(next(line for line in out.splitlines() if line.startswith('agent0: exit 0, '))[16:])
-    assert agent['env_restarts'] == 1

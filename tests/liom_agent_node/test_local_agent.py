@@ -235,3 +235,14 @@ def test_a_falling_count_is_another_trainer_whose_own_chunks_count() -> None:
     assert _answer_until_held(pace) == 10
     pace.learned(_counted(1, ('/arena_0',)))  # a restarted trainer counts from 0 again
     assert pace.ahead == 5
+
+
+def test_a_new_trainer_releases_the_hold_and_its_counts_start_from_zero() -> None:
+    pace = TrainingPace(5, '/arena_0')
+    pace.learned(_counted(40))
+    assert _answer_until_held(pace) == 5
+    pace.new_trainer()  # its first update learned nothing: the old trainer's ticks are not owed
+    assert not pace.learned(_counted(0))
+    assert _answer_until_held(pace) == 5
+    assert pace.learned(_counted(1))  # its count rises from zero: one of our chunks
+    assert pace.ahead == 0

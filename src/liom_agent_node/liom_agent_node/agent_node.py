@@ -15,7 +15,9 @@ update reports more (:class:`~liom_agent_node.local_agent.TrainingPace`). The ho
 events, not by the clock: a trainer that leaves the graph (no publisher on ``/liom/model``) leaves
 the hold in place, since nothing would learn from the answers; a trainer that then appears (a
 restarted one, resuming from its checkpoint, republishes the weights the agent has) starts the
-count afresh and releases it (counted as ``released_by_new_trainer``). Only an opt-in
+count afresh and releases it (counted as ``released_by_new_trainer``). A trainer killed with
+SIGKILL can look present until its DDS lease runs out, after its replacement has started; so a new
+trainer is also told by the process id every update carries in ``header.frame_id``. Only an opt-in
 ``model_wait_s`` > 0 bounds a hold in time (counted as ``unpaced_ticks``). With ``ticks_ahead``
 = T (the trainer's rollout length) and a model published after every update the trainer learns
 from exactly the policy it updates, as A2C requires; 2T lets the arena collect the next chunk
@@ -148,11 +150,16 @@ class AgentNode(Node):
         self._answered = 0
         self._pace = TrainingPace(ticks_ahead, self.get_namespace())
         self._held: AgentObservationBatch | None = None
+        self._held_stamp_ns = 0
+        self._learnable_from_ns = self.get_clock().now().nanoseconds
+        """Ticks published before this no trainer learns from: before this agent or the trainer started."""
+        self._unlearnable = 0
         self._readers_matched = False
         self._held_since = 0.0
         self._unpaced = 0
         self._released_by_new_trainer = 0
         self._env_incarnations = Incarnations()
+        self._trainer_incarnations = Incarnations()
         self._env_restarts = 0
         self._trainer_seen = False
         self._trainer_left = False
@@ -218,7 +225,19 @@ class AgentNode(Node):
         apply_update(self._agent.model, update)
         self._version = update.version
         self.get_logger().debug(f'applied model version {update.version}')
-        if self._pace.learned(update):
+        if self._trainer_incarnations.observe(msg.header.frame_id):
+            # A new trainer process (a restarted one resumes from its checkpoint): it will never
+            # learn from the ticks answered before it started. A killed trainer can still look
+            # present on the graph until its DDS lease runs out, so this is the event to go by.
+            self.get_logger().info(f'a new trainer publishes the models (version {update.version})')
+            self._pace.new_trainer()
+            # A trainer learns only from ticks published after it started, which is before its
+            # first update (the clocks of the hosts agree to well within an agent's start-up).
+            first_update_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            self._learnable_from_ns = max(self._learnable_from_ns, first_update_ns)
+            if self._held is not None:
+                self._released_by_new_trainer += 1
+        if self._pace.learned(update) or self._held is not None:
             self._answer_held()
 
     def _ready(self) -> bool:
@@ -267,7 +286,7 @@ class AgentNode(Node):
     def _answer_held(self) -> None:
         if self._held is not None and self._pace.may_answer() and self._ready():
             held, self._held = self._held, None
-            self._answer(held)
+            self._answer(held, self._held_stamp_ns)
 
     def _reject(self, reason: str) -> None:
         self._rejected.append(reason)
@@ -295,15 +314,16 @@ class AgentNode(Node):
             return
         if not (~(batch.terminated | batch.truncated)).any():
             return
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if not self._pace.may_answer() or not self._ready():
             # Training: the trainer has not learned from this arena's last ticks yet. Answering on
             # would feed it data from an ever older policy; hold the tick until it has. At the
             # start: an answer reaches only the readers matched when it is sent.
-            self._held, self._held_since = batch, time.monotonic()
+            self._held, self._held_since, self._held_stamp_ns = batch, time.monotonic(), stamp_ns
             return
-        self._answer(batch)
+        self._answer(batch, stamp_ns)
 
-    def _answer(self, batch: AgentObservationBatch) -> None:
+    def _answer(self, batch: AgentObservationBatch, stamp_ns: int) -> None:
         live = ~(batch.terminated | batch.truncated)
         keys = StepKeys(
             copy=batch.keys.copy[live], episode=batch.keys.episode[live], step=batch.keys.step[live]
@@ -341,7 +361,15 @@ class AgentNode(Node):
                 )
             )
         self._answered += 1
-        self._pace.answered()
+        if stamp_ns < self._learnable_from_ns:
+            # Published before this agent started (the history a restarted agent is sent: the env
+            # takes an answer to the tick it holds at most, and drops the rest as stale), or
+            # before the current trainer started (it drops them). Counting them against the pace
+            # would hold the arena for ticks no trainer learns from, while the trainer waits for
+            # the arena's next ones.
+            self._unlearnable += 1
+        else:
+            self._pace.answered()
 
     def _drop(self, kind: str, reason: str) -> None:
         self._dropped[kind] += 1
@@ -367,6 +395,7 @@ class AgentNode(Node):
             'unpaced_ticks': self._unpaced,
             'released_by_new_trainer': self._released_by_new_trainer,
             'env_restarts': self._env_restarts,
+            'unlearnable_answers': self._unlearnable,
         }
 
 

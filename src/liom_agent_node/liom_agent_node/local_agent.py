@@ -174,6 +174,11 @@ class TrainingPace:
         self.ahead = 0
         self.started = True
 
+    def new_trainer(self) -> None:
+        """Start counting afresh for a new trainer: its running counts start again from zero."""
+        self.forgive()
+        self._learned_total = None
+
 
 def model_update(
     model: AgentModel,

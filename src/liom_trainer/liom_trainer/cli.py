@@ -22,6 +22,7 @@ from liom_trainer import (
     benchmark,
     curves,
     export,
+    fault_campaign,
     launch,
     offline,
     opponent_training,
@@ -127,6 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     launch.add_parser(commands)
     offline.add_parser(commands)
     bag_recovery.add_parser(commands)
+    fault_campaign.add_parser(commands)
     export.add_parser(commands)
     render.add_parser(commands)
     ros_benchmark.add_parser(commands)

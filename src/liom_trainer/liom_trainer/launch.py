@@ -46,6 +46,7 @@ __all__ = [
     'last_line',
     'parse_launch',
     'profile_commands',
+    'read_summaries',
     'start_order',
     'status_text',
 ]
@@ -461,6 +462,26 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help='publish the arena views (train with liom: also the embedding views) this often (0: off)',
     )
     parser.set_defaults(run=_run)
+
+
+def read_summaries(output: str) -> dict[str, dict[str, Any]]:
+    """Each node's exit code and summary from the final lines of ``liom launch``'s output.
+
+    Returns:
+        Node name -> ``{'exit': code, 'summary': {...}}`` (an empty summary for a node that
+        stopped before printing one).
+    """
+    found: dict[str, dict[str, Any]] = {}
+    for line in output.splitlines():
+        name, separator, rest = line.partition(': exit ')
+        if not separator or name.rstrip('0123456789') not in SUMMARY_TAGS:
+            continue
+        code, _, summary = rest.partition(', ')
+        found[name] = {
+            'exit': int(code.split()[0]),
+            'summary': json.loads(summary) if summary.startswith('{') else {},
+        }
+    return found
 
 
 def last_line(output: str) -> str:

@@ -45,6 +45,16 @@ RECORDABLE: dict[str, tuple[Any, Any]] = {
 """Topic (relative to an arena, or absolute) -> (message type, QoS of its publisher)."""
 
 
+def _free_bag_path(bag_dir: Path) -> Path:
+    """``liom_<date>_<time>`` in ``bag_dir``, with a suffix if a recorder restarted within the second."""
+    stem = time.strftime('liom_%Y%m%d_%H%M%S')
+    path, suffix = bag_dir / stem, 1
+    while path.exists():
+        suffix += 1
+        path = bag_dir / f'{stem}_{suffix}'
+    return path
+
+
 class RecorderNode(Node):
     """Writes the chosen topics of the named arenas into one bag."""
 
@@ -84,7 +94,7 @@ class RecorderNode(Node):
         if any(not a.startswith('/') for a in arenas):
             msg = f"parameter 'arenas' must list absolute namespaces such as '/arena_0', got {arenas}"
             raise ValueError(msg)
-        path = Path(bag_dir) / (name or time.strftime('liom_%Y%m%d_%H%M%S'))
+        path = Path(bag_dir) / name if name else _free_bag_path(Path(bag_dir))
         try:
             self.bag = BagWriter(path)
         except FileExistsError as error:

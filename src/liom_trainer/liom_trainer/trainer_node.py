@@ -47,6 +47,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+import uuid
 from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
@@ -234,7 +235,9 @@ class TrainerNode(Node):
                 self._progress, model_version_base=self._progress.model_version_base + self._checkpoint_every
             )
             save_training_checkpoint(self._checkpoint, config, self._learner, self._progress)
-            self.get_logger().info(f'resuming {run_dir} at update {self._progress.updates}')
+            self.get_logger().info(
+                f'resuming {run_dir} at update {self._progress.updates}, step {self._progress.step}'
+            )
         self._board: TensorBoardLog | None = None
         if tensorboard_dir:
             try:
@@ -334,7 +337,10 @@ class TrainerNode(Node):
         self._returns: list[float] = []
         self._trained_arenas: list[str] = []
         self._env_incarnations = {arena: Incarnations() for arena in arenas}
+        self._trainer_id = uuid.uuid4().hex
         self._env_restarts = dict.fromkeys(arenas, 0)
+        self._steps_lost_at_env_restarts = dict.fromkeys(arenas, 0)
+        """Per arena: the ticks in flight when its env stopped, which never became transitions."""
         self._learned_chunks: dict[str, int] = dict.fromkeys(arenas, 0)
         """Chunks learned from per arena since this node started (in every model update)."""
         """The arena of every chunk learned from since the last publication."""
@@ -395,6 +401,7 @@ class TrainerNode(Node):
                 # here, and its ticks in flight can never complete.
                 lost = self._streams[arena].restart()
                 self._env_restarts[arena] += 1
+                self._steps_lost_at_env_restarts[arena] += lost
                 self.get_logger().warning(
                     f'a new env node took {arena}: its open episodes end truncated, '
                     f'{lost} steps in flight are dropped'
@@ -460,18 +467,19 @@ class TrainerNode(Node):
             save_training_checkpoint(self._checkpoint, self._config, self._learner, progress)
             save_execution_checkpoint(self._run_dir / 'agent.npz', self._learner.model)
             self._log_figures(progress)
-        self._model_pub.publish(
-            encode_model_update(
-                model_update(
-                    self._learner.model,
-                    version,
-                    tuple(self._trained_arenas),
-                    self._config.rollout_length,
-                    self._learned_chunks,
-                ),
-                self.get_clock().now().nanoseconds,
-            )
+        update = encode_model_update(
+            model_update(
+                self._learner.model,
+                version,
+                tuple(self._trained_arenas),
+                self._config.rollout_length,
+                self._learned_chunks,
+            ),
+            self.get_clock().now().nanoseconds,
         )
+        # Names this trainer process: an agent tells a restarted trainer by it (liom_msgs_py.publishers).
+        update.header.frame_id = self._trainer_id
+        self._model_pub.publish(update)
         self._trained_arenas = []
         if checkpoint:
             recent = f'{np.mean(self._returns):.2f}' if self._returns else 'n/a'
@@ -526,6 +534,7 @@ class TrainerNode(Node):
             'recent_return': float(np.mean(self._returns)) if self._returns else None,
             'received': dict(self._received),
             'env_restarts': dict(self._env_restarts),
+            'steps_lost_at_env_restarts': dict(self._steps_lost_at_env_restarts),
             'dropped': dict(self._dropped),
             'pending': {arena: stream.pending for arena, stream in self._streams.items()},
             'embedding_views': self._views_published,
