@@ -17,7 +17,10 @@ the hold in place, since nothing would learn from the answers; a trainer that th
 restarted one, resuming from its checkpoint, republishes the weights the agent has) starts the
 count afresh and releases it (counted as ``released_by_new_trainer``). A trainer killed with
 SIGKILL can look present until its DDS lease runs out, after its replacement has started; so a new
-trainer is also told by the process id every update carries in ``header.frame_id``. Only an opt-in
+trainer is also told by the process id every update carries in ``header.frame_id``. Answers to
+ticks published before this agent or the current trainer started (the observation topic's history,
+sent to a restarted agent) do not count against the pace: no trainer learns from them
+(``unlearnable_answers``). Only an opt-in
 ``model_wait_s`` > 0 bounds a hold in time (counted as ``unpaced_ticks``). With ``ticks_ahead``
 = T (the trainer's rollout length) and a model published after every update the trainer learns
 from exactly the policy it updates, as A2C requires; 2T lets the arena collect the next chunk

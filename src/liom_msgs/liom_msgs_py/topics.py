@@ -25,6 +25,7 @@ __all__ = [
     'EMBEDDING_MARKERS',
     'LOCAL_TOPICS',
     'MODEL',
+    'MODEL_HISTORY',
     'OPPONENT_ACTION',
     'OPPONENT_EPISODE',
     'OPPONENT_OBSERVATION',
@@ -113,11 +114,22 @@ def answer_qos(depth: int = ANSWER_HISTORY) -> QoSProfile:
     )
 
 
+MODEL_HISTORY = 8
+"""Model updates the model topic keeps (see :func:`model_qos`)."""
+
+
 def model_qos() -> QoSProfile:
-    """QoS of /liom/model: transient-local depth 1, so a late-joining agent gets the latest model."""
+    """QoS of /liom/model: reliable, transient-local, so a late-joining agent gets the latest models.
+
+    Keep-last :data:`MODEL_HISTORY`, not 1: an update (several hundred KB, hundreds of DDS
+    fragments) that is still being repaired over a slow or lossy link would be replaced by the
+    next one at depth 1, and with two arenas producing updates no agent behind such a link ever
+    received a whole one (2 updates in 120 s). An agent applies the ones it gets in order; one that
+    joins late gets the last few, of which it keeps the newest.
+    """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=1,
+        depth=MODEL_HISTORY,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )

@@ -27,6 +27,7 @@ about half a second, and counts read from the last status before a kill are at m
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import signal
@@ -40,13 +41,13 @@ from pathlib import Path
 from typing import Any
 
 from domain_coordinator import domain_id
-from rosbags.highlevel import AnyReaderError
+from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError
 
 from liom_msgs_py import topics
 from liom_msgs_py.spinning import STATUS_TAG
 from liom_trainer.bag_recovery import RecoveryError, recover_bag
-from liom_trainer.bags import read_messages
+from liom_trainer.bags import liom_typestore
 from liom_trainer.config import TrainConfig
 from liom_trainer.launch import (
     initial_checkpoint,
@@ -76,6 +77,8 @@ EPISODES = 40
 """Episodes each env plays in the execute and record runs."""
 TRAIN_STEPS = 12_000
 """Steps of the train runs: past the trainer's first checkpoint, so that a killed trainer resumes."""
+LOSSY_TRAIN_STEPS = 2_000
+"""Steps of the training over lossy links (2 arenas of 2 copies: 100 updates)."""
 CHECKPOINT_EVERY_UPDATES = 500
 """The trainer node's default ``checkpoint_every_updates``, which bounds what a killed trainer loses."""
 RESTART_MARK = '--- restarted after exit code'
@@ -152,6 +155,7 @@ FAULTS = (
     Fault('record', 'recorder', 'kill -9'),
     Fault('train', 'network', 'partition 10 s'),
     Fault('execute', 'network', 'lossy 5% loss, 20 ms'),
+    Fault('train', 'network', 'lossy 5% loss, 20 ms'),
 )
 """The campaign, in the order it runs."""
 
@@ -367,9 +371,9 @@ def _bags(bag_dir: Path) -> tuple[int, dict[str, int], str]:
 
     A restarted recorder is sent the publishers' history (transient-local), which may hold
     messages the killed one had written already: a message is counted once, by its topic and
-    publication stamp.
+    bytes (every message differs in its step keys or stamp).
     """
-    unreadable, seen, notes = 0, set[tuple[str, int, int]](), []
+    unreadable, seen, notes = 0, set[tuple[str, bytes]](), []
     duplicates = 0
     for bag in sorted(p for p in bag_dir.iterdir() if p.is_dir()) if bag_dir.is_dir() else []:
         if bag.name.endswith('-recovered'):
@@ -383,15 +387,16 @@ def _bags(bag_dir: Path) -> tuple[int, dict[str, int], str]:
                 continue
             notes.append(f'{bag.name}: {len(scan.messages)} messages recovered')
         try:
-            for record in read_messages(bag):
-                key = (record.topic, record.message.header.stamp.sec, record.message.header.stamp.nanosec)
-                duplicates += key in seen
-                seen.add(key)
+            with AnyReader([bag], default_typestore=liom_typestore()) as reader:
+                for connection, _, raw in reader.messages():
+                    key = (connection.topic, hashlib.sha256(raw).digest())
+                    duplicates += key in seen
+                    seen.add(key)
         except (AnyReaderError, ReaderError, OSError) as error:
             unreadable += 1
             notes.append(f'{bag.name}: {error}')
     counts: dict[str, int] = {}
-    for topic, _, _ in seen:
+    for topic, _ in seen:
         counts[topic] = counts.get(topic, 0) + 1
     if duplicates:
         notes.append(f'{duplicates} messages in two bags')
@@ -523,6 +528,42 @@ def _lossy_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
     return Outcome(fault, recovered, lost, bound, 'episodes', None, detail=detail, figures=figures)
 
 
+def _lossy_training_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
+    """The trainer on host 0, arena k on host k + 1, every link losing 5% and adding 20 ms each way."""
+    argv = ['train', '--env', env, '--arenas', '2', '--copies', str(COPIES)]
+    argv += ['--steps', str(LOSSY_TRAIN_STEPS), '--run-dir', str(work / 'run')]
+    host_of = {'trainer': 0, 'env0': 1, 'agent0': 1, 'env1': 2, 'agent1': 2}
+    extra = {'FASTDDS_DEFAULT_PROFILES_FILE': str(LOSSY_LINKS_PROFILE)}
+    impairment = Impairment(loss=0.05, delay_s=0.020)
+    with (
+        VirtualHosts(3, impairment) as hosts,
+        _hosts_graph(hosts, domain, work, argv, host_of, extra) as group,
+    ):
+        codes = group.wait(['trainer'], timeout_s=1800)  # a fault path: it ends on its steps
+        group.stop()
+        outputs = {name: process.output() for name, process in group.processes.items()}
+    trainer = summary_line(outputs['trainer'], 'LIOM_TRAINER') or {}
+    envs = [summary_line(outputs[f'env{k}'], 'LIOM_ENV') or {} for k in range(2)]
+    link = json.loads(hosts.link_report.removeprefix('LIOM_LINK ')) if hosts.link_report else {}
+    ticks = sum(int(e.get('ticks', 0)) for e in envs)
+    timeouts = sum(int(e.get('timeouts', 0)) for e in envs)
+    steps = int(trainer.get('steps', 0))
+    wall = float(trainer.get('wall_time_s') or 0.0)
+    recovered = codes['trainer'] == 0 and steps >= LOSSY_TRAIN_STEPS
+    figures = {
+        'steps': float(steps),
+        'updates': float(trainer.get('updates', 0)),
+        'steps_per_second': steps / wall if wall > 0 else 0.0,
+        'frames_dropped': float(link.get('dropped', 0)),
+    }
+    detail = (
+        f'{steps:,} steps in {wall:.0f} s ({figures["steps_per_second"]:.0f} steps/s), '
+        f'{link.get("dropped", 0)} frames dropped by the links'
+    )
+    lost, bound = timeouts * COPIES, ticks // 10 * COPIES
+    return Outcome(fault, recovered, lost, bound, 'episodes', None, detail=detail, figures=figures)
+
+
 def run_fault(fault: Fault, work: Path, env: str = 'speaker_listener') -> Outcome:
     """Run one fault in ``work`` (a fresh directory) and return its outcome.
 
@@ -539,7 +580,9 @@ def run_fault(fault: Fault, work: Path, env: str = 'speaker_listener') -> Outcom
     with domain_id() as domain:
         if fault.target != 'network':
             return _kill_fault(fault, work, env, int(domain))
-        run = _partition_fault if fault.action.startswith('partition') else _lossy_fault
+        if fault.action.startswith('partition'):
+            return _partition_fault(fault, work, env, int(domain))
+        run = _lossy_training_fault if fault.profile == 'train' else _lossy_fault
         return run(fault, work, env, int(domain))
 
 
