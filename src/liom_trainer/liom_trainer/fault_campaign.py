@@ -30,6 +30,7 @@ import argparse
 import hashlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -38,6 +39,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from domain_coordinator import domain_id
@@ -419,6 +421,10 @@ def _hosts_graph(
         arguments.checkpoint = initial_checkpoint(arguments)
     commands = profile_commands(arguments)
     environment = {**os.environ, 'ROS_DOMAIN_ID': str(domain), **DDS_ENVIRONMENT, **extra}
+    if 'FASTDDS_DEFAULT_PROFILES_FILE' in extra:
+        # The profile names its own UDP transport; Fast DDS's built-in one (the variable) would
+        # take its place, with 64 KB datagrams.
+        del environment['FASTDDS_BUILTIN_TRANSPORTS']
     with ProcessGroup(log_dir=work / 'logs', env=environment, grace_s=10.0) as group:
         for name in start_order(commands):
             group.start(name, hosts.command(host_of[name], commands[name]))
@@ -496,13 +502,22 @@ def _partition_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome
     )
 
 
+def _impairment(fault: Fault) -> Impairment:
+    """The link impairment a fault's action names: ``lossy 5% loss, 20 ms``."""
+    match = re.fullmatch(r'lossy (\d+(?:\.\d+)?)% loss, (\d+) ms', fault.action)
+    if match is None:
+        msg = f'{fault.action!r} names no impairment (expected "lossy P% loss, D ms")'
+        raise ValueError(msg)
+    return Impairment(loss=float(match[1]) / 100, delay_s=float(match[2]) / 1000)
+
+
 def _lossy_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
     """An env and its agent on two hosts whose links lose 5% of the frames and add 20 ms each way."""
     checkpoint = initial_checkpoint(parse_launch(['train', '--env', env, '--run-dir', str(work / 'run')]))
     argv = ['execute', '--env', env, '--checkpoint', str(checkpoint), '--copies', str(COPIES)]
     argv += ['--episodes', str(EPISODES // 5)]
     extra = {'FASTDDS_DEFAULT_PROFILES_FILE': str(LOSSY_LINKS_PROFILE)}
-    impairment = Impairment(loss=0.05, delay_s=0.020)
+    impairment = _impairment(fault)
     with (
         VirtualHosts(2, impairment) as hosts,
         _hosts_graph(hosts, domain, work, argv, {'agent0': 1, 'env0': 0}, extra) as group,
@@ -534,7 +549,7 @@ def _lossy_training_fault(fault: Fault, work: Path, env: str, domain: int) -> Ou
     argv += ['--steps', str(LOSSY_TRAIN_STEPS), '--run-dir', str(work / 'run')]
     host_of = {'trainer': 0, 'env0': 1, 'agent0': 1, 'env1': 2, 'agent1': 2}
     extra = {'FASTDDS_DEFAULT_PROFILES_FILE': str(LOSSY_LINKS_PROFILE)}
-    impairment = Impairment(loss=0.05, delay_s=0.020)
+    impairment = _impairment(fault)
     with (
         VirtualHosts(3, impairment) as hosts,
         _hosts_graph(hosts, domain, work, argv, host_of, extra) as group,
@@ -602,7 +617,13 @@ def format_table(outcomes: Sequence[Outcome]) -> str:
     return '\n'.join(rows)
 
 
+def _stop_on_sigterm(signum: int, frame: FrameType | None) -> None:
+    # As Ctrl-C does: the runs' processes and the virtual hosts are removed on the way out.
+    raise KeyboardInterrupt
+
+
 def _run(arguments: argparse.Namespace) -> int:
+    signal.signal(signal.SIGTERM, _stop_on_sigterm)
     chosen = [f for f in FAULTS if not arguments.only or f.name in arguments.only]
     unknown = sorted(set(arguments.only) - {f.name for f in FAULTS})
     if unknown:

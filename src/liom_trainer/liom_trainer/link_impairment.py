@@ -38,6 +38,9 @@ __all__ = ['Impairment', 'LinkHub', 'main', 'without_udp_checksum']
 
 _ETH_P_ALL = 0x0003
 _MAX_FRAME = 65_535
+_SOCKET_BUFFER = 8 * 1024 * 1024
+_SO_SNDBUFFORCE, _SO_RCVBUFFORCE = 32, 33
+"""Linux's (root only: past net.core.rmem_max); Python's socket module does not name them."""
 _ETHERNET_HEADER = 14
 
 
@@ -91,6 +94,10 @@ class LinkHub:
         """Open one packet socket per port (the ports must exist and be up)."""
         for port in self.ports:
             sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(_ETH_P_ALL))
+            # A model update is a burst of hundreds of frames; a default-sized buffer would drop
+            # most of a burst before the hub reads it, far beyond the impairment asked for.
+            sock.setsockopt(socket.SOL_SOCKET, _SO_RCVBUFFORCE, _SOCKET_BUFFER)
+            sock.setsockopt(socket.SOL_SOCKET, _SO_SNDBUFFORCE, _SOCKET_BUFFER)
             sock.bind((port, 0))
             sock.setblocking(False)
             self._sockets.append(sock)

@@ -8,6 +8,9 @@
     costs one DDS fragment, which the reliable protocol resends alone.
   - Heartbeats every 100 ms instead of 3 s: a reliable reader learns of a lost sample (and asks
     for it again) within one heartbeat, which bounds the stall of a lockstep graph per loss.
+  - Socket buffers of 4 MB (the usual net.core.rmem_max and wmem_max of Linux; larger values
+    are cut to those): a model update arrives as a burst of hundreds of datagrams, and the
+    default 212 KB receive buffer drops the tail of every burst.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -16,6 +19,8 @@
         <transport_id>udp_below_mtu</transport_id>
         <type>UDPv4</type>
         <maxMessageSize>1400</maxMessageSize>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="lossy_links_participant" is_default_profile="true">
