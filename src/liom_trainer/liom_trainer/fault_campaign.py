@@ -48,7 +48,7 @@ from rosbags.rosbag2 import ReaderError
 
 from liom_msgs_py import topics
 from liom_msgs_py.spinning import STATUS_TAG
-from liom_trainer.bag_recovery import RecoveryError, recover_bag
+from liom_trainer.bag_recovery import RecoveryError, recover_bag, scan_mcap
 from liom_trainer.bags import liom_typestore
 from liom_trainer.config import TrainConfig
 from liom_trainer.launch import (
@@ -79,8 +79,10 @@ EPISODES = 40
 """Episodes each env plays in the execute and record runs."""
 TRAIN_STEPS = 12_000
 """Steps of the train runs: past the trainer's first checkpoint, so that a killed trainer resumes."""
-LOSSY_TRAIN_STEPS = 2_000
-"""Steps of the training over lossy links (2 arenas of 2 copies: 100 updates)."""
+LOSSY_TRAIN_STEPS = 500
+"""Steps of the training over lossy links (2 arenas of 2 copies: 50 updates)."""
+LOSSY_TRAIN_LIMIT_S = 600.0
+"""Longest the training over lossy links may take before the row says it did not complete."""
 CHECKPOINT_EVERY_UPDATES = 500
 """The trainer node's default ``checkpoint_every_updates``, which bounds what a killed trainer loses."""
 RESTART_MARK = '--- restarted after exit code'
@@ -253,6 +255,8 @@ def _kill_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
             launch,
             600,
         )
+        if kind == 'recorder':  # a kill that leaves a chunk to recover, not only the topics' history
+            _wait(lambda: _flushed_messages(work / 'bags') > 0, 'a flushed chunk in the bag', launch, 600)
         at_kill = _progress(kind, status(fault.target)[-1])
         trainer_at_kill = _progress('trainer', status('trainer')[-1]) if fault.profile == 'train' else 0
         pid = _child_running(launch.pid, _EXECUTABLE[kind])
@@ -294,6 +298,17 @@ def _kill_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
         figures['trainer_saw_env_restarts'] = float(trainer.get('env_restarts', {}).get('/arena_0', 0))
         figures['agent_released_by_new_trainer'] = float(agent.get('released_by_new_trainer', 0))
     return Outcome(fault, recovered, lost, bound, unit, recover_s, unreadable, detail, figures)
+
+
+def _flushed_messages(bag_dir: Path) -> int:
+    """Messages in the complete chunks of the bags being written in ``bag_dir``."""
+    total = 0
+    for bag in bag_dir.glob('*/*.mcap'):
+        try:
+            total += len(scan_mcap(bag.parent).messages)
+        except RecoveryError:  # not started yet
+            continue
+    return total
 
 
 def _finished(fault: Fault, summaries: dict[str, dict[str, Any]]) -> bool:
@@ -554,7 +569,7 @@ def _lossy_training_fault(fault: Fault, work: Path, env: str, domain: int) -> Ou
         VirtualHosts(3, impairment) as hosts,
         _hosts_graph(hosts, domain, work, argv, host_of, extra) as group,
     ):
-        codes = group.wait(['trainer'], timeout_s=1800)  # a fault path: it ends on its steps
+        codes = group.wait(['trainer'], timeout_s=LOSSY_TRAIN_LIMIT_S)
         group.stop()
         outputs = {name: process.output() for name, process in group.processes.items()}
     trainer = summary_line(outputs['trainer'], 'LIOM_TRAINER') or {}
