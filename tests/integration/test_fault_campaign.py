@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from liom_trainer.fault_campaign import FAULTS, Fault, run_fault
+from liom_trainer.fault_campaign import FAULTS, LOSSY_TRAIN_STEPS, Fault, run_fault
 from liom_trainer.virtual_hosts import unavailable
 
 pytestmark = [pytest.mark.ros, pytest.mark.faults]
@@ -51,12 +51,22 @@ def test_a_partitioned_arena_host_rejoins_and_the_other_keeps_training(tmp_path)
 @pytest.mark.timeout(1200)
 @pytest.mark.skipif(unavailable() is not None, reason=f'virtual hosts: {unavailable()}')
 def test_an_arena_spread_over_two_hosts_plays_over_lossy_slow_links(tmp_path):
-    # Online training over these links is not covered: it crawled on the model updates; see
-    # README, "Arenas on other machines".
-    outcome = run_fault(next(f for f in NETWORK if f.action.startswith('lossy')), tmp_path)
+    outcome = run_fault(next(f for f in NETWORK if f.name == 'execute/lossy'), tmp_path)
     assert outcome.recovered, outcome
     # A loss repaired only after the env's 5 s fault path is a timeout: counted, and the run goes
     # on from the next tick; at most a tenth of the ticks.
     assert outcome.lost <= outcome.bound, outcome
     assert outcome.figures['round_trip_ms_p50'] >= 40, outcome  # the answers crossed the slow links
     assert outcome.figures['frames_dropped'] > 0, outcome
+
+
+@pytest.mark.timeout(1200)
+@pytest.mark.skipif(unavailable() is not None, reason=f'virtual hosts: {unavailable()}')
+def test_online_training_over_lossy_slow_links_reaches_its_steps(tmp_path):
+    # The trainer on one host, two arenas on two others, every link losing 5% and adding 20 ms:
+    # the model updates (hundreds of DDS fragments each) get through the repairs.
+    outcome = run_fault(next(f for f in NETWORK if f.name == 'train/lossy'), tmp_path)
+    assert outcome.recovered, outcome
+    assert outcome.figures['steps'] >= LOSSY_TRAIN_STEPS, outcome
+    assert outcome.figures['frames_dropped'] > 0, outcome
+    assert outcome.lost <= outcome.bound, outcome

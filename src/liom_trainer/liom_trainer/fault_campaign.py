@@ -64,6 +64,7 @@ from liom_trainer.virtual_hosts import DDS_ENVIRONMENT, VirtualHosts, unavailabl
 
 __all__ = [
     'FAULTS',
+    'LOSSY_LINKS_ENVIRONMENT',
     'LOSSY_LINKS_PROFILE',
     'Fault',
     'Outcome',
@@ -89,6 +90,11 @@ RESTART_MARK = '--- restarted after exit code'
 """The line :meth:`ProcessGroup.restart` writes into a node's log between two incarnations."""
 LOSSY_LINKS_PROFILE = Path(__file__).resolve().parent / 'config' / 'fastdds_lossy_links.xml'
 """The Fast DDS settings README recommends for lossy links (datagrams below the MTU)."""
+LOSSY_LINKS_ENVIRONMENT = {
+    'FASTRTPS_DEFAULT_PROFILES_FILE': str(LOSSY_LINKS_PROFILE),
+    'FASTDDS_DEFAULT_PROFILES_FILE': str(LOSSY_LINKS_PROFILE),
+}
+"""Where Fast DDS finds that profile: 2.x (ROS 2 Jazzy's) reads the first name only, 3.x the second."""
 _EXECUTABLE = {
     'env': 'env_node',
     'agent': 'agent_node',
@@ -436,7 +442,7 @@ def _hosts_graph(
         arguments.checkpoint = initial_checkpoint(arguments)
     commands = profile_commands(arguments)
     environment = {**os.environ, 'ROS_DOMAIN_ID': str(domain), **DDS_ENVIRONMENT, **extra}
-    if 'FASTDDS_DEFAULT_PROFILES_FILE' in extra:
+    if 'FASTRTPS_DEFAULT_PROFILES_FILE' in extra:
         # The profile names its own UDP transport; Fast DDS's built-in one (the variable) would
         # take its place, with 64 KB datagrams.
         del environment['FASTDDS_BUILTIN_TRANSPORTS']
@@ -531,7 +537,7 @@ def _lossy_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
     checkpoint = initial_checkpoint(parse_launch(['train', '--env', env, '--run-dir', str(work / 'run')]))
     argv = ['execute', '--env', env, '--checkpoint', str(checkpoint), '--copies', str(COPIES)]
     argv += ['--episodes', str(EPISODES // 5)]
-    extra = {'FASTDDS_DEFAULT_PROFILES_FILE': str(LOSSY_LINKS_PROFILE)}
+    extra = LOSSY_LINKS_ENVIRONMENT
     impairment = _impairment(fault)
     with (
         VirtualHosts(2, impairment) as hosts,
@@ -563,7 +569,7 @@ def _lossy_training_fault(fault: Fault, work: Path, env: str, domain: int) -> Ou
     argv = ['train', '--env', env, '--arenas', '2', '--copies', str(COPIES)]
     argv += ['--steps', str(LOSSY_TRAIN_STEPS), '--run-dir', str(work / 'run')]
     host_of = {'trainer': 0, 'env0': 1, 'agent0': 1, 'env1': 2, 'agent1': 2}
-    extra = {'FASTDDS_DEFAULT_PROFILES_FILE': str(LOSSY_LINKS_PROFILE)}
+    extra = LOSSY_LINKS_ENVIRONMENT
     impairment = _impairment(fault)
     with (
         VirtualHosts(3, impairment) as hosts,

@@ -1,7 +1,8 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
   Fast DDS settings for a ROS graph spread over lossy links (Wi-Fi, a congested LAN): point
-  FASTDDS_DEFAULT_PROFILES_FILE at this file on every host.
+  FASTRTPS_DEFAULT_PROFILES_FILE at this file on every host (the name Fast DDS 2.x, ROS 2
+  Jazzy's, reads; Fast DDS 3.x reads FASTDDS_DEFAULT_PROFILES_FILE: set both).
 
   - UDP datagrams below the Ethernet MTU: a 64 KB datagram is cut into ~45 IP fragments and lost
     whole when any one is; at 5% frame loss nine in ten would be. Below the MTU a lost frame
