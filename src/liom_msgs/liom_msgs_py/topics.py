@@ -121,11 +121,11 @@ MODEL_HISTORY = 8
 def model_qos() -> QoSProfile:
     """QoS of /liom/model: reliable, transient-local, so a late-joining agent gets the latest models.
 
-    Keep-last :data:`MODEL_HISTORY`, not 1: an update (several hundred KB, hundreds of DDS
-    fragments) that is still being repaired over a slow or lossy link would be replaced by the
-    next one at depth 1, and with two arenas producing updates no agent behind such a link ever
-    received a whole one (2 updates in 120 s). An agent applies the ones it gets in order; one that
-    joins late gets the last few, of which it keeps the newest.
+    Keep-last :data:`MODEL_HISTORY`, not 1: at depth 1 an update (several hundred KB, hundreds of
+    DDS fragments) still being repaired over a slow or lossy link is replaced by the next one, and
+    with two arenas producing updates an agent behind such a link may never receive a whole one.
+    An agent applies the ones it gets in order; one that joins late gets the last few, of which
+    the newest wins.
     """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
