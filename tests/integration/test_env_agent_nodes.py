@@ -183,6 +183,26 @@ def test_a_killed_agent_truncates_the_episode_and_a_restarted_one_continues_with
     assert summary['timeouts'] + summary['agents_lost'] == 1, summary
 
 
+def _publish_tick(publisher, arena: str, observation_dim: int, step: int) -> None:
+    """One tick of one copy (episode 0, zero observation), stamped now: not replayed history."""
+    keys = StepKeys(
+        copy=np.zeros(1, np.uint32), episode=np.zeros(1, np.uint64), step=np.full(1, step, np.uint32)
+    )
+    publisher.publish(
+        encode_agent_observation(
+            AgentObservationBatch(
+                arena=arena,
+                keys=keys,
+                observation=np.zeros((1, observation_dim), np.float32),
+                reward=np.zeros(1, np.float32),
+                terminated=np.zeros(1, np.bool_),
+                truncated=np.zeros(1, np.bool_),
+            ),
+            time.time_ns(),
+        )
+    )
+
+
 def test_a_paced_agent_holds_for_a_slow_trainer_and_for_a_gone_one_until_a_trainer_is_back(
     nodes, probe, publish, tmp_path
 ):
@@ -211,22 +231,7 @@ def test_a_paced_agent_holds_for_a_slow_trainer_and_for_a_gone_one_until_a_train
     )
 
     def tick(step: int) -> None:
-        keys = StepKeys(
-            copy=np.zeros(1, np.uint32), episode=np.zeros(1, np.uint64), step=np.full(1, step, np.uint32)
-        )
-        observation_pub.publish(
-            encode_agent_observation(
-                AgentObservationBatch(
-                    arena=arena,
-                    keys=keys,
-                    observation=np.zeros((1, config.observation_dim), np.float32),
-                    reward=np.zeros(1, np.float32),
-                    terminated=np.zeros(1, np.bool_),
-                    truncated=np.zeros(1, np.bool_),
-                ),
-                time.time_ns(),  # published now, not replayed history
-            )
-        )
+        _publish_tick(observation_pub, arena, config.observation_dim, step)
 
     for step in (0, 1):  # within ticks_ahead: answered (after the trainer's first model)
         tick(step)
@@ -290,22 +295,7 @@ def test_a_trainer_restarted_before_the_old_one_left_the_graph_releases_the_hold
         'the agent to subscribe and publish',
     )
     for step in range(3):
-        keys = StepKeys(
-            copy=np.zeros(1, np.uint32), episode=np.zeros(1, np.uint64), step=np.full(1, step, np.uint32)
-        )
-        observation_pub.publish(
-            encode_agent_observation(
-                AgentObservationBatch(
-                    arena=arena,
-                    keys=keys,
-                    observation=np.zeros((1, config.observation_dim), np.float32),
-                    reward=np.zeros(1, np.float32),
-                    terminated=np.zeros(1, np.bool_),
-                    truncated=np.zeros(1, np.bool_),
-                ),
-                time.time_ns(),  # published now, not replayed history
-            )
-        )
+        _publish_tick(observation_pub, arena, config.observation_dim, step)
         if step < 2:
             probe.spin_until(lambda n=step + 1: len(answers) >= n, 60, f'the answer to tick {step}')
     # Tick 2 is held: the first trainer never reports learning from ticks 0 and 1. The model topic
@@ -343,22 +333,7 @@ def test_a_restarted_agent_does_not_count_the_replayed_history_against_the_pace(
     trainer.publish(encode_model_update(model_update(AgentModel(config), version=1), 0))
 
     def tick(step: int) -> None:
-        keys = StepKeys(
-            copy=np.zeros(1, np.uint32), episode=np.zeros(1, np.uint64), step=np.full(1, step, np.uint32)
-        )
-        observation_pub.publish(
-            encode_agent_observation(
-                AgentObservationBatch(
-                    arena=arena,
-                    keys=keys,
-                    observation=np.zeros((1, config.observation_dim), np.float32),
-                    reward=np.zeros(1, np.float32),
-                    terminated=np.zeros(1, np.bool_),
-                    truncated=np.zeros(1, np.bool_),
-                ),
-                time.time_ns(),
-            )
-        )
+        _publish_tick(observation_pub, arena, config.observation_dim, step)
 
     for step in range(4):  # before the agent exists: its history
         tick(step)
