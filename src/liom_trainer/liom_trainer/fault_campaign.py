@@ -197,17 +197,24 @@ def _child_running(parent: int, executable: str) -> int | None:
     return None
 
 
-def _wait(condition: Callable[[], bool], what: str, launch: subprocess.Popen[bytes], limit_s: float) -> None:
-    """Until ``condition`` holds; ``limit_s`` is a fault path (the run hangs), never a pace."""
+def _wait(
+    condition: Callable[[], bool], what: str, failure: Callable[[], str | None], limit_s: float
+) -> None:
+    """Until ``condition`` holds, or ``failure`` names why it never will; ``limit_s`` is a fault path."""
     deadline = time.monotonic() + limit_s
     while not condition():
-        if launch.poll() is not None:
-            msg = f'the launch ended (exit {launch.returncode}) while waiting for {what}'
+        problem = failure()
+        if problem is not None:
+            msg = f'{problem} while waiting for {what}'
             raise RuntimeError(msg)
         if time.monotonic() > deadline:
             msg = f'no {what} within {limit_s:.0f} s'
             raise RuntimeError(msg)
         time.sleep(0.1)
+
+
+def _launch_ended(launch: subprocess.Popen[bytes]) -> Callable[[], str | None]:
+    return lambda: None if launch.poll() is None else f'the launch ended (exit {launch.returncode})'
 
 
 def _launch_argv(fault: Fault, work: Path, env: str, domain: int) -> list[str]:
@@ -258,11 +265,16 @@ def _kill_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
         _wait(
             lambda: _progress(watched.rstrip('0'), status(watched)[-1]) >= enough,
             f'{enough} {watched} progress',
-            launch,
+            _launch_ended(launch),
             600,
         )
         if kind == 'recorder':  # a kill that leaves a chunk to recover, not only the topics' history
-            _wait(lambda: _flushed_messages(work / 'bags') > 0, 'a flushed chunk in the bag', launch, 600)
+            _wait(
+                lambda: _flushed_messages(work / 'bags') > 0,
+                'a flushed chunk in the bag',
+                _launch_ended(launch),
+                600,
+            )
         at_kill = _progress(kind, status(fault.target)[-1])
         trainer_at_kill = _progress('trainer', status('trainer')[-1]) if fault.profile == 'train' else 0
         pid = _child_running(launch.pid, _EXECUTABLE[kind])
@@ -281,7 +293,7 @@ def _kill_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
 
         recover_s: float | None = None
         try:
-            _wait(back, f'progress of the restarted {fault.target}', launch, 600)
+            _wait(back, f'progress of the restarted {fault.target}', _launch_ended(launch), 600)
             recover_s = time.monotonic() - killed
         except RuntimeError:
             pass
@@ -460,19 +472,18 @@ def _wait_in_group(
     group: ProcessGroup, name: str, condition: Callable[[dict[str, Any] | None], bool], what: str
 ) -> dict[str, Any] | None:
     """Node ``name``'s first status for which ``condition`` holds (600 s: a fault path only)."""
-    deadline = time.monotonic() + 600
-    while True:
-        status = node_statuses(group.processes[name].log_path)[-1]
-        if condition(status):
-            return status
-        crashed = {n: p.returncode() for n, p in group.processes.items() if p.returncode() not in (None, 0)}
-        if crashed:
-            msg = f'{crashed} while waiting for {what}'
-            raise RuntimeError(msg)
-        if time.monotonic() > deadline:
-            msg = f'no {what} within 600 s; {name} status {status}'
-            raise RuntimeError(msg)
-        time.sleep(0.2)
+    seen: list[dict[str, Any] | None] = []
+
+    def holds() -> bool:
+        seen.append(node_statuses(group.processes[name].log_path)[-1])
+        return condition(seen[-1])
+
+    def crashed() -> str | None:
+        codes = {n: p.returncode() for n, p in group.processes.items() if p.returncode() not in (None, 0)}
+        return f'{codes}' if codes else None
+
+    _wait(holds, what, crashed, 600)
+    return seen[-1]
 
 
 def _partition_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
