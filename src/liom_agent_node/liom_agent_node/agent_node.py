@@ -240,8 +240,8 @@ class AgentNode(Node):
             self._learnable_from_ns = max(self._learnable_from_ns, first_update_ns)
             if self._held is not None:
                 self._released_by_new_trainer += 1
-        if self._pace.learned(update) or self._held is not None:
-            self._answer_held()
+        self._pace.learned(update)
+        self._answer_held()  # nothing to do unless a tick is held and may now be answered
 
     def _ready(self) -> bool:
         """Whether every expected reader is matched (checked until it first holds)."""
