@@ -53,6 +53,26 @@ def test_each_seed_counts_at_the_last_step_all_seeds_reached(tmp_path, capsys):
     assert '| 2 | 480 | -35.00 +- ' in table
 
 
+def test_a_window_averages_each_seeds_last_evaluations_up_to_the_common_step(tmp_path, capsys):
+    _write_run(tmp_path / 'g' / 'seed0', [_row(0, -40), _row(100, -20), _row(200, -10), _row(300, -2)])
+    _write_run(tmp_path / 'g' / 'seed1', [_row(0, -40), _row(100, -30), _row(200, -14)])
+    summary = summarise(tmp_path / 'g', window=2)
+    assert summary.step == 200
+    assert summary.per_seed == (-15.0, -22.0)  # seed 0's step 300 lies past the common step
+    assert summary.window == 2
+    assert summarise(tmp_path / 'g', window=10).per_seed == pytest.approx((-70 / 3, -28.0))
+    assert main(['summary', '--window', '2', str(tmp_path / 'g')]) == 0
+    table = capsys.readouterr().out
+    assert 'each seed the mean of its last 2 evaluations' in table
+    assert '| -18.50 +- ' in table
+
+
+def test_a_window_below_one_is_refused(tmp_path):
+    _write_run(tmp_path / 'g' / 'seed0', [_row(0, -40), _row(100, -20)])
+    with pytest.raises(ValueError, match='the evaluation window must be at least 1, got 0'):
+        summarise(tmp_path / 'g', window=0)
+
+
 def test_a_group_without_evaluations_is_refused(tmp_path, capsys):
     _write_run(tmp_path / 'g' / 'seed0', [_row(0, -40)])
     with pytest.raises(ValueError, match=r'no seed\*/evaluation\.csv with an evaluation after step 0'):

@@ -5,6 +5,11 @@ mpe2 moves each agent as a unit point mass: a discrete movement picks an acceler
 the velocity, then adds the acceleration. Nothing in speaker-listener or double
 speaker-listener collides. These functions apply exactly that, for every copy at once, in
 float64 like mpe2, so that the batched environments reproduce mpe2 to rounding.
+
+The original multi-agent particle environments (``multiagent``, which the paper's authors ran)
+order a step the other way round: damp, accelerate, then move with the new velocity, so an
+action moves the agent in the step it is taken. :func:`integrate` applies either
+(:data:`INTEGRATIONS`); the environments use mpe2's.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ __all__ = [
     'DAMPING',
     'DT',
     'GOAL_COSTS',
+    'INTEGRATIONS',
     'LANDMARK_RGBA',
     'MESSAGE_SIZE',
     'MOVEMENTS',
@@ -52,6 +58,9 @@ MOVEMENTS = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.
 GOAL_COSTS = ('squared', 'euclidean')
 """How an agent's distance to its goal becomes the reward's cost: its square (mpe2's and the
 authors' code, the default) or the distance itself (the paper's text, §5.1)."""
+INTEGRATIONS = ('mpe2', 'mpe')
+"""Order of a physics step: ``mpe2`` moves with the old velocity, then damps and accelerates;
+``mpe`` (the original ``multiagent`` package) damps and accelerates, then moves with the new one."""
 
 
 def check_goal_cost(cost: str) -> str:
@@ -101,13 +110,26 @@ def movement_force(movement: NDArray[np.int64]) -> NDArray[np.float64]:
 
 
 def integrate(
-    position: NDArray[np.float64], velocity: NDArray[np.float64], force: NDArray[np.float64]
+    position: NDArray[np.float64],
+    velocity: NDArray[np.float64],
+    force: NDArray[np.float64],
+    order: str = 'mpe2',
 ) -> None:
-    """Advance positions and velocities in place by one step, in mpe2's order of operations."""
-    position += velocity * DT
+    """Advance positions and velocities in place by one step, in ``order`` (see :data:`INTEGRATIONS`).
+
+    Raises:
+        ValueError: ``order`` is not one of :data:`INTEGRATIONS`.
+    """
+    if order not in INTEGRATIONS:
+        msg = f'unknown integration order {order!r}: use one of {", ".join(INTEGRATIONS)}'
+        raise ValueError(msg)
+    if order == 'mpe2':
+        position += velocity * DT
     velocity *= 1 - DAMPING
-    # mpe2 divides by the unit mass before scaling by dt; keep the order so rounding matches.
+    # Both packages divide by the unit mass before scaling by dt; keep the order so rounding matches.
     velocity += (force / 1.0) * DT
+    if order == 'mpe':
+        position += velocity * DT
 
 
 def one_hot(index: NDArray[np.int64], size: int) -> NDArray[np.float64]:

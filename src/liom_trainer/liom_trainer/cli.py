@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from liom_env_node import goal_bound
 from liom_msgs_py.archive import ArchiveError
 from liom_trainer import (
     bag_recovery,
@@ -133,6 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     render.add_parser(commands)
     ros_benchmark.add_parser(commands)
     summary.add_parser(commands)
+    goal_bound.add_parser(commands)
     arguments = parser.parse_args(argv)
     try:
         return int(arguments.run(arguments))

@@ -2,11 +2,12 @@
 
 A group is a directory holding one run directory per seed (``<group>/seed<k>/evaluation.csv``).
 Each row gives the last evaluation that every seed of the group has reached: the return's mean
-and Student-t 95% CI over seeds, the VAE's observation term, the policy entropy and the share of
-states played deterministically (for collapse), and the preset the runs used. With
-``--per-seed`` a second table gives every run at its own last evaluation: its return, entropy and
-deterministic share, and whether it ended degenerate (more than half of its states played with
-one action above 99% probability).
+and Student-t 95% CI over seeds (each seed's return optionally the mean of its last ``window``
+evaluations up to that step: one evaluation is only 100 episodes), the VAE's observation term,
+the policy entropy and the share of states played deterministically (for collapse), and the
+preset the runs used. With ``--per-seed`` a second table gives every run at its own last
+evaluation: its return, entropy and deterministic share, and whether it ended degenerate (more
+than half of its states played with one action above 99% probability).
 """
 
 from __future__ import annotations
@@ -50,6 +51,8 @@ class GroupSummary:
     deterministic_share: float
     preset: str
     per_seed: tuple[float, ...]
+    window: int = 1
+    """Evaluations averaged into each seed's return."""
 
 
 @dataclass(frozen=True)
@@ -75,12 +78,16 @@ def _rows(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(stream))
 
 
-def summarise(group: Path) -> GroupSummary:
-    """Summarise the seeds under ``group``.
+def summarise(group: Path, window: int = 1) -> GroupSummary:
+    """Summarise the seeds under ``group``, each seed's return averaged over its last ``window`` evaluations.
 
     Raises:
-        ValueError: ``group`` holds no run with an evaluation after the initial one.
+        ValueError: ``group`` holds no run with an evaluation after the initial one, or
+            ``window`` is below 1.
     """
+    if window < 1:
+        msg = f'the evaluation window must be at least 1, got {window}'
+        raise ValueError(msg)
     runs = sorted(path.parent for path in group.glob('seed*/evaluation.csv'))
     tables = [rows for rows in (_rows(run) for run in runs) if len(rows) > 1]
     if not tables:
@@ -88,12 +95,13 @@ def summarise(group: Path) -> GroupSummary:
         raise ValueError(msg)
     step = min(int(rows[-1]['step']) for rows in tables)
     # The last row of each seed at or before the common step (LBF seeds evaluate at different steps).
-    last = [[row for row in rows if int(row['step']) <= step][-1] for rows in tables]
+    reached = [[row for row in rows if int(row['step']) <= step] for rows in tables]
+    last = [rows[-1] for rows in reached]
 
     def column(name: str) -> np.ndarray:
         return np.array([float(row.get(name) or 'nan') for row in last])
 
-    returns = column('eval_return_mean')
+    returns = np.array([np.mean([float(r['eval_return_mean']) for r in rows[-window:]]) for rows in reached])
     paths = [run / 'config.json' for run in runs]
     configs = [json.loads(path.read_text()) for path in paths if path.exists()]
     presets = sorted({str(config.get('preset', 'none')) for config in configs})
@@ -108,6 +116,7 @@ def summarise(group: Path) -> GroupSummary:
         deterministic_share=float(column('eval_deterministic_share').mean()),
         preset='/'.join(presets) or 'none',
         per_seed=tuple(float(r) for r in returns),
+        window=window,
     )
 
 
@@ -145,8 +154,12 @@ def format_seed_table(finals: list[SeedFinal]) -> str:
 
 def format_table(summaries: list[GroupSummary]) -> str:
     """A Markdown table of ``summaries``."""
+    windows = sorted({s.window for s in summaries})
+    over = ''
+    if windows != [1]:
+        over = f', each seed the mean of its last {"/".join(str(w) for w in windows)} evaluations'
     lines = [
-        '| runs | preset | seeds | step | return (mean +- 95% CI) | per seed | observation term '
+        f'| runs | preset | seeds | step | return (mean +- 95% CI{over}) | per seed | observation term '
         '| entropy | deterministic share |',
         '|---|---|---:|---:|---:|---|---:|---:|---:|',
     ]
@@ -160,7 +173,7 @@ def format_table(summaries: list[GroupSummary]) -> str:
 
 
 def _run(arguments: argparse.Namespace) -> int:
-    print(format_table([summarise(group) for group in arguments.groups]))
+    print(format_table([summarise(group, arguments.window) for group in arguments.groups]))
     if arguments.per_seed:
         print()
         print(format_seed_table([f for group in arguments.groups for f in final_evaluations(group)]))
@@ -171,6 +184,12 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     """Register ``liom summary``."""
     parser = commands.add_parser('summary', help='a table of groups of seeds: return, VAE term, collapse')
     parser.add_argument('groups', type=Path, nargs='+', help='directories holding seed<k>/ run directories')
+    parser.add_argument(
+        '--window',
+        type=int,
+        default=1,
+        help="evaluations averaged into each seed's return, up to the common step (default 1: the last)",
+    )
     parser.add_argument(
         '--per-seed', action='store_true', help='also every run at its own last evaluation, collapse flagged'
     )
