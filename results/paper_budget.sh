@@ -8,7 +8,9 @@
 # "liom fiom nom") picks which methods this invocation trains. After each
 # environment, every run's evaluation.csv and config.json are copied to
 # results/paper_budget/<env>/<method>/seed<k>/, and the curves and the summary table are drawn
-# from them (results/paper_budget/<env>.{csv,png,md}), including runs still unfinished.
+# from them (results/paper_budget/<env>.{csv,png,md}: the table at the last evaluation, and
+# again with each seed's return the mean of its last 40 evaluations), including runs still
+# unfinished.
 # --snapshot does only that copying and drawing, for runs still training (to commit them).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -45,7 +47,10 @@ publish() {
     for method in liom fiom nom; do
         [ -d "$out/$env/$method" ] && groups+=("results/paper_budget/$env/$method")
     done
-    (cd "$root" && "$LIOM" summary --per-seed "${groups[@]}") | tee "$out/$env.md"
+    # One evaluation is 100 episodes; the mean of the last 40 (1M steps on the particle tasks)
+    # gives each seed's level with a tenth of the noise.
+    (cd "$root" && "$LIOM" summary --per-seed "${groups[@]}" && echo &&
+        "$LIOM" summary --window 40 "${groups[@]}") | tee "$out/$env.md"
 }
 
 for env in ${@:-speaker_listener double_speaker_listener level_based_foraging}; do

@@ -10,6 +10,8 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 from liom_env_node.arena import Arena
 from liom_env_node.environments import (
     BUILTIN_ENVIRONMENTS,
+    EUCLIDEAN_VARIANTS,
+    MPE_VARIANTS,
     EnvironmentSpec,
     builtin_environment,
     load_environment,
@@ -40,6 +42,24 @@ def test_builtin_spaces_are_the_papers_and_the_batched_env_agrees(name, expected
 
 def test_every_builtin_environment_is_listed():
     assert {builtin_environment(name).name for name in BUILTIN_ENVIRONMENTS} == set(BUILTIN_ENVIRONMENTS)
+
+
+@pytest.mark.parametrize('name', [*EUCLIDEAN_VARIANTS, *MPE_VARIANTS])
+def test_variants_load_by_name_with_the_spaces_of_their_task(name):
+    spec = builtin_environment(name)
+    assert spec.name == name
+    assert spec.spaces() == builtin_environment(name.rsplit('_', 1)[0]).spaces()
+
+
+@pytest.mark.parametrize(('name', 'moved'), [('speaker_listener', 0.0), ('speaker_listener_mpe', 0.05)])
+def test_the_mpe_variant_moves_the_listener_in_the_step_it_acts(name, moved):
+    spec = builtin_environment(name)
+    assert spec.make_batched is not None
+    for env in (spec.make_batched(1, 0), make_vector_env(spec, 1, 0, batched=False)):
+        first = env.reset(0).observation
+        after = env.step(np.array([[2]]), np.array([[0]])).observation  # right, from rest
+        # The observation holds landmark offsets: they shrink along x by what the listener moved.
+        np.testing.assert_allclose(first[0, 2:8:2] - after[0, 2:8:2], moved, atol=1e-6)
 
 
 def test_user_environment_loads_by_module_and_attribute():

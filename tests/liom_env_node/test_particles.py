@@ -31,6 +31,16 @@ PAIRS = [
         functools.partial(BatchedDoubleSpeakerListener, cost='euclidean'),
         id='double_speaker_listener_euclidean',
     ),
+    pytest.param(
+        functools.partial(SpeakerListener, integration='mpe'),
+        functools.partial(BatchedSpeakerListener, integration='mpe'),
+        id='speaker_listener_mpe',
+    ),
+    pytest.param(
+        functools.partial(DoubleSpeakerListener, integration='mpe'),
+        functools.partial(BatchedDoubleSpeakerListener, integration='mpe'),
+        id='double_speaker_listener_mpe',
+    ),
 ]
 
 COSTS = {

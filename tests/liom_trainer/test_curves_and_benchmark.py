@@ -69,6 +69,16 @@ def test_curves_without_methods_draw_those_with_runs_as_png_and_svg(tmp_path, ca
     assert 'nan' not in printed
 
 
+def test_the_same_runs_draw_the_same_svg(tmp_path):
+    _fake_run(tmp_path / 'runs', 'liom', 0, [-2.0, -1.0])
+    drawn = []
+    for name in ('first', 'second'):
+        assert main(['curves', '--runs', str(tmp_path / 'runs'), '--out', str(tmp_path / name)]) == 0
+        drawn.append((tmp_path / name).with_suffix('.svg').read_bytes())
+    assert drawn[0] == drawn[1]
+    assert b'<dc:date>' not in drawn[0]
+
+
 def test_curves_of_a_folder_without_runs_say_so(tmp_path, capsys):
     assert main(['curves', '--runs', str(tmp_path), '--out', str(tmp_path / 'x')]) == 2
     assert f'no runs under {tmp_path}' in capsys.readouterr().err

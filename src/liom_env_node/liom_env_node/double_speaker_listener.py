@@ -87,8 +87,10 @@ class DoubleSpeakerListener(ParticleReferenceEnv):
     controlled_agent = 'agent_0'
     opponent_agent = 'agent_1'
 
-    def __init__(self, max_cycles: int = HORIZON, cost: str = 'squared') -> None:
-        super().__init__(DoubleSpeakerListenerScenario(cost), 'double_speaker_listener_v0', max_cycles)
+    def __init__(self, max_cycles: int = HORIZON, cost: str = 'squared', integration: str = 'mpe2') -> None:
+        super().__init__(
+            DoubleSpeakerListenerScenario(cost), 'double_speaker_listener_v0', max_cycles, integration
+        )
         self._action_space = spaces.MultiDiscrete([len(MOVEMENTS), MESSAGE_SIZE])
 
     def action_space(self, agent: str) -> spaces.Space[Any]:

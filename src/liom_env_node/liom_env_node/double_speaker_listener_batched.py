@@ -32,8 +32,10 @@ class BatchedDoubleSpeakerListener(BatchedParticleEnv):
     controlled_agent = 'agent_0'
     opponent_agent = 'agent_1'
 
-    def __init__(self, copies: int, seed: int | None = None, cost: str = 'squared') -> None:
-        super().__init__(copies, DOUBLE_SPEAKER_LISTENER_SPACES, seed, cost)
+    def __init__(
+        self, copies: int, seed: int | None = None, cost: str = 'squared', integration: str = 'mpe2'
+    ) -> None:
+        super().__init__(copies, DOUBLE_SPEAKER_LISTENER_SPACES, seed, cost, integration)
         self._joint = np.zeros((copies, 2, 2), np.int64)
         """(copies, agent, movement / message) joint action of the current step."""
 
@@ -46,7 +48,7 @@ class BatchedDoubleSpeakerListener(BatchedParticleEnv):
         joint = self._joint
         joint[:, _CONTROLLED] = action
         joint[:, _OPPONENT] = opponent_action
-        integrate(self._position, self._velocity, movement_force(joint[:, :, 0]))
+        integrate(self._position, self._velocity, movement_force(joint[:, :, 0]), self._integration)
         self._message[...] = one_hot(joint[:, :, 1], MESSAGE_SIZE)
         self._step += 1
         reward = -self._goal_costs().mean(axis=1)

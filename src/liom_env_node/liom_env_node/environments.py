@@ -38,6 +38,7 @@ from liom_msgs_py.archive import ArchiveError
 __all__ = [
     'BUILTIN_ENVIRONMENTS',
     'EUCLIDEAN_VARIANTS',
+    'MPE_VARIANTS',
     'EnvironmentSpec',
     'builtin_environment',
     'load_environment',
@@ -49,6 +50,11 @@ BUILTIN_ENVIRONMENTS = ('speaker_listener', 'double_speaker_listener', 'level_ba
 EUCLIDEAN_VARIANTS = ('speaker_listener_euclidean', 'double_speaker_listener_euclidean')
 """The particle tasks with the paper's wording of the reward, minus the Euclidean distance (the
 built-in ones use its square, as mpe2 and the authors' code do); same opponents."""
+
+MPE_VARIANTS = ('speaker_listener_mpe', 'double_speaker_listener_mpe')
+"""The particle tasks with the original multi-agent particle environments' physics step, which
+the paper's authors ran (``multiagent``: an action moves the agent in the step it is taken; mpe2
+moves it a step later). Same rewards, observations and opponents; returns are higher."""
 
 OPPONENTS_PER_ENVIRONMENT = 10
 
@@ -121,41 +127,48 @@ def _observation_dim(space: spaces.Space[Any], agent: str) -> int:
     raise ValueError(msg)
 
 
-def _speaker_listener(cost: str = 'squared') -> EnvironmentSpec:
+def _speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -> EnvironmentSpec:
     from liom_env_node.message_maps import speaker_listener_opponents
     from liom_env_node.speaker_listener import SpeakerListener
     from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
 
     return EnvironmentSpec(
-        name='speaker_listener' + _cost_suffix(cost),
-        make_reference=functools.partial(SpeakerListener, cost=cost),
+        name='speaker_listener' + _variant_suffix(cost, integration),
+        make_reference=functools.partial(SpeakerListener, cost=cost, integration=integration),
         controlled_agent=SpeakerListener.controlled_agent,
         opponent_agent=SpeakerListener.opponent_agent,
         make_opponents=lambda: OpponentSet(speaker_listener_opponents()),
-        make_batched=functools.partial(BatchedSpeakerListener, cost=cost),
-        description=f'we are the listener; ten speakers with fixed colour->message maps; {cost} distance',
+        make_batched=functools.partial(BatchedSpeakerListener, cost=cost, integration=integration),
+        description=(
+            f'we are the listener; ten speakers with fixed colour->message maps; {cost} distance'
+            f'{_physics_note(integration)}'
+        ),
     )
 
 
-def _cost_suffix(cost: str) -> str:
-    return '' if cost == 'squared' else '_' + cost
+def _variant_suffix(cost: str, integration: str) -> str:
+    return ('' if cost == 'squared' else '_' + cost) + ('' if integration == 'mpe2' else '_' + integration)
 
 
-def _double_speaker_listener(cost: str = 'squared') -> EnvironmentSpec:
+def _physics_note(integration: str) -> str:
+    return '' if integration == 'mpe2' else "; the original MPE's physics step"
+
+
+def _double_speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -> EnvironmentSpec:
     from liom_env_node.double_speaker_listener import DoubleSpeakerListener
     from liom_env_node.double_speaker_listener_batched import BatchedDoubleSpeakerListener
     from liom_env_node.message_maps import double_speaker_listener_opponents
 
     return EnvironmentSpec(
-        name='double_speaker_listener' + _cost_suffix(cost),
-        make_reference=functools.partial(DoubleSpeakerListener, cost=cost),
+        name='double_speaker_listener' + _variant_suffix(cost, integration),
+        make_reference=functools.partial(DoubleSpeakerListener, cost=cost, integration=integration),
         controlled_agent=DoubleSpeakerListener.controlled_agent,
         opponent_agent=DoubleSpeakerListener.opponent_agent,
         make_opponents=lambda: OpponentSet(double_speaker_listener_opponents()),
-        make_batched=functools.partial(BatchedDoubleSpeakerListener, cost=cost),
+        make_batched=functools.partial(BatchedDoubleSpeakerListener, cost=cost, integration=integration),
         description=(
             'both speak and listen; ten fixed message maps, navigation trained in five pairs; '
-            f'{cost} distance'
+            f'{cost} distance{_physics_note(integration)}'
         ),
         # agent_0's observation without the other agent's offset (indices 8, 9) is agent_1's.
         opponent_layout=(*range(8), *range(10, 18)),
@@ -204,6 +217,8 @@ _BUILDERS: dict[str, Callable[[], EnvironmentSpec]] = {
     'level_based_foraging': _level_based_foraging,
     'speaker_listener_euclidean': functools.partial(_speaker_listener, 'euclidean'),
     'double_speaker_listener_euclidean': functools.partial(_double_speaker_listener, 'euclidean'),
+    'speaker_listener_mpe': functools.partial(_speaker_listener, 'squared', 'mpe'),
+    'double_speaker_listener_mpe': functools.partial(_double_speaker_listener, 'squared', 'mpe'),
 }
 
 
@@ -216,7 +231,7 @@ def builtin_environment(name: str) -> EnvironmentSpec:
     try:
         return _BUILDERS[name]()
     except KeyError:
-        names = ', '.join((*BUILTIN_ENVIRONMENTS, *EUCLIDEAN_VARIANTS))
+        names = ', '.join((*BUILTIN_ENVIRONMENTS, *EUCLIDEAN_VARIANTS, *MPE_VARIANTS))
         msg = f'unknown environment {name!r}: built-in environments are {names}'
         raise ValueError(msg) from None
 

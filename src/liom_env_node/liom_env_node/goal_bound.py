@@ -35,6 +35,7 @@ from liom_env_node.particles import (
     INTEGRATIONS,
     MOVEMENTS,
     check_goal_cost,
+    check_integration,
     goal_cost,
     integrate,
     movement_force,
@@ -86,9 +87,7 @@ def best_plans(
             or arrays of another shape.
     """
     check_goal_cost(cost)
-    if integration not in INTEGRATIONS:
-        msg = f'unknown integration order {integration!r}: use one of {", ".join(INTEGRATIONS)}'
-        raise ValueError(msg)
+    check_integration(integration)
     if beam < 1 or steps < 1:
         msg = f'beam ({beam}) and steps ({steps}) must be positive'
         raise ValueError(msg)

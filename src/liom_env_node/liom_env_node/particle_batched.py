@@ -6,7 +6,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from liom_env_node.particle_reference import HORIZON
-from liom_env_node.particles import MESSAGE_SIZE, ParticleState, check_goal_cost, goal_cost
+from liom_env_node.particles import (
+    MESSAGE_SIZE,
+    ParticleState,
+    check_goal_cost,
+    check_integration,
+    goal_cost,
+)
 from liom_env_node.vector import BatchedEnv, EnvironmentSpaces
 
 __all__ = ['BatchedParticleEnv']
@@ -18,14 +24,21 @@ class BatchedParticleEnv(BatchedEnv):
     """Holds every copy's positions, velocities, messages and goals as arrays, float64 like mpe2.
 
     Initial states follow mpe2's ``reset_world``: goals uniform over the three landmarks, agents and
-    landmarks uniform in [-1, 1]^2, velocities and messages zero.
+    landmarks uniform in [-1, 1]^2, velocities and messages zero. ``integration`` is the physics
+    step's order (:data:`~liom_env_node.particles.INTEGRATIONS`).
     """
 
     def __init__(
-        self, copies: int, spaces: EnvironmentSpaces, seed: int | None = None, cost: str = 'squared'
+        self,
+        copies: int,
+        spaces: EnvironmentSpaces,
+        seed: int | None = None,
+        cost: str = 'squared',
+        integration: str = 'mpe2',
     ) -> None:
         super().__init__(copies, spaces, seed)
         self._cost = check_goal_cost(cost)
+        self._integration = check_integration(integration)
         agents = 2
         self._position = np.zeros((copies, agents, 2))
         self._velocity = np.zeros((copies, agents, 2))

@@ -3,7 +3,9 @@
 The reference environments are the ground truth the batched implementations are tested against:
 they step mpe2's ``SimpleEnv`` and ``World`` unchanged and only swap in scenarios where the paper
 differs from mpe2 (see :mod:`liom_env_node.speaker_listener` and
-:mod:`liom_env_node.double_speaker_listener`).
+:mod:`liom_env_node.double_speaker_listener`). With ``integration='mpe'`` the world's physics
+step is replaced by the original multi-agent particle environments' order (damp, accelerate,
+then move with the new velocity), the only change the ``*_mpe`` variants make.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from mpe2._mpe_utils.core import World
 from mpe2._mpe_utils.scenario import BaseScenario
 from mpe2._mpe_utils.simple_env import SimpleEnv
 from numpy.typing import NDArray
@@ -20,12 +23,38 @@ from pettingzoo.utils.conversions import aec_to_parallel
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from liom_env_node.actions import check_agent_actions
-from liom_env_node.particles import MESSAGE_SIZE, ParticleState
+from liom_env_node.particles import MESSAGE_SIZE, ParticleState, check_integration
 
 __all__ = ['HORIZON', 'ParticleReferenceEnv']
 
 HORIZON = 25
 """Episode length of both particle environments (the paper's and mpe2's ``max_cycles``)."""
+
+
+class _OriginalIntegration:
+    """The physics step of the original ``multiagent`` package, for one mpe2 ``World``.
+
+    Velocity is damped and accelerated first and the position moves with the new velocity; mpe2
+    moves with the old one first. Speed limits apply as mpe2 applies them, before the move here
+    as in the original.
+    """
+
+    def __init__(self, world: World) -> None:
+        self._world = world
+
+    def __call__(self, p_force: list[NDArray[np.float64] | float | None]) -> None:
+        world = self._world
+        for entity, force in zip(world.entities, p_force, strict=True):
+            if not entity.movable:
+                continue
+            entity.state.p_vel = entity.state.p_vel * (1 - world.damping)
+            if force is not None:
+                entity.state.p_vel += (force / entity.mass) * world.dt
+            if entity.max_speed is not None:
+                speed = float(np.hypot(entity.state.p_vel[0], entity.state.p_vel[1]))
+                if speed > entity.max_speed:
+                    entity.state.p_vel = entity.state.p_vel / speed * entity.max_speed
+            entity.state.p_pos += entity.state.p_vel * world.dt
 
 
 class ParticleReferenceEnv(ParallelEnv[str, NDArray[np.float32], Any]):
@@ -38,8 +67,12 @@ class ParticleReferenceEnv(ParallelEnv[str, NDArray[np.float32], Any]):
     controlled_agent: str
     opponent_agent: str
 
-    def __init__(self, scenario: BaseScenario, name: str, max_cycles: int = HORIZON) -> None:
+    def __init__(
+        self, scenario: BaseScenario, name: str, max_cycles: int = HORIZON, integration: str = 'mpe2'
+    ) -> None:
         world = scenario.make_world()
+        if check_integration(integration) == 'mpe':
+            world.integrate_state = _OriginalIntegration(world)
         self._scenario = scenario
         self._raw = SimpleEnv(scenario=scenario, world=world, max_cycles=max_cycles)
         self._parallel = aec_to_parallel(OrderEnforcingWrapper(self._raw))

@@ -9,7 +9,7 @@ float64 like mpe2, so that the batched environments reproduce mpe2 to rounding.
 The original multi-agent particle environments (``multiagent``, which the paper's authors ran)
 order a step the other way round: damp, accelerate, then move with the new velocity, so an
 action moves the agent in the step it is taken. :func:`integrate` applies either
-(:data:`INTEGRATIONS`); the environments use mpe2's.
+(:data:`INTEGRATIONS`); the environments use mpe2's, their ``*_mpe`` variants the original's.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ __all__ = [
     'SENSITIVITY',
     'ParticleState',
     'check_goal_cost',
+    'check_integration',
     'goal_cost',
     'integrate',
     'movement_force',
@@ -60,7 +61,8 @@ GOAL_COSTS = ('squared', 'euclidean')
 authors' code, the default) or the distance itself (the paper's text, §5.1)."""
 INTEGRATIONS = ('mpe2', 'mpe')
 """Order of a physics step: ``mpe2`` moves with the old velocity, then damps and accelerates;
-``mpe`` (the original ``multiagent`` package) damps and accelerates, then moves with the new one."""
+``mpe`` (the original ``multiagent`` package) damps and accelerates, then moves with the new one.
+The environments' ``*_mpe`` variants use the latter."""
 
 
 def check_goal_cost(cost: str) -> str:
@@ -109,6 +111,18 @@ def movement_force(movement: NDArray[np.int64]) -> NDArray[np.float64]:
     return MOVEMENTS[movement] * SENSITIVITY
 
 
+def check_integration(order: str) -> str:
+    """Return ``order`` if it is one of :data:`INTEGRATIONS`.
+
+    Raises:
+        ValueError: It is not.
+    """
+    if order not in INTEGRATIONS:
+        msg = f'unknown integration order {order!r}: use one of {", ".join(INTEGRATIONS)}'
+        raise ValueError(msg)
+    return order
+
+
 def integrate(
     position: NDArray[np.float64],
     velocity: NDArray[np.float64],
@@ -120,10 +134,7 @@ def integrate(
     Raises:
         ValueError: ``order`` is not one of :data:`INTEGRATIONS`.
     """
-    if order not in INTEGRATIONS:
-        msg = f'unknown integration order {order!r}: use one of {", ".join(INTEGRATIONS)}'
-        raise ValueError(msg)
-    if order == 'mpe2':
+    if check_integration(order) == 'mpe2':
         position += velocity * DT
     velocity *= 1 - DAMPING
     # Both packages divide by the unit mass before scaling by dt; keep the order so rounding matches.

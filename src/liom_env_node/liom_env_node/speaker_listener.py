@@ -72,8 +72,8 @@ class SpeakerListener(ParticleReferenceEnv):
     controlled_agent = 'listener_0'
     opponent_agent = 'speaker_0'
 
-    def __init__(self, max_cycles: int = HORIZON, cost: str = 'squared') -> None:
-        super().__init__(SpeakerListenerScenario(cost), 'speaker_listener_v0', max_cycles)
+    def __init__(self, max_cycles: int = HORIZON, cost: str = 'squared', integration: str = 'mpe2') -> None:
+        super().__init__(SpeakerListenerScenario(cost), 'speaker_listener_v0', max_cycles, integration)
 
     def _goals(self) -> list[int]:
         speaker = self._raw.world.agents[0]

@@ -32,14 +32,21 @@ class BatchedSpeakerListener(BatchedParticleEnv):
     controlled_agent = 'listener_0'
     opponent_agent = 'speaker_0'
 
-    def __init__(self, copies: int, seed: int | None = None, cost: str = 'squared') -> None:
-        super().__init__(copies, SPEAKER_LISTENER_SPACES, seed, cost)
+    def __init__(
+        self, copies: int, seed: int | None = None, cost: str = 'squared', integration: str = 'mpe2'
+    ) -> None:
+        super().__init__(copies, SPEAKER_LISTENER_SPACES, seed, cost, integration)
 
     def _advance(
         self, action: NDArray[np.int64], opponent_action: NDArray[np.int64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
         # The speaker cannot move, so only the listener's point mass is integrated.
-        integrate(self._position[:, _LISTENER], self._velocity[:, _LISTENER], movement_force(action[:, 0]))
+        integrate(
+            self._position[:, _LISTENER],
+            self._velocity[:, _LISTENER],
+            movement_force(action[:, 0]),
+            self._integration,
+        )
         self._message[:, _SPEAKER] = one_hot(opponent_action[:, 0], MESSAGE_SIZE)
         self._step += 1
         reward = -self._goal_cost(_LISTENER)

@@ -58,8 +58,10 @@ def step_count(text: str) -> int:
 LATENT_DIMS = {
     'speaker_listener': 15,
     'speaker_listener_euclidean': 15,
+    'speaker_listener_mpe': 15,
     'double_speaker_listener': 20,
     'double_speaker_listener_euclidean': 20,
+    'double_speaker_listener_mpe': 20,
     'level_based_foraging': 15,
 }
 """The paper's latent size per environment; other environments get 15."""

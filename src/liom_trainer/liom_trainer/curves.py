@@ -177,7 +177,10 @@ def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, titl
     axes.legend(fontsize='small')
     figure.tight_layout()
     figure.savefig(png_path)
-    figure.savefig(png_path.with_suffix('.svg'))
+    # No date and fixed element ids: the same runs draw the same SVG, so a redrawn figure that
+    # did not change leaves no diff in results/.
+    with pyplot.rc_context({'svg.hashsalt': 'liom-curves'}):
+        figure.savefig(png_path.with_suffix('.svg'), metadata={'Date': None})
     pyplot.close(figure)
 
 

@@ -235,8 +235,10 @@ FORAGING = Scene('level_based_foraging', 18, _foraging_panels, _draw_foraging)
 SCENES = {
     'speaker_listener': SPEAKER_LISTENER,
     'speaker_listener_euclidean': SPEAKER_LISTENER,
+    'speaker_listener_mpe': SPEAKER_LISTENER,
     'double_speaker_listener': DOUBLE_SPEAKER_LISTENER,
     'double_speaker_listener_euclidean': DOUBLE_SPEAKER_LISTENER,
+    'double_speaker_listener_mpe': DOUBLE_SPEAKER_LISTENER,
     'level_based_foraging': FORAGING,
 }
 """Environment name (as env nodes announce it) -> its scene."""
