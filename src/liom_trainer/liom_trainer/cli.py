@@ -22,6 +22,7 @@ from liom_trainer import (
     bag_recovery,
     benchmark,
     curves,
+    evaluate_runs,
     export,
     fault_campaign,
     launch,
@@ -135,6 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ros_benchmark.add_parser(commands)
     summary.add_parser(commands)
     goal_bound.add_parser(commands)
+    evaluate_runs.add_parser(commands)
     arguments = parser.parse_args(argv)
     try:
         return int(arguments.run(arguments))

@@ -92,15 +92,21 @@ class Evaluation:
 
 
 def evaluate(
-    arena: Arena, model: AgentModel, method: Method, seed: int, keep_embeddings: bool = False
+    arena: Arena,
+    model: AgentModel,
+    method: Method,
+    seed: int,
+    keep_embeddings: bool = False,
+    greedy: bool = False,
 ) -> Evaluation:
     """Play one episode in every copy of ``arena`` (so ``arena.copies`` episodes) and report them.
 
     The arena is reset with ``seed`` (environments, opponent draws and action sampling), so the
     same weights and seed give the same evaluation. ``keep_embeddings`` keeps mu(z_t) of every
     state visited (:attr:`Evaluation.embeddings`; ``None`` for a model without an encoder).
+    ``greedy`` plays each state's most probable action instead of sampling (the paper samples).
     """
-    actor = ArenaActor(arena, model, method)
+    actor = ArenaActor(arena, model, method, greedy=greedy)
     actor.reset(seed)
     copies = arena.copies
     returns = np.zeros(copies)

@@ -72,13 +72,20 @@ class ArenaActor:
     """Acts for the controlled agent in every copy of an arena."""
 
     def __init__(
-        self, arena: Arena, model: AgentModel, method: Method, bootstrap_truncated: bool = False
+        self,
+        arena: Arena,
+        model: AgentModel,
+        method: Method,
+        bootstrap_truncated: bool = False,
+        greedy: bool = False,
     ) -> None:
         self.arena = arena
         self.model = model
         self.method = method
         self.bootstrap_truncated = bootstrap_truncated
         """Compute V(final observation) of truncated episodes (the learner bootstraps from it)."""
+        self.greedy = greedy
+        """Take each component's most probable action instead of sampling (never while training)."""
         self.rng = np.random.default_rng()
         self.acting = NumpyActing(model)
         self.copies = arena.copies
@@ -237,7 +244,9 @@ class ArenaActor:
     def _next_noise(self) -> Array:
         if self._noise_used == len(self._noise):
             shape = (_NOISE_BLOCK, self.copies, sum(self.action_sizes))
-            self._noise = self.rng.gumbel(size=shape).astype(np.float32)
+            # Gumbel-max sampling without the noise is the argmax of the logits.
+            draw = np.zeros(shape) if self.greedy else self.rng.gumbel(size=shape)
+            self._noise = draw.astype(np.float32)
             self._noise_used = 0
         self._noise_used += 1
         noise: Array = self._noise[self._noise_used - 1]

@@ -1,0 +1,101 @@
+"""``liom evaluate``: trained runs played afresh, on as many episodes as asked, sampled or greedy.
+
+A run's own ``evaluation.csv`` holds 100 episodes per evaluation, too few to tell a policy's
+level within half a return point. This command loads each run's ``checkpoint.npz`` (so FIOM,
+which has no execution checkpoint, is evaluated too), plays ``--episodes`` episodes by the paper's
+protocol (:func:`~liom_trainer.evaluation.evaluate`), and with ``--greedy`` also plays the same
+episodes with each state's most probable action, which separates what the policy knows from
+the noise of sampling it.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+from liom_env_node.environments import load_environment
+from liom_trainer.checkpoint import load_training_checkpoint, read_checkpoint_config
+from liom_trainer.evaluation import Evaluation, evaluate
+from liom_trainer.methods import method
+from liom_trainer.training import build_arena, build_learner
+
+__all__ = ['RunEvaluation', 'add_parser', 'evaluate_run', 'format_evaluations']
+
+
+@dataclass(frozen=True)
+class RunEvaluation:
+    """One run's checkpoint evaluated with one way of choosing actions."""
+
+    run: Path
+    env: str
+    method: str
+    step: int
+    greedy: bool
+    result: Evaluation
+
+
+def evaluate_run(run: Path, episodes: int, seed: int, greedy: bool = False) -> RunEvaluation:
+    """Evaluate the checkpoint of ``run`` on ``episodes`` episodes reset with ``seed``.
+
+    The same ``seed`` gives the same initial states and opponents for every run of one environment.
+
+    Raises:
+        ArchiveError: ``run`` has no readable ``checkpoint.npz``.
+        ValueError: ``episodes`` is below 2.
+    """
+    if episodes < 2:
+        msg = f'episodes must be at least 2 (a confidence interval needs two), got {episodes}'
+        raise ValueError(msg)
+    path = run / 'checkpoint.npz'
+    config = read_checkpoint_config(path)
+    spec = load_environment(config.env)
+    learner = build_learner(config, spec, spec.spaces())
+    progress = load_training_checkpoint(path, learner)
+    arena = build_arena(config, spec, episodes, seed)
+    result = evaluate(arena, learner.model, method(config.method), seed, greedy=greedy)
+    return RunEvaluation(run, config.env, config.method, progress.step, greedy, result)
+
+
+def format_evaluations(evaluations: list[RunEvaluation]) -> str:
+    """A Markdown table, one row per evaluation: return mean +- 95% CI over episodes."""
+    lines = [
+        '| run | env | method | step | actions | episodes | return (mean +- 95% CI) | entropy '
+        '| deterministic share |',
+        '|---|---|---|---:|---|---:|---:|---:|---:|',
+    ]
+    for e in evaluations:
+        r = e.result
+        lines.append(
+            f'| {e.run} | {e.env} | {e.method} | {e.step:,} | {"greedy" if e.greedy else "sampled"} '
+            f'| {len(r.returns):,} | {r.mean:.2f} +- {r.ci95:.2f} | {r.entropy:.3f} '
+            f'| {r.deterministic_share:.3f} |'
+        )
+    return '\n'.join(lines)
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    evaluations = []
+    for run in arguments.runs:
+        for greedy in (False, True) if arguments.greedy else (False,):
+            evaluations.append(evaluate_run(run, arguments.episodes, arguments.seed, greedy))
+    print(format_evaluations(evaluations))
+    return 0
+
+
+def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``liom evaluate``."""
+    parser = commands.add_parser(
+        'evaluate', help="play trained runs' checkpoints on many episodes, sampled and optionally greedy"
+    )
+    parser.add_argument('runs', type=Path, nargs='+', help='run directories holding checkpoint.npz')
+    parser.add_argument('--episodes', type=int, default=1000, help='episodes per run (default 1000)')
+    parser.add_argument(
+        '--seed', type=int, default=0, help='seed of the initial states, opponents and sampling (default 0)'
+    )
+    parser.add_argument(
+        '--greedy',
+        action='store_true',
+        help="also play each state's most probable action, on the same episodes",
+    )
+    parser.set_defaults(run=_run)

@@ -1,0 +1,68 @@
+"""``liom evaluate``: trained runs' checkpoints played afresh, sampled and greedy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from liom_env_node.environments import builtin_environment
+from liom_trainer.checkpoint import load_training_checkpoint
+from liom_trainer.cli import main
+from liom_trainer.config import TrainConfig
+from liom_trainer.evaluate_runs import evaluate_run
+from liom_trainer.evaluation import evaluate
+from liom_trainer.methods import method
+from liom_trainer.rollout import ArenaActor
+from liom_trainer.training import build_arena, build_learner, train
+
+
+@pytest.fixture(scope='module')
+def fiom_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp('runs') / 'fiom'
+    config = TrainConfig(method='fiom', num_envs=4, eval_every_episodes=40, eval_episodes=8, total_steps=2000)
+    train(config, run, progress_stream=None, log=lambda _: None)
+    return run, config
+
+
+def test_a_run_is_evaluated_from_its_training_checkpoint_like_the_protocol(fiom_run):
+    run, config = fiom_run
+    result = evaluate_run(run, 30, seed=5)
+    assert (result.env, result.method, result.step) == ('speaker_listener', 'fiom', 2000)
+    assert not result.greedy
+    spec = builtin_environment(config.env)
+    learner = build_learner(config, spec, spec.spaces())
+    load_training_checkpoint(run / 'checkpoint.npz', learner)
+    direct = evaluate(build_arena(config, spec, 30, 5), learner.model, method('fiom'), 5)
+    np.testing.assert_array_equal(result.result.returns, direct.returns)
+    assert evaluate_run(run, 30, seed=6).result.returns.tolist() != direct.returns.tolist()
+
+
+def test_greedy_acting_takes_each_states_most_probable_action():
+    config = TrainConfig(env='double_speaker_listener', method='liom')
+    spec = builtin_environment(config.env)
+    model = build_learner(config, spec, spec.spaces()).model
+    for greedy in (True, False):
+        actor = ArenaActor(build_arena(config, spec, 64, 0), model, method('liom'), greedy=greedy)
+        actor.reset(3)
+        matches = []
+        for _ in range(5):
+            acted = actor.step()
+            movement, message = np.split(acted.acting.logits, [5], axis=1)
+            matches.append(acted.action == np.stack([movement.argmax(1), message.argmax(1)], axis=1))
+        # An untrained policy is near uniform: sampling hits the argmax about a fifth of the time.
+        assert np.all(matches) if greedy else np.mean(matches) < 0.5
+
+
+def test_the_command_prints_sampled_and_greedy_rows(fiom_run, capsys):
+    run, _ = fiom_run
+    assert main(['evaluate', str(run), '--episodes', '12', '--seed', '2', '--greedy']) == 0
+    out = capsys.readouterr().out
+    assert f'| {run} | speaker_listener | fiom | 2,000 | sampled | 12 |' in out
+    assert f'| {run} | speaker_listener | fiom | 2,000 | greedy | 12 |' in out
+
+
+def test_a_directory_without_a_checkpoint_and_too_few_episodes_are_refused(fiom_run, tmp_path, capsys):
+    assert main(['evaluate', str(tmp_path)]) == 2
+    assert 'checkpoint.npz' in capsys.readouterr().err
+    with pytest.raises(ValueError, match='episodes must be at least 2'):
+        evaluate_run(fiom_run[0], 1, seed=0)
