@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from liom_env_node import goal_bound
-from liom_env_node.goal_bound import best_plans, format_bounds, listener_bounds
+from liom_env_node.arena import Arena
+from liom_env_node.environments import builtin_environment
+from liom_env_node.goal_bound import best_plans, format_bounds, listener_bounds, speaker_listener_starts
 from liom_env_node.particle_reference import HORIZON
 from liom_env_node.particles import INTEGRATIONS, MOVEMENTS, goal_cost, integrate, movement_force
 from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
@@ -103,6 +105,18 @@ def test_knowing_the_goal_earlier_and_moving_with_the_new_velocity_both_raise_th
     table = format_bounds(list(bounds.values()))
     assert table.count('\n') == 3
     assert '| mpe | squared |' in table
+
+
+def test_the_bound_plays_the_states_an_arena_of_as_many_copies_plays_after_a_reset():
+    spec = builtin_environment('speaker_listener')
+    assert spec.make_batched is not None
+    env = spec.make_batched(30, 7)
+    assert isinstance(env, BatchedSpeakerListener)
+    Arena(env, spec.make_opponents(), None, 7).reset(7)
+    starts = speaker_listener_starts(30, 7)
+    np.testing.assert_array_equal(starts.agent_position, env.get_state().agent_position)
+    np.testing.assert_array_equal(starts.goal, env.get_state().goal)
+    assert not np.array_equal(starts.agent_position, speaker_listener_starts(30, 8).agent_position)
 
 
 def _command(argv):

@@ -19,6 +19,9 @@ knowledge:
   yet, while the first reward pins the goal down (one landmark lies at that distance).
 
 Both are upper bounds on what the respective method can return, up to the search's optimality.
+The initial states are those an :class:`~liom_env_node.arena.Arena` of as many copies plays after
+``reset(seed)``: ``liom bound`` and ``liom evaluate`` with the same ``--episodes`` and ``--seed``
+play the same states.
 """
 
 from __future__ import annotations
@@ -29,11 +32,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from liom_env_node.arena import Arena
+from liom_env_node.message_maps import speaker_listener_opponents
+from liom_env_node.opponents import OpponentSet
 from liom_env_node.particle_reference import HORIZON
 from liom_env_node.particles import (
     GOAL_COSTS,
     INTEGRATIONS,
     MOVEMENTS,
+    ParticleState,
     check_goal_cost,
     check_integration,
     goal_cost,
@@ -50,6 +57,7 @@ __all__ = [
     'best_plans',
     'format_bounds',
     'listener_bounds',
+    'speaker_listener_starts',
 ]
 
 DEFAULT_BEAM = 16
@@ -136,6 +144,13 @@ class ListenerBounds:
     """Best return with the first move made blind and the goal known after it (LIOM's)."""
 
 
+def speaker_listener_starts(episodes: int, seed: int) -> ParticleState:
+    """The initial states of an arena of ``episodes`` speaker-listener copies reset with ``seed``."""
+    env = BatchedSpeakerListener(episodes, seed=seed)
+    Arena(env, OpponentSet(speaker_listener_opponents()), None, seed).reset(seed)
+    return env.get_state()
+
+
 def listener_bounds(
     episodes: int,
     seed: int,
@@ -145,11 +160,9 @@ def listener_bounds(
 ) -> ListenerBounds:
     """Ceilings on the listener's return over ``episodes`` initial states of the environment.
 
-    The initial states are those of :class:`BatchedSpeakerListener` reset with ``seed``.
+    The initial states are :func:`speaker_listener_starts` (the cost does not change them).
     """
-    env = BatchedSpeakerListener(episodes, seed=seed, cost=cost)
-    env.reset()
-    state = env.get_state()
+    state = speaker_listener_starts(episodes, seed)
     start = state.agent_position[:, _LISTENER]
     landmarks = state.landmark_position
     goal = state.goal[:, _LISTENER]
