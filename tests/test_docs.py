@@ -214,7 +214,7 @@ def environment_benchmark(ws: Workspace, commands: tuple[str, ...]) -> None:
 
 
 def training_commands(ws: Workspace, commands: tuple[str, ...]) -> None:
-    train, train_paper, train_help, summary, curves, benchmark = commands
+    train, train_paper, train_help, summary, curves, evaluate, bound, benchmark = commands
     ws.succeed(with_budget(train, steps='4000'))
     run = ws.path / 'runs/speaker_listener/liom/seed0'
     assert last_step(run) == 4000
@@ -228,6 +228,12 @@ def training_commands(ws: Workspace, commands: tuple[str, ...]) -> None:
     ws.succeed(shlex.split(curves))
     for suffix in ('csv', 'png', 'svg'):
         assert (ws.path / f'results/my_curves.{suffix}').stat().st_size > 0
+    evaluated = ws.succeed(with_budget(evaluate, episodes='20'))
+    assert '| liom | 4,000 | sampled | 20 |' in evaluated, evaluated
+    assert '| liom | 4,000 | greedy | 20 |' in evaluated, evaluated
+    bounds = ws.succeed(with_budget(bound, episodes='20'))
+    assert '| mpe2 | squared |' in bounds, bounds
+    assert '| mpe | squared |' in bounds, bounds
     done = ws.run(with_budget(benchmark, seconds='0.5'), timeout_s=900)
     assert done.returncode in (0, 1), done.stdout + done.stderr
     assert done.stdout.splitlines()[-1] in ('targets met', 'targets missed'), done.stdout
@@ -316,6 +322,8 @@ RUNS = (
             '.venv/bin/liom train --help',
             '.venv/bin/liom summary results/ablations/sl_presets/liom_default',
             '.venv/bin/liom curves --runs runs/speaker_listener --out results/my_curves',
+            '.venv/bin/liom evaluate runs/speaker_listener/liom/seed0 --episodes 1000 --greedy',
+            '.venv/bin/liom bound --episodes 1000',
             '.venv/bin/liom benchmark',
         ),
         training_commands,
