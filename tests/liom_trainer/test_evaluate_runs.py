@@ -9,7 +9,7 @@ from liom_env_node.environments import builtin_environment
 from liom_trainer.checkpoint import load_training_checkpoint
 from liom_trainer.cli import main
 from liom_trainer.config import TrainConfig
-from liom_trainer.evaluate_runs import evaluate_run
+from liom_trainer.evaluate_runs import RunEvaluation, evaluate_run, format_evaluations
 from liom_trainer.evaluation import evaluate
 from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor
@@ -34,6 +34,10 @@ def test_a_run_is_evaluated_from_its_training_checkpoint_like_the_protocol(fiom_
     load_training_checkpoint(run / 'checkpoint.npz', learner)
     direct = evaluate(build_arena(config, spec, 30, 5), learner.model, method('fiom'), 5)
     np.testing.assert_array_equal(result.result.returns, direct.returns)
+    kept = evaluate(build_arena(config, spec, 30, 5), learner.model, method('fiom'), 5, keep_embeddings=True)
+    assert kept.embeddings is not None
+    assert result.embedding_norm == pytest.approx(np.linalg.norm(kept.embeddings.mean, axis=1).mean())
+    assert result.embedding_peak == pytest.approx(np.abs(kept.embeddings.mean).max())
     assert evaluate_run(run, 30, seed=6).result.returns.tolist() != direct.returns.tolist()
 
 
@@ -66,3 +70,14 @@ def test_a_directory_without_a_checkpoint_and_too_few_episodes_are_refused(fiom_
     assert 'checkpoint.npz' in capsys.readouterr().err
     with pytest.raises(ValueError, match='episodes must be at least 2'):
         evaluate_run(fiom_run[0], 1, seed=0)
+
+
+def test_a_method_without_an_encoder_reports_no_embedding_size(tmp_path):
+    config = TrainConfig(method='nom')
+    spec = builtin_environment(config.env)
+    model = build_learner(config, spec, spec.spaces()).model
+    result = evaluate(build_arena(config, spec, 8, 0), model, method('nom'), 0, keep_embeddings=True)
+    row = RunEvaluation(tmp_path, config.env, 'nom', 0, False, result)
+    assert np.isnan(row.embedding_norm)
+    assert np.isnan(row.embedding_peak)
+    assert format_evaluations([row]).endswith('| nan | nan |')

@@ -5,7 +5,9 @@ level within half a return point. This command loads each run's ``checkpoint.npz
 which has no execution checkpoint, is evaluated too), plays ``--episodes`` episodes by the paper's
 protocol (:func:`~liom_trainer.evaluation.evaluate`), and with ``--greedy`` also plays the same
 episodes with each state's most probable action, which separates what the policy knows from
-the noise of sampling it.
+the noise of sampling it. For methods with an encoder it also reports the size of the embedding
+mean mu(z) the policy reads, over every state played: an encoder whose means drift far from the
+prior N(0, I) feeds the actor-critic inputs many times their usual scale.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from liom_env_node.environments import load_environment
 from liom_trainer.checkpoint import load_training_checkpoint, read_checkpoint_config
@@ -34,6 +38,18 @@ class RunEvaluation:
     greedy: bool
     result: Evaluation
 
+    @property
+    def embedding_norm(self) -> float:
+        """Mean Euclidean norm of mu(z) over the states played; NaN without an encoder."""
+        kept = self.result.embeddings
+        return float('nan') if kept is None else float(np.linalg.norm(kept.mean, axis=1).mean())
+
+    @property
+    def embedding_peak(self) -> float:
+        """Largest |component| of mu(z) over the states played; NaN without an encoder."""
+        kept = self.result.embeddings
+        return float('nan') if kept is None else float(np.abs(kept.mean).max())
+
 
 def evaluate_run(run: Path, episodes: int, seed: int, greedy: bool = False) -> RunEvaluation:
     """Evaluate the checkpoint of ``run`` on ``episodes`` episodes reset with ``seed``.
@@ -53,7 +69,7 @@ def evaluate_run(run: Path, episodes: int, seed: int, greedy: bool = False) -> R
     learner = build_learner(config, spec, spec.spaces())
     progress = load_training_checkpoint(path, learner)
     arena = build_arena(config, spec, episodes, seed)
-    result = evaluate(arena, learner.model, method(config.method), seed, greedy=greedy)
+    result = evaluate(arena, learner.model, method(config.method), seed, keep_embeddings=True, greedy=greedy)
     return RunEvaluation(run, config.env, config.method, progress.step, greedy, result)
 
 
@@ -61,15 +77,15 @@ def format_evaluations(evaluations: list[RunEvaluation]) -> str:
     """A Markdown table, one row per evaluation: return mean +- 95% CI over episodes."""
     lines = [
         '| run | env | method | step | actions | episodes | return (mean +- 95% CI) | entropy '
-        '| deterministic share |',
-        '|---|---|---|---:|---|---:|---:|---:|---:|',
+        '| deterministic share | mean norm of mu(z) | largest mu(z) component |',
+        '|---|---|---|---:|---|---:|---:|---:|---:|---:|---:|',
     ]
     for e in evaluations:
         r = e.result
         lines.append(
             f'| {e.run} | {e.env} | {e.method} | {e.step:,} | {"greedy" if e.greedy else "sampled"} '
             f'| {len(r.returns):,} | {r.mean:.2f} +- {r.ci95:.2f} | {r.entropy:.3f} '
-            f'| {r.deterministic_share:.3f} |'
+            f'| {r.deterministic_share:.3f} | {e.embedding_norm:.2f} | {e.embedding_peak:.2f} |'
         )
     return '\n'.join(lines)
 
