@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from liom_agent_node.distributions import MultiCategorical
-from liom_trainer.losses import a2c_loss, gaussian_kernel, generalized_advantages, mmd
+from liom_trainer.losses import a2c_loss, gaussian_kernel, generalized_advantages, imq_kernel, mmd
 
 
 def test_gaussian_kernel_matches_its_formula():
@@ -37,6 +37,33 @@ def test_mmd_default_scale_is_the_latent_size():
     q, p = torch.randn(7, 4, generator=generator), torch.randn(5, 4, generator=generator)
     assert mmd(q, p).item() == pytest.approx(mmd(q, p, scale=4.0).item())
     assert mmd(q, p).item() != pytest.approx(mmd(q, p, scale=1.0).item())
+
+
+def test_imq_kernel_matches_its_formula_and_its_default_scale_is_twice_the_latent_size():
+    x, y = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 2.0]]), torch.tensor([[0.0, 0.0, 3.0]])
+    np.testing.assert_allclose(imq_kernel(x, y, 6.0).numpy(), [[6 / (6 + 9)], [6 / (6 + 6)]], rtol=1e-6)
+    q, p = torch.randn(20, 3, generator=torch.Generator().manual_seed(1)), torch.zeros(5, 3)
+    assert mmd(q, p, kernel_name='imq').item() == pytest.approx(mmd(q, p, 6.0, 'imq').item())
+    with pytest.raises(ValueError, match="unknown MMD kernel 'laplace'"):
+        mmd(q, p, kernel_name='laplace')
+
+
+def test_only_the_heavy_tailed_kernel_pulls_far_samples_back_towards_the_prior():
+    # Embedding means drifted 50 units off N(0, I) (as in a run whose encoder escaped): the
+    # Gaussian kernel between them and every prior sample underflows, and so does its pull.
+    generator = torch.Generator().manual_seed(0)
+    prior = torch.randn(200, 15, generator=generator)
+    start = torch.randn(200, 15, generator=generator) + 50.0
+    inwards = {}
+    for kernel_name in ('gaussian', 'imq'):
+        far = start.clone().requires_grad_()
+        mmd(far, prior, kernel_name=kernel_name).backward()
+        assert far.grad is not None
+        # The within-q term only spreads the samples (its gradients sum to zero, up to rounding);
+        # the pull on their mean is the cross term's. > 0: a descent step moves the mean inwards.
+        inwards[kernel_name] = (far.grad.sum(0) @ start.mean(0)).item()
+    assert inwards['imq'] > 0
+    assert abs(inwards['gaussian']) < inwards['imq'] / 100
 
 
 def test_mmd_is_zero_for_identical_samples_and_grows_with_a_shift():

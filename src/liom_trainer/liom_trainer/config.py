@@ -20,6 +20,7 @@ __all__ = [
     'GRADIENTS',
     'INITIALISATIONS',
     'LATENT_DIMS',
+    'MMD_KERNELS',
     'PRESETS',
     'StepCountError',
     'TrainConfig',
@@ -72,6 +73,10 @@ PRESETS = ('default', 'paper', 'authors')
 INITIALISATIONS = ('torch', 'orthogonal')
 """Initial weights of the actor-critic: torch's default, or orthogonal (trunk gain sqrt 2, policy
 logits 0.01, value 1, zero biases)."""
+
+MMD_KERNELS = ('gaussian', 'imq')
+"""The MMD's kernel of r^2 = ||x - y||^2: Gaussian exp(-r^2 / s), or inverse multiquadratic
+s / (s + r^2), whose heavy tail keeps a gradient towards the prior for samples far from it."""
 
 GRADIENTS = ('auto', 'hand', 'autograd')
 """How the update's gradient is computed: the NumPy hand gradient where it covers the
@@ -184,7 +189,10 @@ class TrainConfig:
     lstm_size: int = _option(128, 'width of the encoder LSTM')
     latent_dim: int = _option(0, "size of z; 0 = the paper's size for the environment (15, 20, 15; else 15)")
     mmd_weight: float = _option(1.0, 'lambda, the weight of the MMD term in the VAE loss (9)')
-    mmd_scale: float = _option(0.0, 'Gaussian-kernel 2*sigma^2 of the MMD; 0 = the latent size')
+    mmd_scale: float = _option(
+        0.0, "scale s of the MMD's kernel; 0 = the latent size (gaussian) or twice it (imq)"
+    )
+    mmd_kernel: str = _option('gaussian', "the MMD's kernel: gaussian exp(-r^2/s) or imq s/(s + r^2)")
     mmd_prior_samples: int = _option(
         0, 'prior samples drawn for each MMD estimate (eq. 3); 0 = as many as the batch has rows'
     )
@@ -218,7 +226,11 @@ class TrainConfig:
                 'them without end, and the statistics diverge; turn one of them off'
             )
             raise ValueError(msg)
-        for name, allowed in (('init', INITIALISATIONS), ('gradients', GRADIENTS)):
+        for name, allowed in (
+            ('init', INITIALISATIONS),
+            ('gradients', GRADIENTS),
+            ('mmd_kernel', MMD_KERNELS),
+        ):
             if getattr(self, name) not in allowed:
                 msg = f'{name} must be one of {", ".join(allowed)}, got {getattr(self, name)!r}'
                 raise ValueError(msg)

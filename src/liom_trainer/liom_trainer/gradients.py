@@ -392,8 +392,9 @@ class HandGradients:
         return np.array([observation_term, action_term, mmd, total], np.float32)
 
     def _mmd(self, z: Array, prior: Array) -> tuple[float, Array]:
-        """Biased MMD estimate with k(x, y) = exp(-||x - y||^2 / s) and its gradient in z."""
-        scale = np.float32(self.config.mmd_scale or z.shape[1])
+        """Biased MMD estimate and its gradient in z, for the Gaussian or the IMQ kernel of r^2."""
+        imq = self.config.mmd_kernel == 'imq'
+        scale = np.float32(self.config.mmd_scale or (2 * z.shape[1] if imq else z.shape[1]))
         n, m = z.shape[0], prior.shape[0]
         both = np.concatenate([z, prior])
         norms = (both * both).sum(axis=1)
@@ -405,11 +406,13 @@ class HandGradients:
         kernel += norms[:n, None]
         kernel += norms[None, :]
         np.maximum(kernel, np.float32(0.0), out=kernel)
-        kernel *= np.float32(-1.0 / scale)
-        np.exp(kernel, out=kernel)
+        _kernel_of_squared(kernel, scale, imq)
         k_qq, k_qp = kernel[:, :n], kernel[:, n:]
-        value = float(k_qq.mean() + _kernel_mean(prior[:n], scale) - 2.0 * k_qp.mean())
-        # d/dz_a sum_b k(z_a, y_b) = -2/s sum_b k_ab (z_a - y_b); k_qq counts each pair twice.
+        value = float(k_qq.mean() + _kernel_mean(prior[:n], scale, imq) - 2.0 * k_qp.mean())
+        # dk/d(r^2) is -k/s (Gaussian) or -k^2/s (IMQ), so d/dz_a sum_b k(z_a, y_b) is
+        # -2/s sum_b w_ab (z_a - y_b) with w = k or k^2; k_qq counts each pair twice.
+        if imq:
+            kernel *= kernel
         k_qq *= np.float32(2.0 / n**2)
         k_qp *= np.float32(-2.0 / (n * m))
         grad: Array = (z * kernel.sum(axis=1, keepdims=True) - kernel @ both) * np.float32(-2.0 / scale)
@@ -552,8 +555,20 @@ def record_acting(outputs: Sequence[ActingOutput], model_revision: int) -> Actin
     )
 
 
-def _kernel_mean(samples: Array, scale: np.float32) -> float:
-    """Mean of k(x, y) = exp(-||x - y||^2 / scale) over every pair of ``samples`` (diagonal included)."""
+def _kernel_of_squared(squared: Array, scale: np.float32, imq: bool) -> None:
+    """Turn squared distances into kernel values in place: s / (s + r^2) or exp(-r^2 / s)."""
+    if imq:
+        squared += scale
+        np.divide(scale, squared, out=squared)
+    else:
+        squared *= np.float32(-1.0) / scale
+        np.exp(squared, out=squared)
+
+
+def _kernel_mean(samples: Array, scale: np.float32, imq: bool) -> float:
+    """Mean of the kernel over every pair of ``samples`` (diagonal included)."""
     norms = (samples * samples).sum(axis=1)
     squared = norms[:, None] + norms[None, :] - np.float32(2.0) * (samples @ samples.T)
-    return float(np.exp(-np.maximum(squared, np.float32(0.0)) / scale).mean())
+    np.maximum(squared, np.float32(0.0), out=squared)
+    _kernel_of_squared(squared, scale, imq)
+    return float(squared.mean())

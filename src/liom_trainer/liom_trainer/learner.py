@@ -314,6 +314,7 @@ class Learner:
                 config.mmd_weight,
                 config.mmd_scale or None,
                 config.action_reconstruction_weight,
+                config.mmd_kernel,
             )
             total = total + vae.total
             vae_terms = (vae.observation_reconstruction, vae.action_reconstruction, vae.mmd, vae.total)

@@ -11,30 +11,57 @@ from torch import Tensor
 
 from liom_agent_node.distributions import MultiCategorical
 
-__all__ = ['A2CLoss', 'VAELoss', 'a2c_loss', 'gaussian_kernel', 'generalized_advantages', 'mmd', 'vae_loss']
+__all__ = [
+    'A2CLoss',
+    'VAELoss',
+    'a2c_loss',
+    'gaussian_kernel',
+    'generalized_advantages',
+    'imq_kernel',
+    'mmd',
+    'vae_loss',
+]
+
+
+def _squared_distances(x: Tensor, y: Tensor) -> Tensor:
+    return ((x * x).sum(-1, keepdim=True) + (y * y).sum(-1) - 2.0 * x @ y.T).clamp(min=0.0)
 
 
 def gaussian_kernel(x: Tensor, y: Tensor, scale: float) -> Tensor:
     """k(x, y) = exp(-||x - y||^2 / scale) for every pair of rows: (n, d), (m, d) -> (n, m)."""
-    squared = (x * x).sum(-1, keepdim=True) + (y * y).sum(-1) - 2.0 * x @ y.T
-    return torch.exp(-squared.clamp(min=0.0) / scale)
+    return torch.exp(-_squared_distances(x, y) / scale)
 
 
-def mmd(q_samples: Tensor, p_samples: Tensor, scale: float | None = None) -> Tensor:
+def imq_kernel(x: Tensor, y: Tensor, scale: float) -> Tensor:
+    """k(x, y) = scale / (scale + ||x - y||^2) for every pair of rows: (n, d), (m, d) -> (n, m)."""
+    return scale / (scale + _squared_distances(x, y))
+
+
+def mmd(
+    q_samples: Tensor, p_samples: Tensor, scale: float | None = None, kernel_name: str = 'gaussian'
+) -> Tensor:
     """D_MMD(q || p) of eq. (3), the biased (V-statistic) estimate from two sets of samples.
 
     Args:
         q_samples: Samples of q(z), (n, d).
         p_samples: Samples of p(z), (m, d).
-        scale: The Gaussian kernel's 2 sigma^2; the default ``d`` (latent size) puts typical
-            distances of N(0, I) samples (2d) at kernel values near exp(-2), where the kernel is
-            neither flat nor vanishing.
+        scale: The kernel's scale. For the Gaussian kernel (2 sigma^2) the default ``d`` (latent
+            size) puts typical distances of N(0, I) samples (2d) at kernel values near exp(-2),
+            where the kernel is neither flat nor vanishing; for the inverse multiquadratic one the
+            default is ``2d``, the choice of Wasserstein auto-encoders for an N(0, I) prior.
+        kernel_name: ``gaussian`` or ``imq`` (see ``config.MMD_KERNELS``).
 
     The estimate is exactly zero when both sets are the same samples.
     """
-    scale = float(q_samples.shape[-1]) if scale is None else scale
+    if kernel_name not in ('gaussian', 'imq'):
+        msg = f'unknown MMD kernel {kernel_name!r}: use gaussian or imq'
+        raise ValueError(msg)
+    d = float(q_samples.shape[-1])
+    if scale is None:
+        scale = 2.0 * d if kernel_name == 'imq' else d
     n = q_samples.shape[0]
-    kernel = gaussian_kernel(torch.cat([q_samples, p_samples]), torch.cat([q_samples, p_samples]), scale)
+    both = torch.cat([q_samples, p_samples])
+    kernel = (imq_kernel if kernel_name == 'imq' else gaussian_kernel)(both, both, scale)
     return kernel[:n, :n].mean() + kernel[n:, n:].mean() - 2.0 * kernel[:n, n:].mean()
 
 
@@ -129,10 +156,11 @@ def vae_loss(
     mmd_weight: float,
     mmd_scale: float | None = None,
     action_weight: float = 1.0,
+    mmd_kernel: str = 'gaussian',
 ) -> VAELoss:
     """Reconstruction of o-1 and (weighted) a-1 plus lambda * MMD, averaged over the batch rows."""
     observation_term = 0.5 * (reconstructed_observation - opponent_observation).pow(2).sum(-1).mean()
     action_term = -action_distribution.log_prob(opponent_action).mean()
-    mmd_term = mmd(z, prior_samples, mmd_scale)
+    mmd_term = mmd(z, prior_samples, mmd_scale, mmd_kernel)
     total = observation_term + action_weight * action_term + mmd_weight * mmd_term
     return VAELoss(total, observation_term, action_term, mmd_term)
