@@ -65,16 +65,20 @@ INTEGRATIONS = ('mpe2', 'mpe')
 The environments' ``*_mpe`` variants use the latter."""
 
 
+def _one_of(value: str, allowed: tuple[str, ...], what: str) -> str:
+    if value not in allowed:
+        msg = f'unknown {what} {value!r}: use one of {", ".join(allowed)}'
+        raise ValueError(msg)
+    return value
+
+
 def check_goal_cost(cost: str) -> str:
     """Return ``cost`` if it is one of :data:`GOAL_COSTS`.
 
     Raises:
         ValueError: It is not.
     """
-    if cost not in GOAL_COSTS:
-        msg = f'unknown goal cost {cost!r}: use one of {", ".join(GOAL_COSTS)}'
-        raise ValueError(msg)
-    return cost
+    return _one_of(cost, GOAL_COSTS, 'goal cost')
 
 
 def goal_cost(delta: NDArray[np.float64], cost: str) -> NDArray[np.float64]:
@@ -117,10 +121,7 @@ def check_integration(order: str) -> str:
     Raises:
         ValueError: It is not.
     """
-    if order not in INTEGRATIONS:
-        msg = f'unknown integration order {order!r}: use one of {", ".join(INTEGRATIONS)}'
-        raise ValueError(msg)
-    return order
+    return _one_of(order, INTEGRATIONS, 'integration order')
 
 
 def integrate(
