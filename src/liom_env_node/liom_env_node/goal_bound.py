@@ -109,6 +109,7 @@ def best_plans(
     position, speed = offset[:, None, :].copy(), velocity[:, None, :].copy()
     score = np.zeros((episodes, 1))
     plan = np.zeros((episodes, 1, 0), np.int64)
+    rows = np.arange(episodes)[:, None]
     for _ in range(steps):
         width = position.shape[1]
         # Every kept sequence, extended by each movement: (episodes, width, moves, 2).
@@ -121,15 +122,12 @@ def best_plans(
         rank = (next_score - goal_cost(coast_position, cost)).reshape(episodes, width * moves)
         keep = np.argsort(-rank, axis=1, kind='stable')[:, : min(beam, width * moves)]
         parent, move = np.divmod(keep, moves)
-        position = next_position.reshape(episodes, -1, 2)[np.arange(episodes)[:, None], keep]
-        speed = next_speed.reshape(episodes, -1, 2)[np.arange(episodes)[:, None], keep]
-        score = next_score.reshape(episodes, -1)[np.arange(episodes)[:, None], keep]
-        plan = np.concatenate(
-            [plan[np.arange(episodes)[:, None], parent], move[:, :, None].astype(np.int64)], axis=2
-        )
-    best = score.argmax(axis=1)
-    rows = np.arange(episodes)
-    return BestPlans(score[rows, best], plan[rows, best])
+        position = next_position.reshape(episodes, -1, 2)[rows, keep]
+        speed = next_speed.reshape(episodes, -1, 2)[rows, keep]
+        score = next_score.reshape(episodes, -1)[rows, keep]
+        plan = np.concatenate([plan[rows, parent], move[:, :, None].astype(np.int64)], axis=2)
+    best = score.argmax(axis=1)[:, None]
+    return BestPlans(score[rows, best][:, 0], plan[rows, best][:, 0])
 
 
 @dataclass(frozen=True)
