@@ -5,7 +5,7 @@ import pytest
 from gymnasium import spaces
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
-from liom_env_node.foraging import MAX_EPISODE_STEPS, ForagingState, LevelBasedForaging
+from liom_env_node.foraging import FULL_SIGHT, MAX_EPISODE_STEPS, SIGHT, ForagingState, LevelBasedForaging
 from liom_env_node.foraging_batched import BatchedLevelBasedForaging
 from liom_env_node.foraging_heuristics import ForagingHeuristics
 
@@ -230,6 +230,41 @@ def test_reference_refuses_to_step_a_finished_episode():
         env.step({'agent_0': NONE, 'agent_1': NONE})
 
 
+def batched_one(sight):
+    return BatchedLevelBasedForaging(1, seed=0, sight=sight)
+
+
+@pytest.mark.parametrize('make', [LevelBasedForaging, batched_one])
+def test_full_sight_shows_the_whole_field_in_field_coordinates(make):
+    state = make_state([(2, 3, 1), (17, 18, 2)], [(10, 1, 2), (16, 16, 1)])
+    seen = {}
+    for sight in (SIGHT, FULL_SIGHT):
+        env = make(sight=sight)
+        env.set_state(state)
+        if isinstance(env, LevelBasedForaging):
+            seen[sight] = reference_observations(env)
+        else:
+            first = env.reset_copies(np.zeros(1, dtype=np.bool_))
+            seen[sight] = np.stack([first.observation[0], first.opponent_observation[0]])
+    # Sight 4: agent_0 sees no food and not the other player; agent_1 sees the food at (16, 16).
+    np.testing.assert_array_equal(seen[SIGHT][0], [-1, -1, 0] * 4 + [2, 3, 1, -1, -1, 0])
+    np.testing.assert_array_equal(seen[SIGHT][1][:3], [3, 2, 1])
+    np.testing.assert_array_equal(
+        seen[FULL_SIGHT],
+        [
+            [10, 1, 2, 16, 16, 1, *[-1, -1, 0] * 2, 2, 3, 1, 17, 18, 2],
+            [10, 1, 2, 16, 16, 1, *[-1, -1, 0] * 2, 17, 18, 2, 2, 3, 1],
+        ],
+    )
+
+
+@pytest.mark.parametrize('sight', [0, 21, 2.0, True, '4'])
+@pytest.mark.parametrize('make', [LevelBasedForaging, batched_one])
+def test_a_sight_outside_the_field_is_refused(make, sight):
+    with pytest.raises(ValueError, match=r'sight must be a whole number of cells in 1\.\.20'):
+        make(sight=sight)
+
+
 @pytest.mark.parametrize(
     ('controlled', 'opponent', 'pattern'),
     [
@@ -283,10 +318,11 @@ def _joint_actions(rng, group, heuristic, observations):
     return actions
 
 
-def test_batched_reproduces_reference_step_by_step():
+@pytest.mark.parametrize('sight', [SIGHT, 7, FULL_SIGHT])
+def test_batched_reproduces_reference_step_by_step(sight):
     group = np.arange(EPISODES) % 4
     heuristic = (np.arange(EPISODES) // 4) % 4
-    references = [LevelBasedForaging() for _ in range(EPISODES)]
+    references = [LevelBasedForaging(sight=sight) for _ in range(EPISODES)]
     states = []
     for seed, reference in enumerate(references):
         reference.reset(seed=1000 + seed)
@@ -297,7 +333,7 @@ def test_batched_reproduces_reference_step_by_step():
             state = dataclasses.replace(state, food_level=level)
             reference.set_state(state)
         states.append(state)
-    batched = BatchedLevelBasedForaging(EPISODES, seed=0)
+    batched = BatchedLevelBasedForaging(EPISODES, seed=0, sight=sight)
     batched.set_state(ForagingState.concatenate(states))
     observations = np.stack([reference_observations(reference) for reference in references])
     first = batched.reset_copies(np.zeros(EPISODES, dtype=np.bool_))

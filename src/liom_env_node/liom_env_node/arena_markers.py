@@ -36,7 +36,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from liom_env_node.arena import Arena
 from liom_env_node.double_speaker_listener_batched import BatchedDoubleSpeakerListener
-from liom_env_node.foraging import FIELD_SIZE, SIGHT, ForagingState
+from liom_env_node.foraging import FIELD_SIZE, ForagingState
 from liom_env_node.foraging_batched import BatchedLevelBasedForaging
 from liom_env_node.markers import (
     Rgba,
@@ -138,7 +138,7 @@ def arena_markers(arena: Arena, copy: int, stamp_ns: int, show_opponent: bool) -
     if show_opponent:
         caption += f' | opponent {int(arena.opponent_id[copy])}'
     if isinstance(env, BatchedLevelBasedForaging):
-        markers = _foraging(stamp, env.get_state().select(copy))
+        markers = _foraging(stamp, env.get_state().select(copy), env.sight)
     else:
         assert isinstance(env, BatchedParticleEnv)
         names = _state_names(env, _PARTICLE_ROLES[type(env)])
@@ -181,7 +181,7 @@ def _particles(
     return markers
 
 
-def _foraging(stamp: Header, state: ForagingState) -> list[Marker]:
+def _foraging(stamp: Header, state: ForagingState, sight: int) -> list[Marker]:
     edges = [-_HALF_FIELD + k * CELL for k in range(FIELD_SIZE + 1)]
     grid = []
     for edge in edges:
@@ -199,8 +199,8 @@ def _foraging(stamp: Header, state: ForagingState) -> list[Marker]:
         markers.append(shape_marker(stamp, 'agents', player, Marker.CYLINDER, centre, tile, rgba))
         markers.append(text_marker(stamp, 'agent_levels', player, centre, str(int(level))))
     row, col = (int(v) for v in state.player_position[0, 0])
-    top, bottom = max(row - SIGHT, 0), min(row + SIGHT, FIELD_SIZE - 1)
-    left, right = max(col - SIGHT, 0), min(col + SIGHT, FIELD_SIZE - 1)
+    top, bottom = max(row - sight, 0), min(row + sight, FIELD_SIZE - 1)
+    left, right = max(col - sight, 0), min(col + sight, FIELD_SIZE - 1)
     x0, x1 = -_HALF_FIELD + left * CELL, -_HALF_FIELD + (right + 1) * CELL
     y0, y1 = _HALF_FIELD - top * CELL, _HALF_FIELD - (bottom + 1) * CELL
     window = [(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)]

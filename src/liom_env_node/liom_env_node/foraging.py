@@ -2,7 +2,9 @@
 
 The wrapped simulation is ``lbforaging.foraging.environment.ForagingEnv`` configured as the paper:
 two players of level 1 or 2 on a 20x20 field with up to four foods, sight 4, 50 steps, no forced
-cooperation and normalised rewards. Nothing of its rules is changed here.
+cooperation and normalised rewards. Nothing of its rules is changed here. The sight is an option:
+:data:`FULL_SIGHT` (the field size) makes the field fully observable, as the environment id of the
+authors' public code (``Foraging-20x20-2p-4f-v0``) does.
 
 Agents: ``agent_0`` (lbforaging's player 0) is the **controlled** agent, the one LIOM learns for;
 ``agent_1`` (player 1) is the **opponent**. Both act every step.
@@ -27,7 +29,8 @@ the player itself sits at ``min(position, 4)``). A food is visible iff it lies i
 clipped to the field, rows and cols ``max(p - 4, 0) .. min(p + 4, 19)``. The other player is visible
 iff ``0 <= its window coordinate <= 8`` on both axes; near the top or left edge this lbforaging
 quirk reaches beyond the clipped window (a player at row 2 sees the other player at rows 0..8, but
-food only at rows 0..6).
+food only at rows 0..6). With another sight, read it for 4; at :data:`FULL_SIGHT` every origin is
+0, so coordinates are the field's own and everything is visible.
 
 Reward: when the LOADing players 4-adjacent to a food have levels summing to at least the food's
 level, the food is collected and each of them receives
@@ -62,6 +65,7 @@ __all__ = [
     'ACTIONS',
     'FIELD_SIZE',
     'FOODS',
+    'FULL_SIGHT',
     'MAX_EPISODE_STEPS',
     'MAX_PLAYER_LEVEL',
     'OBSERVATION_DIM',
@@ -69,6 +73,7 @@ __all__ = [
     'SIGHT',
     'ForagingState',
     'LevelBasedForaging',
+    'check_sight',
 ]
 
 FIELD_SIZE = 20
@@ -80,7 +85,9 @@ PLAYERS = 2
 MAX_PLAYER_LEVEL = 2
 """Player levels are drawn uniformly from 1..MAX_PLAYER_LEVEL."""
 SIGHT = 4
-"""View radius of a player."""
+"""View radius of a player, as the paper's text gives it."""
+FULL_SIGHT = FIELD_SIZE
+"""A view radius that shows the whole field from every cell."""
 MAX_EPISODE_STEPS = 50
 """Step limit of an episode."""
 ACTIONS = 6
@@ -89,6 +96,18 @@ OBSERVATION_DIM = 3 * FOODS + 3 * PLAYERS
 """Length of an agent's observation."""
 
 _AGENTS = ('agent_0', 'agent_1')
+
+
+def check_sight(sight: int) -> int:
+    """Return ``sight`` if it is a whole number of cells in 1..:data:`FULL_SIGHT`.
+
+    Raises:
+        ValueError: It is not.
+    """
+    if isinstance(sight, bool) or not isinstance(sight, (int, np.integer)) or not 1 <= sight <= FULL_SIGHT:
+        msg = f'sight must be a whole number of cells in 1..{FULL_SIGHT}, got {sight!r}'
+        raise ValueError(msg)
+    return int(sight)
 
 
 def _int64(value: Any, shape: tuple[int, ...], name: str) -> NDArray[np.int64]:
@@ -171,6 +190,12 @@ class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):
 
     It steps lbforaging's ``ForagingEnv`` unchanged; see the module docstring for observations,
     actions, rewards and how episodes end.
+
+    Args:
+        sight: View radius of both players, 1..:data:`FULL_SIGHT`.
+
+    Raises:
+        ValueError: ``sight`` is out of that range.
     """
 
     # A class attribute as PettingZoo's own environments have it; ParallelEnv declares it as an
@@ -183,7 +208,8 @@ class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):
     controlled_agent = 'agent_0'
     opponent_agent = 'agent_1'
 
-    def __init__(self) -> None:
+    def __init__(self, sight: int = SIGHT) -> None:
+        self.sight = check_sight(sight)
         # Imported here: lbforaging registers ~1,000 gymnasium ids on import (0.2 s), a cost the
         # batched environment, which shares this module's constants, should not pay.
         from lbforaging.foraging.environment import ForagingEnv
@@ -196,7 +222,7 @@ class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):
             max_food_level=None,
             field_size=(FIELD_SIZE, FIELD_SIZE),
             max_num_food=FOODS,
-            sight=SIGHT,
+            sight=self.sight,
             max_episode_steps=MAX_EPISODE_STEPS,
             force_coop=False,
         )

@@ -31,11 +31,12 @@ as copies end, which keeps the cost of an auto-reset low; re-seeding (``reset(se
 replacing ``rng`` discards the block, so the same seed still gives the same episodes.
 
 Cells are numbered row-major (``row * 20 + col``); the rules are applied through lookup tables over
-cells, built once at import and read-only.
+cells, built once (the observation's once per sight) and read-only.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -52,6 +53,7 @@ from liom_env_node.foraging import (
     PLAYERS,
     SIGHT,
     ForagingState,
+    check_sight,
 )
 from liom_env_node.vector import BatchedEnv, EnvironmentSpaces
 
@@ -106,8 +108,6 @@ def _coordinates() -> tuple[NDArray[np.int64], NDArray[np.int64]]:
 _ROW, _COL = _coordinates()
 _COORD = _frozen(np.stack([_ROW, _COL], axis=1))
 """[cell]: (row, col)."""
-_OWN_VIEW = _frozen(np.minimum(_COORD, SIGHT))
-"""[cell]: a player's own window coordinates; its window origin is its position minus these."""
 _SPAWN_CELLS = _frozen(np.flatnonzero((_ROW >= 1) & (_ROW <= _INTERIOR) & (_COL >= 1) & (_COL <= _INTERIOR)))
 """Cells a food may spawn on (rows and cols 1..18), in row-major order."""
 
@@ -117,10 +117,17 @@ def _differences() -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     return _ROW[None, :] - _ROW[:, None], _COL[None, :] - _COL[:, None]
 
 
-def _window_coordinates() -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def _own_view(sight: int) -> NDArray[np.int64]:
+    """Return [cell]: a player's own window coordinates; its window origin is its position minus these."""
+    own: NDArray[np.int64] = np.minimum(_COORD, sight)
+    return own
+
+
+def _window_coordinates(sight: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Return [observer cell, cell]: the cell's row and column in the observer's view window."""
     d_row, d_col = _differences()
-    return d_row + _OWN_VIEW[:, 0, None], d_col + _OWN_VIEW[:, 1, None]
+    own = _own_view(sight)
+    return d_row + own[:, 0, None], d_col + own[:, 1, None]
 
 
 def _with_absent_food(relation: NDArray[_T], absent: object) -> NDArray[_T]:
@@ -146,22 +153,22 @@ def _adjacency() -> NDArray[np.bool_]:
     return _with_absent_food(np.abs(d_row) + np.abs(d_col) == 1, False)
 
 
-def _visibility() -> NDArray[np.bool_]:
+def _visibility(sight: int) -> NDArray[np.bool_]:
     """Return [observer cell, food cell]: the food lies in the observer's window.
 
     For a cell on the field, clipping the window to the field changes nothing.
     """
     d_row, d_col = _differences()
-    return _with_absent_food((np.abs(d_row) <= SIGHT) & (np.abs(d_col) <= SIGHT), False)
+    return _with_absent_food((np.abs(d_row) <= sight) & (np.abs(d_col) <= sight), False)
 
 
-def _food_view() -> NDArray[np.int8]:
+def _food_view(sight: int) -> NDArray[np.int8]:
     """Return [observer cell, food cell]: the food's window coordinates; (-1, -1) for no food."""
-    window_row, window_col = _window_coordinates()
+    window_row, window_col = _window_coordinates(sight)
     return _with_absent_food(np.stack([window_row, window_col], axis=-1).astype(np.int8), -1)
 
 
-def _player_view() -> NDArray[np.int8]:
+def _player_view(sight: int) -> NDArray[np.int8]:
     """Return [observer cell, other cell]: the player entries 12..17 of the observer's observation.
 
     They are the observer's own window coordinates, a 0 where its level goes, the other player's
@@ -169,9 +176,9 @@ def _player_view() -> NDArray[np.int8]:
     lbforaging shows the other player iff 0 <= its window coordinate <= 2 * sight, which near the
     top or left edge reaches past the clipped window that foods are limited to.
     """
-    window_row, window_col = _window_coordinates()
-    seen = (window_row >= 0) & (window_row <= 2 * SIGHT) & (window_col >= 0) & (window_col <= 2 * SIGHT)
-    own = np.broadcast_to(_OWN_VIEW[:, None, :], (_CELLS, _CELLS, 2))
+    window_row, window_col = _window_coordinates(sight)
+    seen = (window_row >= 0) & (window_row <= 2 * sight) & (window_col >= 0) & (window_col <= 2 * sight)
+    own = np.broadcast_to(_own_view(sight)[:, None, :], (_CELLS, _CELLS, 2))
     other = np.where(seen[..., None], np.stack([window_row, window_col], axis=-1), -1)
     values = np.concatenate(
         [own, np.zeros((_CELLS, _CELLS, 1), dtype=np.int64), other, seen[..., None]], axis=-1
@@ -202,9 +209,6 @@ def _compaction() -> NDArray[np.int64]:
 
 _MOVE_TARGET = _frozen(_move_targets())
 _ADJACENT = _frozen(_adjacency())
-_VISIBLE = _frozen(_visibility())
-_FOOD_VIEW = _frozen(_food_view())
-_PLAYER_VIEW = _frozen(_player_view())
 _FOOD_COORD = _frozen(np.concatenate([_COORD, [[-1, -1]]]))
 """[food cell]: (row, col), and (-1, -1) for the absent food."""
 _SPAWN_BLOCKS = _frozen(_spawn_blocks())
@@ -215,6 +219,28 @@ _COMPACT = _frozen(_compaction())
 _PLAYER_DRAW = _frozen(np.array([_CELLS, _CELLS - 1], dtype=np.int64))
 _DRAWS = 2 * PLAYERS + FOODS + FOODS * _SPAWN_CELLS.size
 """Uniforms per initial state: player cells and levels, food levels, one score per spawn cell and food."""
+
+
+@dataclass(frozen=True)
+class _SightTables:
+    """What a player at each cell observes, for one sight (read-only, shared by every instance)."""
+
+    visible: NDArray[np.bool_]
+    """[observer cell, food cell]: the food lies in the observer's window."""
+    food_view: NDArray[np.int8]
+    """[observer cell, food cell]: the food's window coordinates."""
+    player_view: NDArray[np.int8]
+    """[observer cell, other cell]: entries 12..17 of the observation (see :func:`_player_view`)."""
+
+
+@functools.cache
+def _sight_tables(sight: int) -> _SightTables:
+    """Build (once per sight) the observation tables of ``sight``."""
+    return _SightTables(
+        visible=_frozen(_visibility(sight)),
+        food_view=_frozen(_food_view(sight)),
+        player_view=_frozen(_player_view(sight)),
+    )
 
 
 @dataclass(frozen=True)
@@ -256,12 +282,18 @@ class BatchedLevelBasedForaging(BatchedEnv):
     Args:
         copies: Number of copies stepped together.
         seed: Seed of the generator that draws every copy's initial states.
+        sight: View radius of both players, as the reference's.
+
+    Raises:
+        ValueError: ``sight`` is not in 1..:data:`~liom_env_node.foraging.FULL_SIGHT`.
     """
 
     controlled_agent = 'agent_0'
     opponent_agent = 'agent_1'
 
-    def __init__(self, copies: int, seed: int | None = None) -> None:
+    def __init__(self, copies: int, seed: int | None = None, sight: int = SIGHT) -> None:
+        self.sight = check_sight(sight)
+        self._views = _sight_tables(self.sight)
         super().__init__(copies, FORAGING_SPACES, seed)
         # Player arrays are player-major (player, copy) so that each agent's observation rows come
         # out contiguous; food arrays are copy-major (copy, food).
@@ -390,15 +422,16 @@ class BatchedLevelBasedForaging(BatchedEnv):
     def _observe(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         cell = self._cell  # (observer, copy)
         copies = self.copies
-        visible = _VISIBLE[cell[:, :, None], self._food_cell[None, :, :FOODS]]  # (observer, copy, food)
+        views = self._views
+        visible = views.visible[cell[:, :, None], self._food_cell[None, :, :FOODS]]  # (observer, copy, food)
         # Slot k of the observation shows the k-th visible food; the rest show the absent slot 4.
         code = np.packbits(visible, axis=-1, bitorder='little')[..., 0]
         slot = _COMPACT[code] + self._slot_base
         observation = np.empty((PLAYERS, copies, OBSERVATION_DIM), dtype=np.float32)
         foods = observation[:, :, :_SELF].reshape(PLAYERS, copies, FOODS, 3)  # a view
-        foods[..., :2] = _FOOD_VIEW[cell[:, :, None], self._food_cell.take(slot)]
+        foods[..., :2] = views.food_view[cell[:, :, None], self._food_cell.take(slot)]
         foods[..., 2] = self._food_level.take(slot)
-        observation[:, :, _SELF:] = _PLAYER_VIEW[cell, cell[::-1]]
+        observation[:, :, _SELF:] = views.player_view[cell, cell[::-1]]
         observation[:, :, _SELF + 2] = self._level
         observation[:, :, _OTHER + 2] *= self._level[::-1]  # the table holds 1 where the other is seen
         return observation[0], observation[1]
