@@ -4,9 +4,8 @@ The paper's text gives sight 4 (this project's setting); the authors' public LBF
 ``Foraging-20x20-2p-4f-v0``, which lbforaging registers with sight equal to the field size. This
 plays pairs of the shipped opponents against each other in the reference environment (lbforaging
 itself) at a given sight, and prints each pair's team return (both food shares) with a 95% CI.
-The environment has no sight option yet, so the reference module's constant is set before the
-environment is built; the RL-trained opponents were trained at sight 4 and are out of their
-distribution at any other sight.
+The RL-trained opponents were trained at sight 4 and are out of their distribution at any other
+sight.
 
 Usage: ``.venv/bin/python results/lbf_sight.py SIGHT EPISODES``
 """
@@ -17,8 +16,8 @@ import sys
 
 import numpy as np
 
-import liom_env_node.foraging as foraging
 from liom_env_node.environments import builtin_environment
+from liom_env_node.foraging import LevelBasedForaging
 
 PAIRS = ((0, 0), (2, 2), (4, 5), (6, 7), (8, 9), (0, 6))
 """Opponent ids: H1 with H1, H3 with H3, the three trained pairs, and H1 with a trained policy."""
@@ -26,14 +25,13 @@ PAIRS = ((0, 0), (2, 2), (4, 5), (6, 7), (8, 9), (0, 6))
 
 def team_returns(sight: int, first: int, second: int, episodes: int) -> np.ndarray:
     """Team return of ``episodes`` episodes of opponents ``first`` and ``second`` at ``sight``."""
-    foraging.SIGHT = sight
     spec = builtin_environment('level_based_foraging')
     members = spec.make_opponents().members
     policies = members[first].policy, members[second].policy
     rng = np.random.default_rng(0)
     totals = np.zeros(episodes)
     for episode in range(episodes):
-        env = spec.make_reference()
+        env = LevelBasedForaging(sight=sight)
         observations, _ = env.reset(seed=episode)
         agents = (env.controlled_agent, env.opponent_agent)
         states = [policy.initial_state(1) for policy in policies]
