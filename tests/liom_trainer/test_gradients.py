@@ -91,7 +91,7 @@ def test_hand_gradient_equals_autograd(env, method_name):
         {'normalize_advantage': True},
         {'value_coef': 0.25, 'entropy_coef': 0.05},
         {'mmd_weight': 3.0, 'mmd_scale': 2.0},
-        {'mmd_kernel': 'imq'},
+        {'mmd_kernel': 'gaussian'},  # the paper's kernel (the default is imq)
         {'mmd_kernel': 'imq', 'mmd_scale': 3.0, 'mmd_prior_samples': 500},
         {'mmd_prior_samples': 500},  # more prior draws than rows
         {'value_huber_delta': 0.05},  # below the chunk's value errors: the linear part too

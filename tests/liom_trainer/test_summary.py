@@ -9,14 +9,16 @@ import numpy as np
 import pytest
 
 from liom_trainer.cli import main
+from liom_trainer.config import TrainConfig
 from liom_trainer.statistics import confidence_interval
 from liom_trainer.summary import summarise
 from liom_trainer.training import CSV_COLUMNS
 
 
-def _write_run(run, rows, preset='default'):
+def _write_run(run, rows, preset='default', **changes):
     run.mkdir(parents=True)
-    (run / 'config.json').write_text(json.dumps({'preset': preset}))
+    config = TrainConfig.from_preset(preset, **changes).to_json()
+    (run / 'config.json').write_text(json.dumps(config))
     with (run / 'evaluation.csv').open('w', newline='') as stream:
         writer = csv.DictWriter(stream, CSV_COLUMNS)
         writer.writeheader()
@@ -65,6 +67,25 @@ def test_a_window_averages_each_seeds_last_evaluations_up_to_the_common_step(tmp
     table = capsys.readouterr().out
     assert 'each seed the mean of its last 2 evaluations' in table
     assert '| -18.50 +- ' in table
+
+
+@pytest.mark.parametrize(
+    ('written', 'label'),
+    [
+        (TrainConfig.from_preset('paper').to_json(), 'paper'),
+        (TrainConfig.from_preset('paper', entropy_coef=0.02).to_json(), 'paper + entropy_coef=0.02'),
+        # Written before mmd_kernel existed: the kernel it ran with was the Gaussian.
+        (
+            {k: v for k, v in TrainConfig().to_json().items() if k != 'mmd_kernel'},
+            'default + mmd_kernel=gaussian',
+        ),
+        ({'preset': 'default', 'colour': 'red'}, 'default (configuration unreadable here)'),
+    ],
+)
+def test_the_preset_column_names_what_differs_from_the_preset_today(tmp_path, written, label):
+    _write_run(tmp_path / 'g' / 'seed0', [_row(0, -40), _row(100, -20)])
+    (tmp_path / 'g' / 'seed0' / 'config.json').write_text(json.dumps(written))
+    assert summarise(tmp_path / 'g').preset == label
 
 
 def test_a_window_below_one_is_refused(tmp_path):

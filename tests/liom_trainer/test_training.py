@@ -212,6 +212,19 @@ def test_a_preset_sets_its_values_and_flags_given_with_it_win(preset, env):
     assert changed.preset == preset
 
 
+def test_a_stored_configuration_without_a_newer_field_reads_as_what_it_ran_with():
+    stored = {k: v for k, v in TrainConfig().to_json().items() if k != 'mmd_kernel'}
+    assert TrainConfig.from_json(stored).mmd_kernel == 'gaussian'  # its behaviour, not today's default
+    assert TrainConfig.from_json(TrainConfig().to_json()).mmd_kernel == TrainConfig().mmd_kernel == 'imq'
+    assert TrainConfig.from_json(stored).differences(TrainConfig()) == ["mmd_kernel: 'gaussian' vs 'imq'"]
+
+
+def test_preset_overrides_lists_the_fields_set_over_the_preset():
+    assert TrainConfig.from_preset('authors', env='level_based_foraging', seed=3).preset_overrides() == {}
+    changed = TrainConfig.from_preset('paper', mmd_kernel='imq', total_steps=5, torch_threads=2)
+    assert changed.preset_overrides() == {'mmd_kernel': 'imq'}
+
+
 def test_the_presets_differ_where_the_docs_say():
     paper = TrainConfig.from_preset('paper')
     authors = TrainConfig.from_preset('authors')

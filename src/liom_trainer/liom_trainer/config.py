@@ -17,10 +17,12 @@ from typing import Any
 from liom_trainer.methods import method
 
 __all__ = [
+    'BEFORE_THE_FIELD',
     'GRADIENTS',
     'INITIALISATIONS',
     'LATENT_DIMS',
     'MMD_KERNELS',
+    'PER_RUN_FIELDS',
     'PRESETS',
     'StepCountError',
     'TrainConfig',
@@ -95,8 +97,17 @@ _PAPER: dict[str, Any] = {
     'vae_replay': 0,
     'a2c_warmup_steps': 0,
     'value_huber_delta': 0.0,
+    'mmd_kernel': 'gaussian',
 }
 """Appendix D as written (where the paper is silent: the field's default)."""
+
+BEFORE_THE_FIELD: dict[str, Any] = {'mmd_kernel': 'gaussian'}
+"""What a configuration stored before a field existed ran with, where that is not the field's
+default today: :meth:`TrainConfig.from_json` reads a missing field as this, so that a run
+resumed under a newer default keeps its own behaviour (or is refused as different)."""
+
+PER_RUN_FIELDS = ('env', 'method', 'seed', 'total_steps', 'preset', 'torch_threads', 'gradients')
+"""Fields that name a run or how fast it is computed rather than what it learns with."""
 
 
 def preset_values(preset: str, env: str) -> dict[str, Any]:
@@ -192,7 +203,9 @@ class TrainConfig:
     mmd_scale: float = _option(
         0.0, "scale s of the MMD's kernel; 0 = the latent size (gaussian) or twice it (imq)"
     )
-    mmd_kernel: str = _option('gaussian', "the MMD's kernel: gaussian exp(-r^2/s) or imq s/(s + r^2)")
+    mmd_kernel: str = _option(
+        'imq', "the MMD's kernel: imq s/(s + r^2) or gaussian exp(-r^2/s) (the paper's)"
+    )
     mmd_prior_samples: int = _option(
         0, 'prior samples drawn for each MMD estimate (eq. 3); 0 = as many as the batch has rows'
     )
@@ -305,7 +318,7 @@ class TrainConfig:
         if unknown:
             msg = f'unknown training configuration fields {unknown}'
             raise ValueError(msg)
-        values = dict(data)
+        values = {**{name: value for name, value in BEFORE_THE_FIELD.items() if name not in data}, **data}
         if 'opponent_ids' in values:
             values['opponent_ids'] = tuple(int(i) for i in values['opponent_ids'])
         return cls(**values)
@@ -317,6 +330,17 @@ class TrainConfig:
             for f in dataclasses.fields(self)
             if f.name not in ignore and getattr(self, f.name) != getattr(other, f.name)
         ]
+
+    def preset_overrides(self) -> dict[str, Any]:
+        """The fields (apart from :data:`PER_RUN_FIELDS`) on which this differs from its preset today."""
+        preset = TrainConfig.from_preset(
+            self.preset, **{name: getattr(self, name) for name in PER_RUN_FIELDS[:4]}
+        )
+        return {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if f.name not in PER_RUN_FIELDS and getattr(self, f.name) != getattr(preset, f.name)
+        }
 
     def dumps(self) -> str:
         """Indented JSON text."""

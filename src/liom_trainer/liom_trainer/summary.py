@@ -5,9 +5,11 @@ Each row gives the last evaluation that every seed of the group has reached: the
 and Student-t 95% CI over seeds (each seed's return optionally the mean of its last ``window``
 evaluations up to that step: one evaluation is only 100 episodes), the VAE's observation term,
 the policy entropy and the share of states played deterministically (for collapse), and the
-preset the runs used. With ``--per-seed`` a second table gives every run at its own last
-evaluation: its return, entropy and deterministic share, and whether it ended degenerate (more
-than half of its states played with one action above 99% probability).
+preset the runs used, with every field on which they differ from that preset as it is today
+(``default + mmd_kernel=gaussian``: a run of an earlier default stays told apart). With
+``--per-seed`` a second table gives every run at its own last evaluation: its return, entropy
+and deterministic share, and whether it ended degenerate (more than half of its states played
+with one action above 99% probability).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from liom_trainer.config import TrainConfig
 from liom_trainer.statistics import confidence_interval
 
 __all__ = [
@@ -104,7 +107,7 @@ def summarise(group: Path, window: int = 1) -> GroupSummary:
     returns = np.array([np.mean([float(r['eval_return_mean']) for r in rows[-window:]]) for rows in reached])
     paths = [run / 'config.json' for run in runs]
     configs = [json.loads(path.read_text()) for path in paths if path.exists()]
-    presets = sorted({str(config.get('preset', 'none')) for config in configs})
+    presets = sorted({_preset_label(config) for config in configs})
     return GroupSummary(
         name=str(group),
         seeds=len(tables),
@@ -118,6 +121,16 @@ def summarise(group: Path, window: int = 1) -> GroupSummary:
         per_seed=tuple(float(r) for r in returns),
         window=window,
     )
+
+
+def _preset_label(stored: dict[str, object]) -> str:
+    """The run's preset and the fields on which it differs from that preset today."""
+    try:
+        config = TrainConfig.from_json(stored)
+    except (TypeError, ValueError):
+        return f'{stored.get("preset", "none")} (configuration unreadable here)'
+    changes = ', '.join(f'{name}={value}' for name, value in config.preset_overrides().items())
+    return f'{config.preset} + {changes}' if changes else config.preset
 
 
 def final_evaluations(group: Path) -> list[SeedFinal]:
