@@ -11,6 +11,7 @@ from liom_env_node.arena import Arena
 from liom_env_node.environments import (
     BUILTIN_ENVIRONMENTS,
     EUCLIDEAN_VARIANTS,
+    FORAGING_VARIANTS,
     MPE_VARIANTS,
     EnvironmentSpec,
     builtin_environment,
@@ -44,11 +45,17 @@ def test_every_builtin_environment_is_listed():
     assert {builtin_environment(name).name for name in BUILTIN_ENVIRONMENTS} == set(BUILTIN_ENVIRONMENTS)
 
 
-@pytest.mark.parametrize('name', [*EUCLIDEAN_VARIANTS, *MPE_VARIANTS])
-def test_variants_load_by_name_with_the_spaces_of_their_task(name):
+@pytest.mark.parametrize(
+    ('name', 'task'),
+    [
+        *((name, name.rsplit('_', 1)[0]) for name in (*EUCLIDEAN_VARIANTS, *MPE_VARIANTS)),
+        *((name, 'level_based_foraging') for name in FORAGING_VARIANTS),
+    ],
+)
+def test_variants_load_by_name_with_the_spaces_of_their_task(name, task):
     spec = builtin_environment(name)
     assert spec.name == name
-    assert spec.spaces() == builtin_environment(name.rsplit('_', 1)[0]).spaces()
+    assert spec.spaces() == builtin_environment(task).spaces()
 
 
 @pytest.mark.parametrize(('name', 'moved'), [('speaker_listener', 0.0), ('speaker_listener_mpe', 0.05)])

@@ -5,7 +5,15 @@ import pytest
 from gymnasium import spaces
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
-from liom_env_node.foraging import FULL_SIGHT, MAX_EPISODE_STEPS, SIGHT, ForagingState, LevelBasedForaging
+from liom_env_node.foraging import (
+    FULL_SIGHT,
+    MAX_EPISODE_STEPS,
+    SIGHT,
+    ForagingState,
+    LevelBasedForaging,
+    relative_to_self,
+    window_from_relative,
+)
 from liom_env_node.foraging_batched import BatchedLevelBasedForaging
 from liom_env_node.foraging_heuristics import ForagingHeuristics
 
@@ -230,8 +238,8 @@ def test_reference_refuses_to_step_a_finished_episode():
         env.step({'agent_0': NONE, 'agent_1': NONE})
 
 
-def batched_one(sight):
-    return BatchedLevelBasedForaging(1, seed=0, sight=sight)
+def batched_one(sight, relative=False):
+    return BatchedLevelBasedForaging(1, seed=0, sight=sight, relative=relative)
 
 
 @pytest.mark.parametrize('make', [LevelBasedForaging, batched_one])
@@ -256,6 +264,36 @@ def test_full_sight_shows_the_whole_field_in_field_coordinates(make):
             [10, 1, 2, 16, 16, 1, *[-1, -1, 0] * 2, 17, 18, 2, 2, 3, 1],
         ],
     )
+
+
+@pytest.mark.parametrize('make', [LevelBasedForaging, batched_one])
+def test_relative_observations_give_offsets_from_the_observer(make):
+    state = make_state([(2, 3, 1), (17, 18, 2)], [(10, 1, 2), (16, 16, 1)])
+    env = make(sight=SIGHT, relative=True) if make is batched_one else make(relative=True)
+    env.set_state(state)
+    if isinstance(env, LevelBasedForaging):
+        seen = reference_observations(env)
+        assert all(env.observation_space(agent).contains(seen[k]) for k, agent in enumerate(AGENTS))
+    else:
+        first = env.reset_copies(np.zeros(1, dtype=np.bool_))
+        seen = np.stack([first.observation[0], first.opponent_observation[0]])
+    # Sight 4: agent_1 at window (4, 4) sees the food at window (3, 2): offset (-1, -2).
+    np.testing.assert_array_equal(seen[0], [-1, -1, 0] * 4 + [2, 3, 1, -1, -1, 0])
+    np.testing.assert_array_equal(seen[1], [-1, -2, 1, *[-1, -1, 0] * 3, 4, 4, 2, -1, -1, 0])
+
+
+def test_the_relative_view_round_trips_and_the_heuristics_act_alike_on_it():
+    observations = BatchedLevelBasedForaging(400, seed=2, sight=FULL_SIGHT).reset(2).observation
+    relative = relative_to_self(observations)
+    assert (relative != observations).any()
+    np.testing.assert_array_equal(window_from_relative(relative), observations)
+    plain, shifted = ForagingHeuristics(), ForagingHeuristics(relative=True)
+    for rule in range(4):
+        variant = np.full(400, rule)
+        state = plain.initial_state(400)
+        want, _ = plain.act_as(variant, observations, state, np.random.default_rng(rule))
+        got, _ = shifted.act_as(variant, relative, state, np.random.default_rng(rule))
+        np.testing.assert_array_equal(got, want)
 
 
 @pytest.mark.parametrize('sight', [0, 21, 2.0, True, '4'])
@@ -304,12 +342,12 @@ EPISODES = 320
 fresh state, and heuristic pairs from a state with one food left (so that some episodes terminate)."""
 
 
-def _joint_actions(rng, group, heuristic, observations):
+def _joint_actions(rng, group, heuristic, observations, relative):
     """Actions (episodes, 2) of every episode's two agents, from the reference observations."""
     actions = rng.integers(0, 6, size=(EPISODES, 2))
     biased = group == 1
     actions[biased] = np.where(rng.random((int(biased.sum()), 2)) < 0.5, LOAD, actions[biased])
-    family = ForagingHeuristics()
+    family = ForagingHeuristics(relative=relative)
     for k, policy in enumerate(family.member(v) for v in range(4)):
         rows = np.flatnonzero((group >= 2) & (heuristic == k))
         for agent in range(2):
@@ -318,11 +356,13 @@ def _joint_actions(rng, group, heuristic, observations):
     return actions
 
 
-@pytest.mark.parametrize('sight', [SIGHT, 7, FULL_SIGHT])
-def test_batched_reproduces_reference_step_by_step(sight):
+@pytest.mark.parametrize(
+    ('sight', 'relative'), [(SIGHT, False), (7, False), (FULL_SIGHT, False), (FULL_SIGHT, True)]
+)
+def test_batched_reproduces_reference_step_by_step(sight, relative):
     group = np.arange(EPISODES) % 4
     heuristic = (np.arange(EPISODES) // 4) % 4
-    references = [LevelBasedForaging(sight=sight) for _ in range(EPISODES)]
+    references = [LevelBasedForaging(sight=sight, relative=relative) for _ in range(EPISODES)]
     states = []
     for seed, reference in enumerate(references):
         reference.reset(seed=1000 + seed)
@@ -333,7 +373,7 @@ def test_batched_reproduces_reference_step_by_step(sight):
             state = dataclasses.replace(state, food_level=level)
             reference.set_state(state)
         states.append(state)
-    batched = BatchedLevelBasedForaging(EPISODES, seed=0, sight=sight)
+    batched = BatchedLevelBasedForaging(EPISODES, seed=0, sight=sight, relative=relative)
     batched.set_state(ForagingState.concatenate(states))
     observations = np.stack([reference_observations(reference) for reference in references])
     first = batched.reset_copies(np.zeros(EPISODES, dtype=np.bool_))
@@ -347,7 +387,7 @@ def test_batched_reproduces_reference_step_by_step(sight):
     truncated = np.zeros(EPISODES, dtype=np.bool_)
     collisions = joint_loads = 0
     for step in range(MAX_EPISODE_STEPS):
-        actions = _joint_actions(rng, group, heuristic, observations)
+        actions = _joint_actions(rng, group, heuristic, observations, relative)
         result = batched.step(actions[:, :1], actions[:, 1:])
         rows = np.flatnonzero(live)
         rewards = np.zeros((EPISODES, 2))

@@ -38,6 +38,7 @@ from liom_msgs_py.archive import ArchiveError
 __all__ = [
     'BUILTIN_ENVIRONMENTS',
     'EUCLIDEAN_VARIANTS',
+    'FORAGING_VARIANTS',
     'MPE_VARIANTS',
     'EnvironmentSpec',
     'builtin_environment',
@@ -56,10 +57,18 @@ MPE_VARIANTS = ('speaker_listener_mpe', 'double_speaker_listener_mpe')
 the paper's authors ran (``multiagent``: an action moves the agent in the step it is taken; mpe2
 moves it a step later). Same rewards, observations and opponents; returns are higher."""
 
+FORAGING_VARIANTS = ('level_based_foraging_full_sight',)
+"""Level-based foraging with the whole field in view, as the environment id of the authors' public
+code has it (the paper's text gives sight 4), and observations relative to the observer, as the
+paper's text describes them. Same heuristics; the six RL-trained opponents are trained on this
+variant (their own weights file)."""
+
 OPPONENTS_PER_ENVIRONMENT = 10
 
 FORAGING_POLICY_WEIGHTS = 'level_based_foraging_policies.npz'
 """Shipped weights of the six RL-trained foraging opponents (ids 4..9)."""
+FORAGING_FULL_SIGHT_POLICY_WEIGHTS = 'level_based_foraging_full_sight_policies.npz'
+"""The same for :data:`FORAGING_VARIANTS`' fully observable field."""
 
 
 @dataclass(frozen=True)
@@ -175,17 +184,20 @@ def _double_speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -
     )
 
 
-def _level_based_foraging() -> EnvironmentSpec:
-    from liom_env_node.foraging import ACTIONS, OBSERVATION_DIM, LevelBasedForaging
+def _level_based_foraging(full_sight: bool = False) -> EnvironmentSpec:
+    from liom_env_node.foraging import ACTIONS, FULL_SIGHT, OBSERVATION_DIM, SIGHT, LevelBasedForaging
     from liom_env_node.foraging_batched import BatchedLevelBasedForaging
     from liom_env_node.foraging_heuristics import heuristic_opponents
 
+    sight = FULL_SIGHT if full_sight else SIGHT
+    weights_file = FORAGING_FULL_SIGHT_POLICY_WEIGHTS if full_sight else FORAGING_POLICY_WEIGHTS
+
     def opponents() -> OpponentSet:
-        heuristics = heuristic_opponents()
-        weights = load_policy_weights(shipped_weights(FORAGING_POLICY_WEIGHTS), OBSERVATION_DIM, (ACTIONS,))
+        heuristics = heuristic_opponents(relative=full_sight)
+        weights = load_policy_weights(shipped_weights(weights_file), OBSERVATION_DIM, (ACTIONS,))
         trained = OPPONENTS_PER_ENVIRONMENT - len(heuristics)
         if weights.members != trained:
-            msg = f'{FORAGING_POLICY_WEIGHTS}: {weights.members} policies, expected {trained}'
+            msg = f'{weights_file}: {weights.members} policies, expected {trained}'
             raise ArchiveError(msg)
         family = TrainedPolicies(weights)
         learned = tuple(
@@ -200,13 +212,16 @@ def _level_based_foraging() -> EnvironmentSpec:
         return OpponentSet(heuristics + learned)
 
     return EnvironmentSpec(
-        name='level_based_foraging',
-        make_reference=LevelBasedForaging,
+        name='level_based_foraging' + ('_full_sight' if full_sight else ''),
+        make_reference=functools.partial(LevelBasedForaging, sight=sight, relative=full_sight),
         controlled_agent=LevelBasedForaging.controlled_agent,
         opponent_agent=LevelBasedForaging.opponent_agent,
         make_opponents=opponents,
-        make_batched=BatchedLevelBasedForaging,
-        description='20x20 grid, 2 agents, 4 foods, sight 4; heuristics H1-H4 and six RL policies',
+        make_batched=functools.partial(BatchedLevelBasedForaging, sight=sight, relative=full_sight),
+        description=(
+            f'20x20 grid, 2 agents, 4 foods, {"full sight, relative" if full_sight else "sight 4"}; '
+            'heuristics H1-H4 and six RL policies'
+        ),
         opponent_layout=tuple(range(18)),  # each agent sees itself first: the layouts are the same
     )
 
@@ -219,11 +234,12 @@ _BUILDERS: dict[str, Callable[[], EnvironmentSpec]] = {
     'double_speaker_listener_euclidean': functools.partial(_double_speaker_listener, 'euclidean'),
     'speaker_listener_mpe': functools.partial(_speaker_listener, 'squared', 'mpe'),
     'double_speaker_listener_mpe': functools.partial(_double_speaker_listener, 'squared', 'mpe'),
+    'level_based_foraging_full_sight': functools.partial(_level_based_foraging, full_sight=True),
 }
 
 
 def builtin_environment(name: str) -> EnvironmentSpec:
-    """Return the spec of one of the paper's environments (or of a :data:`EUCLIDEAN_VARIANTS` one).
+    """Return the spec of one of the paper's environments or of one of their variants.
 
     Raises:
         ValueError: ``name`` is not a built-in environment.
@@ -231,7 +247,7 @@ def builtin_environment(name: str) -> EnvironmentSpec:
     try:
         return _BUILDERS[name]()
     except KeyError:
-        names = ', '.join((*BUILTIN_ENVIRONMENTS, *EUCLIDEAN_VARIANTS, *MPE_VARIANTS))
+        names = ', '.join((*BUILTIN_ENVIRONMENTS, *EUCLIDEAN_VARIANTS, *MPE_VARIANTS, *FORAGING_VARIANTS))
         msg = f'unknown environment {name!r}: built-in environments are {names}'
         raise ValueError(msg) from None
 

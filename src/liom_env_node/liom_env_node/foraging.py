@@ -2,9 +2,11 @@
 
 The wrapped simulation is ``lbforaging.foraging.environment.ForagingEnv`` configured as the paper:
 two players of level 1 or 2 on a 20x20 field with up to four foods, sight 4, 50 steps, no forced
-cooperation and normalised rewards. Nothing of its rules is changed here. The sight is an option:
-:data:`FULL_SIGHT` (the field size) makes the field fully observable, as the environment id of the
-authors' public code (``Foraging-20x20-2p-4f-v0``) does.
+cooperation and normalised rewards. Nothing of its rules is changed here. Two options: the sight
+(:data:`FULL_SIGHT`, the field size, makes the field fully observable, as the environment id of
+the authors' public code, ``Foraging-20x20-2p-4f-v0``, does), and ``relative`` observations, which
+give the foods and the other player as offsets from the observing player (see
+:func:`relative_to_self`).
 
 Agents: ``agent_0`` (lbforaging's player 0) is the **controlled** agent, the one LIOM learns for;
 ``agent_1`` (player 1) is the **opponent**. Both act every step.
@@ -30,7 +32,8 @@ clipped to the field, rows and cols ``max(p - 4, 0) .. min(p + 4, 19)``. The oth
 iff ``0 <= its window coordinate <= 8`` on both axes; near the top or left edge this lbforaging
 quirk reaches beyond the clipped window (a player at row 2 sees the other player at rows 0..8, but
 food only at rows 0..6). With another sight, read it for 4; at :data:`FULL_SIGHT` every origin is
-0, so coordinates are the field's own and everything is visible.
+0, so coordinates are the field's own and everything is visible. With ``relative=True`` the same
+observation passes through :func:`relative_to_self`.
 
 Reward: when the LOADing players 4-adjacent to a food have levels summing to at least the food's
 level, the food is collected and each of them receives
@@ -74,6 +77,8 @@ __all__ = [
     'ForagingState',
     'LevelBasedForaging',
     'check_sight',
+    'relative_to_self',
+    'window_from_relative',
 ]
 
 FIELD_SIZE = 20
@@ -108,6 +113,33 @@ def check_sight(sight: int) -> int:
         msg = f'sight must be a whole number of cells in 1..{FULL_SIGHT}, got {sight!r}'
         raise ValueError(msg)
     return int(sight)
+
+
+def relative_to_self(observation: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Rewrite observations ``(..., 18)`` with every food and the other player relative to the observer.
+
+    A present food slot ``(row, col, level)`` becomes ``(row - own row, col - own col, level)``, and
+    so does a seen other player; absent and unseen slots (level 0) and the observer's own entries
+    are kept. The paper describes the observation so ("its position and level as well as the
+    relative position and level of each other agent and food"); at full sight lbforaging's window
+    coordinates are the field's, which leaves a network to learn the subtraction itself.
+    """
+    relative = np.array(observation, dtype=np.float32, copy=True)
+    own = relative[..., 3 * FOODS : 3 * FOODS + 2]
+    for start in (*range(0, 3 * FOODS, 3), 3 * FOODS + 3):
+        present = relative[..., start + 2 : start + 3] > 0
+        relative[..., start : start + 2] -= own * present
+    return relative
+
+
+def window_from_relative(observation: NDArray[np.float32]) -> NDArray[np.float32]:
+    """The inverse of :func:`relative_to_self`: back to lbforaging's window coordinates."""
+    window = np.array(observation, dtype=np.float32, copy=True)
+    own = window[..., 3 * FOODS : 3 * FOODS + 2]
+    for start in (*range(0, 3 * FOODS, 3), 3 * FOODS + 3):
+        present = window[..., start + 2 : start + 3] > 0
+        window[..., start : start + 2] += own * present
+    return window
 
 
 def _int64(value: Any, shape: tuple[int, ...], name: str) -> NDArray[np.int64]:
@@ -193,6 +225,7 @@ class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):
 
     Args:
         sight: View radius of both players, 1..:data:`FULL_SIGHT`.
+        relative: Observations relative to the observer (:func:`relative_to_self`).
 
     Raises:
         ValueError: ``sight`` is out of that range.
@@ -208,8 +241,9 @@ class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):
     controlled_agent = 'agent_0'
     opponent_agent = 'agent_1'
 
-    def __init__(self, sight: int = SIGHT) -> None:
+    def __init__(self, sight: int = SIGHT, relative: bool = False) -> None:
         self.sight = check_sight(sight)
+        self.relative = relative
         # Imported here: lbforaging registers ~1,000 gymnasium ids on import (0.2 s), a cost the
         # batched environment, which shares this module's constants, should not pay.
         from lbforaging.foraging.environment import ForagingEnv
@@ -229,7 +263,16 @@ class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):
         self.possible_agents = list(_AGENTS)
         self.agents: list[str] = []
         self.render_mode = None
-        box = self._env.observation_space[0]
+        box = copy.deepcopy(self._env.observation_space[0])
+        if relative:
+            # Offsets from the observer reach -19; the observer's own entries keep their bounds.
+            low = box.low.copy()
+            own = slice(3 * FOODS, 3 * FOODS + 3)
+            offsets = np.ones(OBSERVATION_DIM, dtype=np.bool_)
+            offsets[own] = False
+            offsets[2::3] = False
+            low[offsets] = 1 - FIELD_SIZE
+            box = spaces.Box(low, box.high, dtype=box.dtype)
         # One space object per agent, so that seeding one agent's space leaves the other's alone.
         self.observation_spaces = {agent: copy.deepcopy(box) for agent in self.possible_agents}
         self.action_spaces = {agent: spaces.Discrete(ACTIONS) for agent in self.possible_agents}
@@ -350,7 +393,8 @@ class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):
         self.agents = [] if env._game_over else list(self.possible_agents)
 
     def _by_agent(self, observations: Sequence[NDArray[np.float32]]) -> dict[str, NDArray[np.float32]]:
+        view = relative_to_self if self.relative else np.asarray
         return {
-            agent: np.asarray(obs, dtype=np.float32)
+            agent: view(np.asarray(obs, dtype=np.float32))
             for agent, obs in zip(self.possible_agents, observations, strict=True)
         }

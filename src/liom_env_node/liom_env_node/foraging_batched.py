@@ -54,6 +54,7 @@ from liom_env_node.foraging import (
     SIGHT,
     ForagingState,
     check_sight,
+    relative_to_self,
 )
 from liom_env_node.vector import BatchedEnv, EnvironmentSpaces
 
@@ -283,6 +284,7 @@ class BatchedLevelBasedForaging(BatchedEnv):
         copies: Number of copies stepped together.
         seed: Seed of the generator that draws every copy's initial states.
         sight: View radius of both players, as the reference's.
+        relative: Observations relative to the observer, as the reference's.
 
     Raises:
         ValueError: ``sight`` is not in 1..:data:`~liom_env_node.foraging.FULL_SIGHT`.
@@ -291,8 +293,11 @@ class BatchedLevelBasedForaging(BatchedEnv):
     controlled_agent = 'agent_0'
     opponent_agent = 'agent_1'
 
-    def __init__(self, copies: int, seed: int | None = None, sight: int = SIGHT) -> None:
+    def __init__(
+        self, copies: int, seed: int | None = None, sight: int = SIGHT, relative: bool = False
+    ) -> None:
         self.sight = check_sight(sight)
+        self.relative = relative
         self._views = _sight_tables(self.sight)
         super().__init__(copies, FORAGING_SPACES, seed)
         # Player arrays are player-major (player, copy) so that each agent's observation rows come
@@ -434,4 +439,6 @@ class BatchedLevelBasedForaging(BatchedEnv):
         observation[:, :, _SELF:] = views.player_view[cell, cell[::-1]]
         observation[:, :, _SELF + 2] = self._level
         observation[:, :, _OTHER + 2] *= self._level[::-1]  # the table holds 1 where the other is seen
+        if self.relative:
+            observation = relative_to_self(observation)
         return observation[0], observation[1]

@@ -23,7 +23,10 @@ lowest food slot. Then it acts:
   WEST if smaller), skipping a move whose next cell holds a visible food;
 * no target, or every candidate move blocked: an action drawn uniformly from 0..5.
 
-The heuristics are stateless; the random draws come from the generator the caller passes.
+The heuristics are stateless; the random draws come from the generator the caller passes. Given
+relative observations (:func:`~liom_env_node.foraging.relative_to_self`), a family built with
+``relative=True`` maps them back to window coordinates first, so it acts exactly as on the
+environment's plain observations.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from liom_env_node.foraging import ACTIONS, FIELD_SIZE, FOODS
+from liom_env_node.foraging import ACTIONS, FIELD_SIZE, FOODS, window_from_relative
 from liom_env_node.opponents import OpponentFamily, OpponentMember
 
 __all__ = ['HEURISTIC_RULES', 'ForagingHeuristics', 'HeuristicRule', 'heuristic_opponents']
@@ -159,8 +162,9 @@ _DECISIONS = _decisions()
 class ForagingHeuristics(OpponentFamily):
     """H1..H4 (or any rules of the same kind), member k following ``rules[k]``, batched over copies."""
 
-    def __init__(self, rules: tuple[HeuristicRule, ...] = HEURISTIC_RULES) -> None:
+    def __init__(self, rules: tuple[HeuristicRule, ...] = HEURISTIC_RULES, relative: bool = False) -> None:
         self.rules = rules
+        self.relative = relative
         self._from_centre = np.array([rule.from_centre for rule in rules])
         self._own_limit = np.array([rule.level_limit == 'own' for rule in rules])
         self._team_limit = np.array([rule.level_limit == 'team' for rule in rules])
@@ -183,6 +187,8 @@ class ForagingHeuristics(OpponentFamily):
         Returns:
             Actions of shape (copies, 1) and the (empty) state.
         """
+        if self.relative:
+            observation = window_from_relative(observation)
         copies = observation.shape[0]
         food_level = observation[:, 2:_SELF:3]
         own_level, other_level = observation[:, _SELF + 2], observation[:, _OTHER + 2]
@@ -216,9 +222,9 @@ class ForagingHeuristics(OpponentFamily):
         return action[:, None], state
 
 
-def heuristic_opponents() -> tuple[OpponentMember, ...]:
-    """Return H1..H4 as opponent members with ids 0..3."""
-    family = ForagingHeuristics()
+def heuristic_opponents(relative: bool = False) -> tuple[OpponentMember, ...]:
+    """Return H1..H4 as opponent members with ids 0..3 (``relative``: for relative observations)."""
+    family = ForagingHeuristics(relative=relative)
     return tuple(
         OpponentMember(k, rule.name, rule.description, family.member(k))
         for k, rule in enumerate(family.rules)

@@ -66,6 +66,7 @@ LATENT_DIMS = {
     'double_speaker_listener_euclidean': 20,
     'double_speaker_listener_mpe': 20,
     'level_based_foraging': 15,
+    'level_based_foraging_full_sight': 15,
 }
 """The paper's latent size per environment; other environments get 15."""
 

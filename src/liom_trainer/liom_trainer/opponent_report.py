@@ -94,13 +94,15 @@ def policy_probabilities(weights: PolicyWeights, observations: Array) -> NDArray
     return np.stack(out)
 
 
-def action_distances(weights: PolicyWeights, observations: Array) -> NDArray[np.float64]:
+def action_distances(
+    weights: PolicyWeights, observations: Array, relative: bool = False
+) -> NDArray[np.float64]:
     """Mean total-variation distance between every two LBF opponents, ids 0..9, on ``observations``.
 
     Ids 0..3 are the heuristics (a point mass on the action they choose), 4..9 the trained
-    members of ``weights``.
+    members of ``weights``; ``relative``: the observations are relative to the observer.
     """
-    heuristics = ForagingHeuristics()
+    heuristics = ForagingHeuristics(relative=relative)
     rows = observations.shape[0]
     state = heuristics.initial_state(rows)
     rng = np.random.default_rng(0)

@@ -41,7 +41,13 @@ from torch import nn
 
 from liom_agent_node.agent_model import AgentModel, AgentModelConfig
 from liom_agent_node.inference import ActingOutput, NumpyActing
-from liom_env_node.environments import FORAGING_POLICY_WEIGHTS, EnvironmentSpec, builtin_environment
+from liom_env_node.environments import (
+    FORAGING_FULL_SIGHT_POLICY_WEIGHTS,
+    FORAGING_POLICY_WEIGHTS,
+    FORAGING_VARIANTS,
+    EnvironmentSpec,
+    builtin_environment,
+)
 from liom_env_node.message_maps import (
     MESSAGE_MAPS,
     NAVIGATOR_WEIGHTS,
@@ -180,11 +186,14 @@ class PairPlan:
         return tuple(member for pair in self.pairs for member in pair)
 
 
+_FORAGING_PAIRS = PairPlan(tuple((4 + 2 * k, 5 + 2 * k) for k in range(3)), (6,), speaks=False)
+
 PAIR_PLANS = {
     'double_speaker_listener': PairPlan(tuple((2 * k, 2 * k + 1) for k in range(5)), (5,), speaks=True),
-    'level_based_foraging': PairPlan(tuple((4 + 2 * k, 5 + 2 * k) for k in range(3)), (6,), speaks=False),
+    'level_based_foraging': _FORAGING_PAIRS,
+    'level_based_foraging_full_sight': _FORAGING_PAIRS,
 }
-"""The paper's pairs: five navigating pairs, three foraging pairs."""
+"""The paper's pairs: five navigating pairs, three foraging pairs (at either sight)."""
 
 RECOMMENDED: dict[str, dict[str, Any]] = {
     # Shared reward of -squared distance: with the paper's A2C settings one pair of five diverged
@@ -208,8 +217,14 @@ RECOMMENDED: dict[str, dict[str, Any]] = {
     },
 }
 """Per-environment settings of the shipped weights (short A2C searches, see the package README)."""
+# The sight-4 settings, not searched again at full sight.
+RECOMMENDED['level_based_foraging_full_sight'] = RECOMMENDED['level_based_foraging']
 
-WEIGHT_FILES = {'double_speaker_listener': NAVIGATOR_WEIGHTS, 'level_based_foraging': FORAGING_POLICY_WEIGHTS}
+WEIGHT_FILES = {
+    'double_speaker_listener': NAVIGATOR_WEIGHTS,
+    'level_based_foraging': FORAGING_POLICY_WEIGHTS,
+    'level_based_foraging_full_sight': FORAGING_FULL_SIGHT_POLICY_WEIGHTS,
+}
 """The shipped weights file of each environment's trained members."""
 
 
@@ -605,7 +620,7 @@ def _run(arguments: argparse.Namespace) -> int:
         observations = evaluate_pair(
             spec, family.member(0), family.member(1), 200, config.seed + 2000
         ).observations
-        distance = action_distances(weights, observations)
+        distance = action_distances(weights, observations, relative=config.env in FORAGING_VARIANTS)
         print('total-variation distance of action distributions (ids 0-3 heuristics, 4-9 trained):')
         print('      ' + ''.join(f'{k:6d}' for k in range(distance.shape[0])))
         for k, row in enumerate(distance):

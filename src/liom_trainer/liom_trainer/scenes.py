@@ -18,6 +18,7 @@ observations determine (``docs/bags.md`` describes every element):
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -26,7 +27,7 @@ from matplotlib.axes import Axes
 from matplotlib.patches import Circle, Rectangle
 from numpy.typing import NDArray
 
-from liom_env_node.foraging import FOODS, SIGHT
+from liom_env_node.foraging import FIELD_SIZE, FOODS, SIGHT, window_from_relative
 from liom_env_node.particles import LANDMARK_RGBA, MOVEMENTS
 from liom_trainer.bag_steps import BagSteps
 
@@ -34,8 +35,6 @@ __all__ = ['SCENES', 'Scene', 'scene_for']
 
 AGENT_COLOUR = 'black'
 OPPONENT_COLOUR = 'tab:orange'
-WINDOW = 2 * SIGHT + 1
-"""Cells along each side of an LBF view window."""
 FORAGING_ACTIONS = ('none', 'north', 'south', 'west', 'east', 'load')
 MARGIN = 0.25
 """Room around the particle scene's extent, in environment units."""
@@ -183,13 +182,15 @@ def _draw_double_speaker_listener(panels: Sequence[Axes], steps: BagSteps, index
 # --- level-based foraging ---------------------------------------------------------------
 
 
-def _window(axes: Axes, observation: NDArray[np.float32], who: str, colour: str, other_colour: str) -> None:
-    """One agent's view window: foods with levels, itself and the other agent (if visible) with levels."""
-    axes.set_xlim(-0.5, WINDOW - 0.5)
-    axes.set_ylim(WINDOW - 0.5, -0.5)  # row 0 at the top, as lbforaging counts rows
+def _window(
+    axes: Axes, observation: NDArray[np.float32], who: str, colour: str, other_colour: str, window: int
+) -> None:
+    """One agent's view window (``window`` cells a side): foods, itself and the other agent if visible."""
+    axes.set_xlim(-0.5, window - 0.5)
+    axes.set_ylim(window - 0.5, -0.5)  # row 0 at the top, as lbforaging counts rows
     axes.set_aspect('equal')
-    axes.set_xticks(range(WINDOW))
-    axes.set_yticks(range(WINDOW))
+    axes.set_xticks(range(window))
+    axes.set_yticks(range(window))
     axes.tick_params(labelsize=6)
     axes.grid(True, linewidth=0.3)
     axes.set_xlabel(f"{who}'s window: column", fontsize=8)
@@ -208,13 +209,19 @@ def _window(axes: Axes, observation: NDArray[np.float32], who: str, colour: str,
             axes.annotate(label, (col, row + 0.55), ha='center', va='top', fontsize=6, color=dot)
 
 
-def _draw_foraging(panels: Sequence[Axes], steps: BagSteps, index: int) -> None:
+def _draw_foraging(
+    panels: Sequence[Axes], steps: BagSteps, index: int, sight: int = SIGHT, relative: bool = False
+) -> None:
     """The controlled agent's view window; the opponent's beside it when its view was recorded."""
     action = FORAGING_ACTIONS[int(steps.action[index, 0])]
-    _window(panels[0], steps.observation[index], 'agent', AGENT_COLOUR, OPPONENT_COLOUR)
+    window = min(2 * sight + 1, FIELD_SIZE)
+    seen = window_from_relative(steps.observation[index]) if relative else steps.observation[index]
+    _window(panels[0], seen, 'agent', AGENT_COLOUR, OPPONENT_COLOUR, window)
     _title(panels[0], steps, index, f'action {action}')
     if len(panels) > 1 and steps.has_opponent[index]:
-        _window(panels[1], steps.opponent_observation[index], 'opponent', OPPONENT_COLOUR, AGENT_COLOUR)
+        seen = steps.opponent_observation[index]
+        seen = window_from_relative(seen) if relative else seen
+        _window(panels[1], seen, 'opponent', OPPONENT_COLOUR, AGENT_COLOUR, window)
         panels[1].set_title(
             f"opponent's view\naction {FORAGING_ACTIONS[int(steps.opponent_action[index, 0])]}", fontsize=9
         )
@@ -231,6 +238,12 @@ def _foraging_panels(steps: BagSteps) -> int:
 SPEAKER_LISTENER = Scene('speaker_listener', 13, _one_panel, _draw_speaker_listener)
 DOUBLE_SPEAKER_LISTENER = Scene('double_speaker_listener', 18, _one_panel, _draw_double_speaker_listener)
 FORAGING = Scene('level_based_foraging', 18, _foraging_panels, _draw_foraging)
+FORAGING_FULL_SIGHT = Scene(
+    'level_based_foraging_full_sight',
+    18,
+    _foraging_panels,
+    functools.partial(_draw_foraging, sight=FIELD_SIZE, relative=True),
+)
 
 SCENES = {
     'speaker_listener': SPEAKER_LISTENER,
@@ -240,6 +253,7 @@ SCENES = {
     'double_speaker_listener_euclidean': DOUBLE_SPEAKER_LISTENER,
     'double_speaker_listener_mpe': DOUBLE_SPEAKER_LISTENER,
     'level_based_foraging': FORAGING,
+    'level_based_foraging_full_sight': FORAGING_FULL_SIGHT,
 }
 """Environment name (as env nodes announce it) -> its scene."""
 
