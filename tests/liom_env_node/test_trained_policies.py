@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from liom_env_node.environments import FORAGING_POLICY_WEIGHTS
+from liom_env_node.environments import FORAGING_FULL_SIGHT_POLICY_WEIGHTS, FORAGING_POLICY_WEIGHTS
 from liom_env_node.message_maps import NAVIGATOR_WEIGHTS
 from liom_env_node.trained_policies import (
     PolicyWeights,
@@ -162,7 +162,11 @@ def test_files_that_are_not_weights_are_refused(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ('name', 'members', 'observation_dim', 'sizes'),
-    [(NAVIGATOR_WEIGHTS, 10, 16, (5,)), (FORAGING_POLICY_WEIGHTS, 6, 18, (6,))],
+    [
+        (NAVIGATOR_WEIGHTS, 10, 16, (5,)),
+        (FORAGING_POLICY_WEIGHTS, 6, 18, (6,)),
+        (FORAGING_FULL_SIGHT_POLICY_WEIGHTS, 6, 18, (6,)),
+    ],
 )
 def test_shipped_weights_are_small_and_say_how_they_were_trained(
     name, members, observation_dim, sizes
