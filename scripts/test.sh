@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up (scripts/install.sh, idempotent) and run every check: ruff, mypy, then the test suite.
-# Extra arguments go to pytest, e.g. `bash scripts/test.sh -m "not slow"`.
+# Extra arguments go to pytest, e.g. `bash scripts/test.sh -m "not slow"`. The tests run on every
+# core (pytest-xdist; LIOM_TEST_WORKERS overrides the count, 0 runs them in this process).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 bash "$root/scripts/install.sh"
@@ -12,4 +13,4 @@ echo "test: ruff"
 echo "test: mypy"
 "$venv/bin/mypy"
 echo "test: pytest"
-exec "$venv/bin/python" -m pytest "$@"
+exec "$venv/bin/python" -m pytest -n "${LIOM_TEST_WORKERS:-auto}" "$@"
