@@ -26,7 +26,7 @@ def fiom_run(tmp_path_factory):
 
 def test_a_run_is_evaluated_from_its_training_checkpoint_like_the_protocol(fiom_run):
     run, config = fiom_run
-    result = evaluate_run(run, 30, seed=5)
+    (result,) = evaluate_run(run, 30, seed=5)
     assert (result.env, result.method, result.step) == ('speaker_listener', 'fiom', 2000)
     assert not result.greedy
     spec = builtin_environment(config.env)
@@ -38,7 +38,14 @@ def test_a_run_is_evaluated_from_its_training_checkpoint_like_the_protocol(fiom_
     assert kept.embeddings is not None
     assert result.embedding_norm == pytest.approx(np.linalg.norm(kept.embeddings.mean, axis=1).mean())
     assert result.embedding_peak == pytest.approx(np.abs(kept.embeddings.mean).max())
-    assert evaluate_run(run, 30, seed=6).result.returns.tolist() != direct.returns.tolist()
+    assert evaluate_run(run, 30, seed=6)[0].result.returns.tolist() != direct.returns.tolist()
+    sampled, greedy = evaluate_run(run, 30, seed=5, also_greedy=True)
+    assert sampled.result.returns.tolist() == result.result.returns.tolist()
+    assert greedy.greedy
+    assert (
+        greedy.result.returns.tolist()
+        == evaluate_run(run, 30, seed=5, greedy=True)[0].result.returns.tolist()
+    )
 
 
 def test_greedy_acting_takes_each_states_most_probable_action():

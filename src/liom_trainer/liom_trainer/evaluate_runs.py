@@ -51,10 +51,14 @@ class RunEvaluation:
         return float('nan') if kept is None else float(np.abs(kept.mean).max())
 
 
-def evaluate_run(run: Path, episodes: int, seed: int, greedy: bool = False) -> RunEvaluation:
+def evaluate_run(
+    run: Path, episodes: int, seed: int, greedy: bool = False, also_greedy: bool = False
+) -> list[RunEvaluation]:
     """Evaluate the checkpoint of ``run`` on ``episodes`` episodes reset with ``seed``.
 
     The same ``seed`` gives the same initial states and opponents for every run of one environment.
+    One evaluation, sampled or ``greedy``; with ``also_greedy`` the sampled one and then the greedy
+    one on the same episodes, from one load of the checkpoint.
 
     Raises:
         ArchiveError: ``run`` has no readable ``checkpoint.npz``.
@@ -68,9 +72,14 @@ def evaluate_run(run: Path, episodes: int, seed: int, greedy: bool = False) -> R
     spec = load_environment(config.env)
     learner = build_learner(config, spec, spec.spaces())
     progress = load_training_checkpoint(path, learner)
-    arena = build_arena(config, spec, episodes, seed)
-    result = evaluate(arena, learner.model, method(config.method), seed, keep_embeddings=True, greedy=greedy)
-    return RunEvaluation(run, config.env, config.method, progress.step, greedy, result)
+    evaluations = []
+    for mode in (False, True) if also_greedy else (greedy,):
+        arena = build_arena(config, spec, episodes, seed)
+        result = evaluate(
+            arena, learner.model, method(config.method), seed, keep_embeddings=True, greedy=mode
+        )
+        evaluations.append(RunEvaluation(run, config.env, config.method, progress.step, mode, result))
+    return evaluations
 
 
 def format_evaluations(evaluations: list[RunEvaluation]) -> str:
@@ -93,8 +102,7 @@ def format_evaluations(evaluations: list[RunEvaluation]) -> str:
 def _run(arguments: argparse.Namespace) -> int:
     evaluations = []
     for run in arguments.runs:
-        for greedy in (False, True) if arguments.greedy else (False,):
-            evaluations.append(evaluate_run(run, arguments.episodes, arguments.seed, greedy))
+        evaluations += evaluate_run(run, arguments.episodes, arguments.seed, also_greedy=arguments.greedy)
     print(format_evaluations(evaluations))
     return 0
 
