@@ -13,4 +13,6 @@ echo "test: ruff"
 echo "test: mypy"
 "$venv/bin/mypy"
 echo "test: pytest"
-exec "$venv/bin/python" -m pytest -n "${LIOM_TEST_WORKERS:-auto}" "$@"
+# By file: tests of one file share state in order (the documented commands use earlier ones' runs).
+# (xdist 3.8's loadgroup does not group under pytest 9: it renames a node id pytest 9 ignores.)
+exec "$venv/bin/python" -m pytest -n "${LIOM_TEST_WORKERS:-auto}" --dist loadfile "$@"

@@ -390,6 +390,8 @@ def test_every_documented_command_is_run() -> None:
         assert sorted(run) == sorted(documented), f'{document}: the table and the document differ'
 
 
+# Later commands use what earlier ones made (a README's training run, then its agent), so they
+# run in order in one process: scripts/test.sh spreads the suite over workers file by file.
 @pytest.mark.parametrize(
     'entry',
     [pytest.param(entry, marks=entry.marks, id=f'{entry.document}:{entry.check.__name__}') for entry in RUNS],
