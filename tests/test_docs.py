@@ -391,7 +391,10 @@ def test_every_documented_command_is_run() -> None:
 
 
 # Later commands use what earlier ones made (a README's training run, then its agent), so they
-# run in order in one process: scripts/test.sh spreads the suite over workers file by file.
+# run in order in one process: scripts/test.sh spreads the suite over workers file by file. The
+# commands train and benchmark, so the hang guard is wider than the suite's 300 s (each command
+# has its own time limit).
+@pytest.mark.timeout(1800)
 @pytest.mark.parametrize(
     'entry',
     [pytest.param(entry, marks=entry.marks, id=f'{entry.document}:{entry.check.__name__}') for entry in RUNS],

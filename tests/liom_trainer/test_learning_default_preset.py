@@ -1,0 +1,46 @@
+"""At the default preset LIOM learns its opponent model and beats NOM on speaker-listener at 1M steps.
+
+Its own file so that a suite spread over workers file by file (scripts/test.sh) runs it beside the
+other learning test rather than after it.
+"""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+from tests.learning_runs import final_return
+
+from liom_trainer.config import TrainConfig
+from liom_trainer.training import train
+
+ENCODER_BUDGET = 1_000_000
+UNINFORMED = 1.0 / 3.0
+"""The observation term of a decoder that knows nothing of the goal colour (one-hot of three)."""
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+def test_at_the_default_preset_liom_models_the_speaker_and_beats_nom(tmp_path):
+    """At the default preset LIOM learns its opponent model and beats NOM within 1M steps.
+
+    The decoder reconstructs the speaker's private colour from LIOM's local history alone.
+
+    With the IMQ kernel (the default), seed 0 reached an observation term of 0.070 by 1M steps
+    and LIOM led NOM by 3.7 (mean of the last three evaluations; results/ablations/sl_imq); with
+    the Gaussian kernel seeds 0-2 reached 0.069-0.131 and led by 0.4-3.2; with Algorithm 1's
+    single-chunk VAE batch the term stayed at 0.325 and LIOM was level with NOM.
+    Asserted: a term below 0.2 (the issue's bar) and LIOM above NOM, for seed 0.
+    """
+    for method in ('liom', 'nom'):
+        config = TrainConfig(method=method, seed=0, total_steps=ENCODER_BUDGET)
+        train(config, tmp_path / method, progress_stream=None, log=lambda _: None)
+    with (tmp_path / 'liom' / 'evaluation.csv').open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    first = float(rows[1]['observation_reconstruction'])
+    final = float(np.mean([float(r['observation_reconstruction']) for r in rows[-3:]]))
+    assert first > 0.9 * UNINFORMED, first
+    assert final < 0.2, final
+    returns = {method: final_return(tmp_path / method) for method in ('liom', 'nom')}
+    assert returns['liom'] > returns['nom'], returns
