@@ -124,22 +124,22 @@ def relative_to_self(observation: NDArray[np.float32]) -> NDArray[np.float32]:
     relative position and level of each other agent and food"); at full sight lbforaging's window
     coordinates are the field's, which leaves a network to learn the subtraction itself.
     """
-    relative = np.array(observation, dtype=np.float32, copy=True)
-    own = relative[..., 3 * FOODS : 3 * FOODS + 2]
-    for start in (*range(0, 3 * FOODS, 3), 3 * FOODS + 3):
-        present = relative[..., start + 2 : start + 3] > 0
-        relative[..., start : start + 2] -= own * present
-    return relative
+    return _shifted_by_own(observation, -1.0)
 
 
 def window_from_relative(observation: NDArray[np.float32]) -> NDArray[np.float32]:
     """The inverse of :func:`relative_to_self`: back to lbforaging's window coordinates."""
-    window = np.array(observation, dtype=np.float32, copy=True)
-    own = window[..., 3 * FOODS : 3 * FOODS + 2]
+    return _shifted_by_own(observation, 1.0)
+
+
+def _shifted_by_own(observation: NDArray[np.float32], sign: float) -> NDArray[np.float32]:
+    """A copy with ``sign`` times the observer's position added to every present food and player."""
+    shifted = np.array(observation, dtype=np.float32, copy=True)
+    own = shifted[..., 3 * FOODS : 3 * FOODS + 2] * np.float32(sign)
     for start in (*range(0, 3 * FOODS, 3), 3 * FOODS + 3):
-        present = window[..., start + 2 : start + 3] > 0
-        window[..., start : start + 2] += own * present
-    return window
+        present = shifted[..., start + 2 : start + 3] > 0
+        shifted[..., start : start + 2] += own * present
+    return shifted
 
 
 def _int64(value: Any, shape: tuple[int, ...], name: str) -> NDArray[np.int64]:
@@ -263,7 +263,7 @@ class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):
         self.possible_agents = list(_AGENTS)
         self.agents: list[str] = []
         self.render_mode = None
-        box = copy.deepcopy(self._env.observation_space[0])
+        box = self._env.observation_space[0]
         if relative:
             # Offsets from the observer reach -19; the observer's own entries keep their bounds.
             low = box.low.copy()
@@ -393,8 +393,8 @@ class LevelBasedForaging(ParallelEnv[str, NDArray[np.float32], Any]):
         self.agents = [] if env._game_over else list(self.possible_agents)
 
     def _by_agent(self, observations: Sequence[NDArray[np.float32]]) -> dict[str, NDArray[np.float32]]:
-        view = relative_to_self if self.relative else np.asarray
-        return {
-            agent: view(np.asarray(obs, dtype=np.float32))
+        plain = {
+            agent: np.asarray(obs, dtype=np.float32)
             for agent, obs in zip(self.possible_agents, observations, strict=True)
         }
+        return {agent: relative_to_self(obs) for agent, obs in plain.items()} if self.relative else plain

@@ -334,9 +334,7 @@ class TrainConfig:
 
     def preset_overrides(self) -> dict[str, Any]:
         """The fields (apart from :data:`PER_RUN_FIELDS`) on which this differs from its preset today."""
-        preset = TrainConfig.from_preset(
-            self.preset, **{name: getattr(self, name) for name in PER_RUN_FIELDS[:4]}
-        )
+        preset = TrainConfig.from_preset(self.preset, env=self.env)  # a preset's values depend on env only
         return {
             f.name: getattr(self, f.name)
             for f in dataclasses.fields(self)

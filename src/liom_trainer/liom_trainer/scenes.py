@@ -215,12 +215,14 @@ def _draw_foraging(
     """The controlled agent's view window; the opponent's beside it when its view was recorded."""
     action = FORAGING_ACTIONS[int(steps.action[index, 0])]
     window = min(2 * sight + 1, FIELD_SIZE)
-    seen = window_from_relative(steps.observation[index]) if relative else steps.observation[index]
-    _window(panels[0], seen, 'agent', AGENT_COLOUR, OPPONENT_COLOUR, window)
+
+    def in_window(observation: NDArray[np.float32]) -> NDArray[np.float32]:
+        return window_from_relative(observation) if relative else observation
+
+    _window(panels[0], in_window(steps.observation[index]), 'agent', AGENT_COLOUR, OPPONENT_COLOUR, window)
     _title(panels[0], steps, index, f'action {action}')
     if len(panels) > 1 and steps.has_opponent[index]:
-        seen = steps.opponent_observation[index]
-        seen = window_from_relative(seen) if relative else seen
+        seen = in_window(steps.opponent_observation[index])
         _window(panels[1], seen, 'opponent', OPPONENT_COLOUR, AGENT_COLOUR, window)
         panels[1].set_title(
             f"opponent's view\naction {FORAGING_ACTIONS[int(steps.opponent_action[index, 0])]}", fontsize=9
