@@ -231,6 +231,8 @@ def training_commands(ws: Workspace, commands: tuple[str, ...]) -> None:
     evaluated = ws.succeed(with_budget(evaluate, episodes='20'))
     assert '| liom | 4,000 | sampled | 20 |' in evaluated, evaluated
     assert '| liom | 4,000 | greedy | 20 |' in evaluated, evaluated
+    per_opponent = [line for line in evaluated.splitlines() if 'seed0 | sampled |' in line]
+    assert sum(int(line.split('|')[4]) for line in per_opponent) == 20, evaluated
     bounds = ws.succeed(with_budget(bound, episodes='20'))
     assert '| mpe2 | squared |' in bounds, bounds
     assert '| mpe | squared |' in bounds, bounds
@@ -322,7 +324,8 @@ RUNS = (
             '.venv/bin/liom train --help',
             '.venv/bin/liom summary results/ablations/sl_presets/liom_default',
             '.venv/bin/liom curves --runs runs/speaker_listener --out results/my_curves',
-            '.venv/bin/liom evaluate runs/speaker_listener/liom/seed0 --episodes 1000 --greedy',
+            '.venv/bin/liom evaluate runs/speaker_listener/liom/seed0 --episodes 1000 '
+            '--greedy --per-opponent',
             '.venv/bin/liom bound --episodes 1000',
             '.venv/bin/liom benchmark',
         ),

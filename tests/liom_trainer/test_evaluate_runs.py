@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from liom_env_node.environments import builtin_environment
 from liom_trainer.checkpoint import load_training_checkpoint
 from liom_trainer.cli import main
 from liom_trainer.config import TrainConfig
-from liom_trainer.evaluate_runs import RunEvaluation, evaluate_run, format_evaluations
+from liom_trainer.evaluate_runs import RunEvaluation, evaluate_run, format_evaluations, format_per_opponent
 from liom_trainer.evaluation import evaluate
 from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor
@@ -88,3 +90,38 @@ def test_a_method_without_an_encoder_reports_no_embedding_size(tmp_path):
     assert np.isnan(row.embedding_norm)
     assert np.isnan(row.embedding_peak)
     assert format_evaluations([row]).endswith('| nan | nan |')
+
+
+def test_per_opponent_rows_split_the_episodes_by_who_played_them(fiom_run, capsys):
+    run, _ = fiom_run
+    (result,) = evaluate_run(run, 40, seed=3)
+    table = format_per_opponent([result]).splitlines()[2:]
+    r = result.result
+    assert len(table) == len(np.unique(r.opponent_ids)) > 1
+    for row in table:
+        cells = [cell.strip() for cell in row.strip('|').split('|')]
+        played = r.opponent_ids == int(cells[2])
+        assert int(cells[3]) == played.sum()
+        assert float(cells[4].split(' +- ')[0]) == pytest.approx(r.returns[played].mean(), abs=5e-4)
+        assert float(cells[5].split(' +- ')[0]) == pytest.approx(r.opponent_returns[played].mean(), abs=5e-4)
+    assert sum(int(row.split('|')[4]) for row in table) == 40
+    assert main(['evaluate', str(run), '--episodes', '40', '--seed', '3', '--per-opponent']) == 0
+    assert "| opponent | episodes | return (mean +- 95% CI) | opponent's return |" in capsys.readouterr().out
+
+
+def test_an_opponent_that_played_one_episode_has_no_interval(tmp_path):
+    config = TrainConfig(method='nom', opponent_ids=(4,))
+    spec = builtin_environment(config.env)
+    model = build_learner(config, spec, spec.spaces()).model
+    result = evaluate(build_arena(config, spec, 2, 0), model, method('nom'), 0)
+    single = replace(
+        result,
+        returns=result.returns[:1],
+        opponent_ids=result.opponent_ids[:1],
+        opponent_returns=result.opponent_returns[:1],
+    )
+    (row,) = format_per_opponent([RunEvaluation(tmp_path, config.env, 'nom', 0, False, single)]).splitlines()[
+        2:
+    ]
+    assert '| 4 | 1 |' in row
+    assert row.endswith('+- nan |')

@@ -7,7 +7,9 @@ protocol (:func:`~liom_trainer.evaluation.evaluate`), and with ``--greedy`` also
 episodes with each state's most probable action, which separates what the policy knows from
 the noise of sampling it. For methods with an encoder it also reports the size of the embedding
 mean mu(z) the policy reads, over every state played: an encoder whose means drift far from the
-prior N(0, I) feeds the actor-critic inputs many times their usual scale.
+prior N(0, I) feeds the actor-critic inputs many times their usual scale. With ``--per-opponent``
+it also splits each evaluation by the opponent that played each episode, with that opponent's own
+return beside the controlled agent's (the paper's Table 1 reports the opponent's).
 """
 
 from __future__ import annotations
@@ -22,9 +24,10 @@ from liom_env_node.environments import load_environment
 from liom_trainer.checkpoint import load_training_checkpoint, read_checkpoint_config
 from liom_trainer.evaluation import Evaluation, evaluate
 from liom_trainer.methods import method
+from liom_trainer.statistics import confidence_interval
 from liom_trainer.training import build_arena, build_learner
 
-__all__ = ['RunEvaluation', 'add_parser', 'evaluate_run', 'format_evaluations']
+__all__ = ['RunEvaluation', 'add_parser', 'evaluate_run', 'format_evaluations', 'format_per_opponent']
 
 
 @dataclass(frozen=True)
@@ -99,11 +102,38 @@ def format_evaluations(evaluations: list[RunEvaluation]) -> str:
     return '\n'.join(lines)
 
 
+def format_per_opponent(evaluations: list[RunEvaluation]) -> str:
+    """A Markdown table, one row per evaluation and opponent that played in it.
+
+    Each row gives the episodes that opponent played, the controlled agent's return and the
+    opponent's own return over them (mean +- 95% CI over those episodes; an opponent that played
+    a single episode has no interval, shown as nan).
+    """
+    lines = [
+        "| run | actions | opponent | episodes | return (mean +- 95% CI) | opponent's return |",
+        '|---|---|---:|---:|---:|---:|',
+    ]
+    for e in evaluations:
+        r = e.result
+        for opponent in np.unique(r.opponent_ids):
+            played = r.opponent_ids == opponent
+            own, theirs = r.returns[played], r.opponent_returns[played]
+            lines.append(
+                f'| {e.run} | {"greedy" if e.greedy else "sampled"} | {opponent} | {played.sum():,} '
+                f'| {own.mean():.3f} +- {float(confidence_interval(own)):.3f} '
+                f'| {theirs.mean():.3f} +- {float(confidence_interval(theirs)):.3f} |'
+            )
+    return '\n'.join(lines)
+
+
 def _run(arguments: argparse.Namespace) -> int:
     evaluations = []
     for run in arguments.runs:
         evaluations += evaluate_run(run, arguments.episodes, arguments.seed, also_greedy=arguments.greedy)
     print(format_evaluations(evaluations))
+    if arguments.per_opponent:
+        print()
+        print(format_per_opponent(evaluations))
     return 0
 
 
@@ -121,5 +151,10 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         '--greedy',
         action='store_true',
         help="also play each state's most probable action, on the same episodes",
+    )
+    parser.add_argument(
+        '--per-opponent',
+        action='store_true',
+        help="also split each evaluation by opponent, with the opponent's own return",
     )
     parser.set_defaults(run=_run)
