@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Usage: bash results/paper_budget.sh [--snapshot] [ENV ...]   (default: the paper's three
 # environments as the paper's authors ran them: the particle tasks with the original MPE physics
-# step, speaker_listener_mpe and double_speaker_listener_mpe, and level_based_foraging)
+# step, speaker_listener_mpe and double_speaker_listener_mpe, and level-based foraging with the
+# whole field in view, level_based_foraging_full_sight)
 # The paper's budget: LIOM, FIOM and NOM, 5 seeds, STEPS (default 10,000,000) environment steps
 # per run, at PRESET (default: default) plus OPTIONS (default: none). Resumable across sessions:
 # rerun the same command and every unfinished run continues from its last checkpoint (finished
@@ -55,7 +56,7 @@ publish() {
         "$LIOM" summary --window 40 "${groups[@]}") | tee "$out/$env.md"
 }
 
-for env in ${@:-speaker_listener_mpe double_speaker_listener_mpe level_based_foraging}; do
+for env in ${@:-speaker_listener_mpe double_speaker_listener_mpe level_based_foraging_full_sight}; do
     export ENV=$env RUNS=$root/runs/paper_budget/$env
     mkdir -p "$RUNS" "$out"
     if $snapshot; then
