@@ -11,6 +11,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 from tests.bag_files import records, rollout_batches, write_bag
 
+from liom_env_node.foraging import window_from_relative
 from liom_trainer.bag_steps import BagSteps, read_bag_steps
 from liom_trainer.scenes import AGENT_COLOUR, OPPONENT_COLOUR, SCENES, scene_for
 
@@ -67,15 +68,23 @@ def test_double_speaker_listener_puts_the_opponent_where_the_agent_sees_it(tmp_p
     assert f'says m{steps.action[index, 1]}' in axes.get_title()
 
 
-def test_foraging_shows_each_visible_food_and_both_windows(tmp_path):
-    steps = first_episode(tmp_path, 'level_based_foraging', 50)
+@pytest.mark.parametrize(
+    ('environment', 'in_window', 'window'),
+    [
+        ('level_based_foraging', lambda observation: observation, 9),
+        ('level_based_foraging_full_sight', window_from_relative, 20),
+    ],
+)
+def test_foraging_shows_each_visible_food_and_both_windows(tmp_path, environment, in_window, window):
+    steps = first_episode(tmp_path, environment, 50)
     shown = 0
     for index in range(len(steps)):
-        agent_view, opponent_view = draw(steps, 'level_based_foraging', index)
+        agent_view, opponent_view = draw(steps, environment, index)
         for axes, observation in (
-            (agent_view, steps.observation[index]),
-            (opponent_view, steps.opponent_observation[index]),
+            (agent_view, in_window(steps.observation[index])),
+            (opponent_view, in_window(steps.opponent_observation[index])),
         ):
+            assert axes.get_xlim() == (-0.5, window - 0.5)
             foods = observation[:12].reshape(4, 3)
             visible = foods[foods[:, 2] > 0]
             drawn = sorted(
