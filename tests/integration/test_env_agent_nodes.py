@@ -766,7 +766,7 @@ def test_an_agent_whose_checkpoint_does_not_fit_the_arena_stops_naming_both(node
     nodes.stop([env.name])
 
 
-def test_a_trainer_of_another_environment_stops_and_so_does_an_agent_of_another_method(nodes, tmp_path):
+def test_a_trainer_of_another_environment_stops_naming_both(nodes, tmp_path):
     trainer = nodes.start(
         'trainer',
         node_command(
@@ -777,20 +777,31 @@ def test_a_trainer_of_another_environment_stops_and_so_does_an_agent_of_another_
             ),
         ),
     )
+    env = nodes.start('env', node_command('liom_env_node', 'env_node', ros_args()))
+    assert nodes.wait([trainer.name], timeout_s=120)[trainer.name] == 2, trainer.output()
+    assert "this trainer trains 'nom' on 'double_speaker_listener'" in trainer.output()
+    assert f"{ARENA} runs 'speaker_listener'" in trainer.output()
+    nodes.stop([env.name])
+
+
+def test_an_agent_fed_models_of_another_method_stops_naming_the_trainer(nodes, tmp_path):
+    # The trainer fits the arena and keeps running, so its first model reaches the agent however
+    # late the agent's subscription matches (a trainer that exits at once may take it along).
+    trainer = nodes.start(
+        'trainer',
+        node_command(
+            'liom_trainer',
+            'trainer_node',
+            ros_arguments(None, {'env': 'speaker_listener', 'method': 'nom', 'run_dir': tmp_path / 'run'}),
+        ),
+    )
     agent = nodes.start(
         'agent', node_command('liom_agent_node', 'agent_node', ros_args(checkpoint=checkpoint(tmp_path)))
     )
     env = nodes.start('env', node_command('liom_env_node', 'env_node', ros_args()))
-    codes = nodes.wait([trainer.name, agent.name], timeout_s=120)
-    assert codes == {trainer.name: 2, agent.name: 2}, {
-        trainer.name: trainer.output(),
-        agent.name: agent.output(),
-    }
-    assert "this trainer trains 'nom' on 'double_speaker_listener'" in trainer.output()
-    assert f"{ARENA} runs 'speaker_listener'" in trainer.output()
-    # The agent fits the arena, but the trainer's first model is of another kind.
-    assert "the trainer on /liom/model publishes 'nom' models of 'double_speaker_listener'" in agent.output()
-    nodes.stop([env.name])
+    assert nodes.wait([agent.name], timeout_s=120)[agent.name] == 2, agent.output()
+    assert "the trainer on /liom/model publishes 'nom' models of 'speaker_listener'" in agent.output()
+    nodes.stop([trainer.name, env.name])
 
 
 def test_the_train_profile_trains_over_ros_and_stops_at_its_steps(ros_domain, tmp_path):
