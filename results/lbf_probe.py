@@ -1,0 +1,62 @@
+"""How well a run's embedding mean mu(z_t) names the opponent: a held-out linear probe.
+
+Usage: python results/lbf_probe.py RUN [STEP ...]   (default steps 5 and 20)
+
+Plays 4,000 evaluation episodes of RUN's checkpoint (seed 7), takes mu(z) at step t of each
+episode, and fits a softmax regression from it to the opponent id on 70% of the episodes; prints
+the accuracy on the other 30%. Chance is 1/10. In full-view foraging H2 and H4 act alike, so about
+0.9 is the most a perfect encoder can reach there. In speaker-listener an episode shows one
+colour's message, and each colour's message is shared by groups of the ten maps, so the most
+there is 0.5. The analyses issue makes this a command; this script is the lead that motivated
+it (results/ablations/lbf_identity.md).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import torch
+
+from liom_env_node.environments import load_environment
+from liom_trainer.checkpoint import load_training_checkpoint, read_checkpoint_config
+from liom_trainer.evaluation import evaluate
+from liom_trainer.methods import method
+from liom_trainer.training import build_arena, build_learner
+
+EPISODES = 4000
+SEED = 7
+
+
+def main() -> None:
+    """Print the probe's held-out accuracy at each step asked for."""
+    run = Path(sys.argv[1])
+    steps = [int(a) for a in sys.argv[2:]] or [5, 20]
+    config = read_checkpoint_config(run / 'checkpoint.npz')
+    spec = load_environment(config.env)
+    learner = build_learner(config, spec, spec.spaces())
+    load_training_checkpoint(run / 'checkpoint.npz', learner)
+    arena = build_arena(config, spec, EPISODES, SEED)
+    result = evaluate(arena, learner.model, method(config.method), SEED, keep_embeddings=True)
+    if result.embeddings is None:
+        raise SystemExit(f'{run}: method {config.method!r} has no encoder to probe')
+    kept = result.embeddings
+    torch.manual_seed(SEED)
+    for step in steps:
+        at = kept.step == step
+        x = torch.tensor(kept.mean[at])
+        x = (x - x.mean(0)) / (x.std(0) + 1e-6)
+        y = torch.tensor(kept.opponent_id[at])
+        fit = torch.arange(len(y)) < int(0.7 * len(y))
+        probe = torch.nn.Linear(x.shape[1], 10)
+        optimiser = torch.optim.Adam(probe.parameters(), lr=0.05)
+        for _ in range(500):
+            optimiser.zero_grad()
+            torch.nn.functional.cross_entropy(probe(x[fit]), y[fit]).backward()
+            optimiser.step()
+        accuracy = (probe(x[~fit]).argmax(1) == y[~fit]).float().mean().item()
+        print(f'{run} step {step}: {len(y)} episodes, held-out accuracy of the opponent id {accuracy:.3f}')
+
+
+if __name__ == '__main__':
+    main()
