@@ -7,7 +7,10 @@ from pathlib import Path
 import pytest
 from tests.conftest import REPO
 
-pytestmark = pytest.mark.slow
+# The workspace build is bounded by its own 900 s timeout (below); the suite's 300 s hang guard
+# would cut it first on a loaded machine (it took 300+ s beside two trainings), so this file's is
+# above the build's.
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1200)]
 
 VENV = Path(sys.prefix)
 EXECUTABLES = {
