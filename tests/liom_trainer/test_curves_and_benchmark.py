@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from liom_trainer.benchmark import measure_training
 from liom_trainer.cli import main
 from liom_trainer.curves import format_steps, load_curves
 from liom_trainer.statistics import t_quantile_975
@@ -162,3 +163,17 @@ def test_benchmark_exits_1_naming_a_missed_target(capsys):
 def test_a_misspelt_benchmark_row_is_named_before_anything_runs(flags, message, capsys):
     assert main(['benchmark', *flags, '--seconds', '1']) == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_measurement_splits_its_time_between_acting_and_updates_and_takes_overrides():
+    default = measure_training('speaker_listener', 'liom', batched=True, seconds=0.5)
+    no_replay = measure_training(
+        'speaker_listener', 'liom', batched=True, seconds=0.5, overrides={'vae_replay': 0}
+    )
+    for t in (default, no_replay):
+        assert t.collect_seconds > 0
+        assert t.update_seconds > 0
+    with pytest.raises(TypeError, match='no_such_field'):
+        measure_training(
+            'speaker_listener', 'liom', batched=True, seconds=0.1, overrides={'no_such_field': 1}
+        )

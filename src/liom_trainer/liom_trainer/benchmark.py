@@ -17,8 +17,9 @@ import resource
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -43,13 +44,25 @@ class Throughput:
     batched: bool
     steps_per_second: float
     peak_memory_mib: float
+    collect_seconds: float
+    """Of the timed budget, the time spent acting (collecting chunks)."""
+    update_seconds: float
+    """Of the timed budget, the time spent in updates."""
 
 
 def measure_training(
-    env: str, method_name: str, batched: bool, seconds: float, copies: int = 10
+    env: str,
+    method_name: str,
+    batched: bool,
+    seconds: float,
+    copies: int = 10,
+    overrides: Mapping[str, Any] | None = None,
 ) -> Throughput:
-    """Train for about ``seconds`` (after a warm-up) in this process and measure it."""
-    config = TrainConfig(env=env, method=method_name, num_envs=copies, batched=batched)
+    """Train for about ``seconds`` (after a warm-up) in this process and measure it.
+
+    ``overrides`` replaces fields of the default configuration (for example ``vae_replay``).
+    """
+    config = TrainConfig(env=env, method=method_name, num_envs=copies, batched=batched, **(overrides or {}))
     configure_compute(config)
     spec = load_environment(env)
     learner = build_learner(config, spec, spec.spaces())
@@ -60,14 +73,19 @@ def measure_training(
     for _ in range(10):
         learner.update(collector.collect())
     steps = 0
+    collecting = updating = 0.0
     start = time.perf_counter()
     while time.perf_counter() - start < seconds:
+        began = time.perf_counter()
         chunk = collector.collect()
+        collected = time.perf_counter()
         learner.update(chunk)
+        collecting += collected - began
+        updating += time.perf_counter() - collected
         steps += chunk.action.shape[0] * chunk.action.shape[1]
     rate = steps / (time.perf_counter() - start)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
-    return Throughput(spec.name, method_name, batched, rate, peak)
+    return Throughput(spec.name, method_name, batched, rate, peak, collecting, updating)
 
 
 def _measure_in_subprocess(
