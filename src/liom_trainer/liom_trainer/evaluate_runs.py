@@ -42,6 +42,11 @@ class RunEvaluation:
     result: Evaluation
 
     @property
+    def actions(self) -> str:
+        """How actions were chosen: 'greedy' or 'sampled'."""
+        return 'greedy' if self.greedy else 'sampled'
+
+    @property
     def embedding_norm(self) -> float:
         """Mean Euclidean norm of mu(z) over the states played; NaN without an encoder."""
         kept = self.result.embeddings
@@ -95,7 +100,7 @@ def format_evaluations(evaluations: list[RunEvaluation]) -> str:
     for e in evaluations:
         r = e.result
         lines.append(
-            f'| {e.run} | {e.env} | {e.method} | {e.step:,} | {"greedy" if e.greedy else "sampled"} '
+            f'| {e.run} | {e.env} | {e.method} | {e.step:,} | {e.actions} '
             f'| {len(r.returns):,} | {r.mean:.2f} +- {r.ci95:.2f} | {r.entropy:.3f} '
             f'| {r.deterministic_share:.3f} | {e.embedding_norm:.2f} | {e.embedding_peak:.2f} |'
         )
@@ -119,7 +124,7 @@ def format_per_opponent(evaluations: list[RunEvaluation]) -> str:
             played = r.opponent_ids == opponent
             own, theirs = r.returns[played], r.opponent_returns[played]
             lines.append(
-                f'| {e.run} | {"greedy" if e.greedy else "sampled"} | {opponent} | {played.sum():,} '
+                f'| {e.run} | {e.actions} | {opponent} | {played.sum():,} '
                 f'| {own.mean():.3f} +- {float(confidence_interval(own)):.3f} '
                 f'| {theirs.mean():.3f} +- {float(confidence_interval(theirs)):.3f} |'
             )
