@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import shutil
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from liom_msgs_py.archive import read_archive, write_archive
@@ -36,7 +37,7 @@ def main() -> None:
         if (run / 'checkpoint.npz').exists():
             continue
         run.mkdir(parents=True)
-        changed = TrainConfig.from_json({**config.to_json(), 'opponent_ids': list(opponents)})
+        changed = replace(config, opponent_ids=opponents)
         shutil.copy(generalist / 'evaluation.csv', run / 'evaluation.csv')
         (run / 'config.json').write_text(changed.dumps() + '\n')
         write_archive(

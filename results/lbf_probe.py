@@ -18,11 +18,7 @@ from pathlib import Path
 
 import torch
 
-from liom_env_node.environments import load_environment
-from liom_trainer.checkpoint import load_training_checkpoint, read_checkpoint_config
-from liom_trainer.evaluation import evaluate
-from liom_trainer.methods import method
-from liom_trainer.training import build_arena, build_learner
+from liom_trainer.evaluate_runs import evaluate_run
 
 EPISODES = 4000
 SEED = 7
@@ -32,15 +28,10 @@ def main() -> None:
     """Print the probe's held-out accuracy at each step asked for."""
     run = Path(sys.argv[1])
     steps = [int(a) for a in sys.argv[2:]] or [5, 20]
-    config = read_checkpoint_config(run / 'checkpoint.npz')
-    spec = load_environment(config.env)
-    learner = build_learner(config, spec, spec.spaces())
-    load_training_checkpoint(run / 'checkpoint.npz', learner)
-    arena = build_arena(config, spec, EPISODES, SEED)
-    result = evaluate(arena, learner.model, method(config.method), SEED, keep_embeddings=True)
-    if result.embeddings is None:
-        raise SystemExit(f'{run}: method {config.method!r} has no encoder to probe')
-    kept = result.embeddings
+    (played,) = evaluate_run(run, EPISODES, SEED)
+    if played.result.embeddings is None:
+        raise SystemExit(f'{run}: method {played.method!r} has no encoder to probe')
+    kept = played.result.embeddings
     torch.manual_seed(SEED)
     for step in steps:
         at = kept.step == step
