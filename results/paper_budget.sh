@@ -6,7 +6,8 @@
 # The paper's budget: LIOM, FIOM and NOM, 5 seeds, STEPS (default 10,000,000) environment steps
 # per run, at PRESET (default: default) plus OPTIONS (default: none). Resumable across sessions:
 # rerun the same command and every unfinished run continues from its last checkpoint (finished
-# ones are skipped), also from a fresh checkout: unfinished runs are committed with their
+# ones are skipped, also those published in results/ by another clone), also from a fresh
+# checkout: unfinished runs are committed with their
 # checkpoint. JOBS (default 2) trainings at a time, one torch thread each; METHODS (default
 # "liom fiom nom") picks which methods this invocation trains. After each
 # environment, every run's evaluation.csv and config.json are copied to
@@ -22,7 +23,8 @@ export PRESET=${PRESET:-default}
 export OPTIONS=${OPTIONS:-}
 methods=${METHODS:-liom fiom nom}
 export LIOM=$root/.venv/bin/liom
-out=$root/results/paper_budget
+export OUT=$root/results/paper_budget
+out=$OUT
 snapshot=false
 if [ "${1:-}" = --snapshot ]; then
     snapshot=true
@@ -77,6 +79,13 @@ for env in ${@:-speaker_listener_mpe double_speaker_listener_mpe level_based_for
     start=$(date +%s)
     for seed in 0 1 2 3 4; do for method in $methods; do echo "$method $seed"; done; done |
         xargs -P "${JOBS:-2}" -L 1 bash -c '
+            # A run finished and published by another clone is not trained again here.
+            published=$OUT/$ENV/$0/seed$1/evaluation.csv
+            if [ ! -e "$RUNS/$0/seed$1" ] && [ -e "$published" ] &&
+                [ "$(tail -n 1 "$published" | cut -d, -f1)" -ge "$STEPS" ]; then
+                echo "$ENV $0 seed $1: finished (published)"
+                exit 0
+            fi
             # shellcheck disable=SC2086 # OPTIONS is a list of flags
             "$LIOM" train --env "$ENV" --preset "$PRESET" --method "$0" --seed "$1" --steps "$STEPS" \
                 $OPTIONS --run-dir "$RUNS/$0/seed$1" --no-progress >>"$RUNS/$0-seed$1.log" 2>&1
