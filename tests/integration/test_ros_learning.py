@@ -4,9 +4,12 @@
 waits for the update learned from each chunk, so the run does not depend on timing) trains LIOM on
 speaker-listener for a fixed seed and budget; then the execute profile plays the untrained and the
 trained agent, 300 episodes each on the same seed, against all ten speakers. Returns are sums of
--distance over 25 steps: -29 untrained; the paper's LIOM reaches about -14 after 10M steps. The
-budget is where the in-process trainer's first seeds have made their jump to about -19
-(results/speaker_listener: 100k-275k steps).
+-squared distance over 25 steps: about -40 untrained. The budget is past the jump the first seeds
+make between 75k and 125k steps (to about -16 in-process, results/paper_budget; this run's
+trainer logged -15.9 over its last 100 training episodes at 150k).
+
+The time limits are hang guards only, several times what the run takes on a loaded 2-core machine
+(250k steps took 600 s there beside the rest of the suite and two trainings).
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from tests.launching import run_launch
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-STEPS = 250_000
+STEPS = 150_000
 MARGIN = 5.0
 """Return the trained agent must beat the untrained one by."""
 
@@ -29,11 +32,11 @@ def _return_over_ros(checkpoint: str, log_dir) -> float:
     return float(env['return_mean'])
 
 
-@pytest.mark.timeout(900)
+@pytest.mark.timeout(2400)
 def test_online_training_over_ros_improves_the_evaluation_return(ros_domain, tmp_path):
     run = tmp_path / 'run'
     argv = ['train', '--seed', '0', '--steps', str(STEPS), '--run-dir', str(run)]
-    processes = run_launch(argv, tmp_path / 'train-logs', timeout_s=600)
+    processes = run_launch(argv, tmp_path / 'train-logs', timeout_s=1500)
     trainer = processes['trainer']['summary']
     assert trainer['steps'] >= STEPS
     assert trainer['policy_lag_max'] == 0  # every chunk learned by the model that collected it

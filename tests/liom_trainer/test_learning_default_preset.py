@@ -21,7 +21,7 @@ UNINFORMED = 1.0 / 3.0
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)
+@pytest.mark.timeout(3600)  # a hang guard: 1,111 s on a loaded 2-core machine
 def test_at_the_default_preset_liom_models_the_speaker_and_beats_nom(tmp_path):
     """At the default preset LIOM learns its opponent model and beats NOM within 1M steps.
 
