@@ -692,10 +692,26 @@ def test_a_recorder_killed_mid_run_leaves_a_bag_that_recovers_and_trains(nodes, 
     def flushed() -> dict[str, int]:
         return scan_mcap(live).counts() if live.exists() else {}
 
-    # Two episode ends flushed (25-step episodes): every arena topic has something on disk.
-    probe.spin_until(
-        lambda: flushed().get(f'{ARENA}/opponent/episode', 0) >= 2, 120, 'two episode ends flushed'
-    )
+    # Past the first episodes on disk: its two copies end them on the same tick (25-step
+    # episodes), so two episode ends alone can mean exactly 25 ticks of each step topic.
+    step_topics = [
+        f'{ARENA}/{topic}'
+        for topic in (
+            'agent/observation',
+            'agent/action',
+            'agent/embedding',
+            'opponent/observation',
+            'opponent/action',
+        )
+    ]
+
+    def past_the_first_episodes() -> bool:
+        counts = flushed()
+        return counts.get(f'{ARENA}/opponent/episode', 0) >= 2 and all(
+            counts.get(topic, 0) > 25 for topic in step_topics
+        )
+
+    probe.spin_until(past_the_first_episodes, 120, 'more than the first episodes flushed')
     before = flushed()
     nodes.signal(recorder.name, signal.SIGKILL)
     assert nodes.wait([recorder.name], timeout_s=30)[recorder.name] == -signal.SIGKILL
@@ -707,14 +723,8 @@ def test_a_recorder_killed_mid_run_leaves_a_bag_that_recovers_and_trains(nodes, 
     assert counts == scan.counts()
     for topic, count in before.items():
         assert counts[topic] >= count, topic  # nothing flushed before the kill is lost
-    for topic in (
-        'agent/observation',
-        'agent/action',
-        'agent/embedding',
-        'opponent/observation',
-        'opponent/action',
-    ):
-        assert counts[f'{ARENA}/{topic}'] > 25, (topic, counts)
+    for topic in step_topics:
+        assert counts[topic] > 25, (topic, counts)
     _, history = train_opponent_model(checkpoint(tmp_path), [out], out, epochs=1)
     assert history[0].predictions >= 2 * 25  # two copies' first episodes at least
 
