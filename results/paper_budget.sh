@@ -7,9 +7,9 @@
 # per run, at PRESET (default: default) plus OPTIONS (default: none). Resumable across sessions:
 # rerun the same command and every unfinished run continues from its last checkpoint (finished
 # ones are skipped, also those published in results/ by another clone), also from a fresh
-# checkout: unfinished runs are committed with their
-# checkpoint. JOBS (default 2) trainings at a time, one torch thread each; METHODS (default
-# "liom fiom nom") picks which methods this invocation trains. After each
+# checkout: unfinished runs are committed with their checkpoint. JOBS (default 2) trainings at
+# a time, one torch thread each; METHODS (default "liom fiom nom") picks which methods this
+# invocation trains. After each
 # environment, every run's evaluation.csv and config.json are copied to
 # results/paper_budget/<env>/<method>/seed<k>/, and the curves and the summary table are drawn
 # from them (results/paper_budget/<env>.{csv,png,md}: the table at the last evaluation, and
@@ -23,8 +23,11 @@ export PRESET=${PRESET:-default}
 export OPTIONS=${OPTIONS:-}
 methods=${METHODS:-liom fiom nom}
 export LIOM=$root/.venv/bin/liom
-export OUT=$root/results/paper_budget
-out=$OUT
+out=$root/results/paper_budget
+export out  # read by each run's shell below
+# The step of a run's last evaluation (the first column of the last row of its evaluation.csv).
+last_step() { tail -n 1 "$1" | cut -d, -f1; }
+export -f last_step
 snapshot=false
 if [ "${1:-}" = --snapshot ]; then
     snapshot=true
@@ -40,7 +43,7 @@ publish() {
         copy=$out/$env/${run#"$RUNS"/}
         mkdir -p "$copy"
         cp "$run/evaluation.csv" "$run/config.json" "$copy/"
-        if [ "$(tail -n 1 "$run/evaluation.csv" | cut -d, -f1)" -lt "$STEPS" ]; then
+        if [ "$(last_step "$run/evaluation.csv")" -lt "$STEPS" ]; then
             cp "$run/checkpoint.npz" "$copy/"
         else
             rm -f "$copy/checkpoint.npz"
@@ -80,9 +83,9 @@ for env in ${@:-speaker_listener_mpe double_speaker_listener_mpe level_based_for
     for seed in 0 1 2 3 4; do for method in $methods; do echo "$method $seed"; done; done |
         xargs -P "${JOBS:-2}" -L 1 bash -c '
             # A run finished and published by another clone is not trained again here.
-            published=$OUT/$ENV/$0/seed$1/evaluation.csv
+            published=$out/$ENV/$0/seed$1/evaluation.csv
             if [ ! -e "$RUNS/$0/seed$1" ] && [ -e "$published" ] &&
-                [ "$(tail -n 1 "$published" | cut -d, -f1)" -ge "$STEPS" ]; then
+                [ "$(last_step "$published")" -ge "$STEPS" ]; then
                 echo "$ENV $0 seed $1: finished (published)"
                 exit 0
             fi
