@@ -18,6 +18,7 @@ opponent?").
 from __future__ import annotations
 
 import sys
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -34,11 +35,24 @@ EPOCHS = 40
 BATCH = 1024
 
 
-def play(env_name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+class Played(NamedTuple):
+    """Every step of :func:`play`, and the sizes the environment declares (not what the data shows)."""
+
+    observation: np.ndarray
+    action: np.ndarray
+    opponent_id: np.ndarray
+    episode: np.ndarray
+    action_sizes: tuple[int, ...]
+    opponents: int
+
+
+def play(env_name: str) -> Played:
     """(o_-1, a_-1, opponent id, episode key) of every step, beside a uniformly random agent."""
     spec = load_environment(env_name)
-    sizes = spec.spaces().controlled_action_sizes
-    arena = Arena(make_vector_env(spec, COPIES, SEED, batched=True), spec.make_opponents(), None, SEED)
+    spaces = spec.spaces()
+    sizes = spaces.controlled_action_sizes
+    opponents = spec.make_opponents()
+    arena = Arena(make_vector_env(spec, COPIES, SEED, batched=True), opponents, None, SEED)
     rng = np.random.default_rng(SEED)
     observed = arena.reset(SEED).opponent_observation
     observations, actions, ids, episodes = [], [], [], []
@@ -50,22 +64,25 @@ def play(env_name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
         ids.append(step.opponent_id)
         episodes.append(step.episode * COPIES + np.arange(COPIES))
         observed = step.result.opponent_observation  # the next step's, after any auto-reset
-    return (
+    return Played(
         np.concatenate(observations).astype(np.float32),
         np.concatenate(actions),
         np.concatenate(ids),
         np.concatenate(episodes),
+        tuple(spaces.opponent_action_sizes),
+        len(opponents),
     )
 
 
-def held_out_cross_entropy(x: np.ndarray, action: np.ndarray, fit: np.ndarray) -> float:
+def held_out_cross_entropy(
+    x: np.ndarray, action: np.ndarray, sizes: tuple[int, ...], fit: np.ndarray
+) -> float:
     """Cross-entropy (nats, summed over action components) of a classifier fitted on ``fit``."""
     torch.manual_seed(SEED)
     inputs = torch.tensor(x)
     mean, std = inputs[fit].mean(0), inputs[fit].std(0) + 1e-6
     inputs = (inputs - mean) / std
     targets = torch.tensor(action)
-    sizes = [int(action[:, k].max()) + 1 for k in range(action.shape[1])]
     net = nn.Sequential(
         nn.Linear(x.shape[1], 128), nn.ReLU(), nn.Linear(128, 128), nn.ReLU(), nn.Linear(128, sum(sizes))
     )
@@ -95,14 +112,16 @@ def main() -> None:
     """Print, per environment, the held-out cross-entropy of each classifier and the difference."""
     torch.set_num_threads(1)
     for env_name in sys.argv[1:] or ['level_based_foraging_full_sight', 'speaker_listener_mpe']:
-        observation, action, ids, episodes = play(env_name)
-        fit = (episodes * 2654435761 % 10) < 7  # 70% of the episodes, whole episodes apart
-        one_hot = np.eye(int(ids.max()) + 1, dtype=np.float32)[ids]
-        from_observation = held_out_cross_entropy(observation, action, fit)
-        from_both = held_out_cross_entropy(np.concatenate([observation, one_hot], axis=1), action, fit)
-        from_id = held_out_cross_entropy(one_hot, action, fit)
+        played = play(env_name)
+        observation, action, sizes = played.observation, played.action, played.action_sizes
+        fit = (played.episode * 2654435761 % 10) < 7  # 70% of the episodes, whole episodes apart
+        one_hot = np.eye(played.opponents, dtype=np.float32)[played.opponent_id]
+        from_observation = held_out_cross_entropy(observation, action, sizes, fit)
+        both = np.concatenate([observation, one_hot], axis=1)
+        from_both = held_out_cross_entropy(both, action, sizes, fit)
+        from_id = held_out_cross_entropy(one_hot, action, sizes, fit)
         print(
-            f'{env_name}: {len(ids):,} steps; held-out cross-entropy of a_-1 (nats): '
+            f'{env_name}: {len(played.opponent_id):,} steps; held-out cross-entropy of a_-1 (nats): '
             f'from o_-1 {from_observation:.3f}, from [o_-1, id] {from_both:.3f}, from id {from_id:.3f}; '
             f'I(a_-1; id | o_-1) ~ {from_observation - from_both:.3f}',
             flush=True,
