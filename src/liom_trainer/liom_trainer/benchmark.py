@@ -3,7 +3,8 @@
 Each measurement trains one method on one environment (10 copies by default, one torch thread,
 the default configuration otherwise) for a fixed wall-clock budget after a warm-up, and reports
 environment steps/s (copies * steps / s, acting and updates together) and the process's peak
-resident memory. Every measurement runs in its own process, so peak memory is that run's alone.
+resident memory. Every measurement runs in its own process (forked from a server that has done
+the imports), so peak memory is that run's alone.
 The same trainer fed by the PettingZoo reference environments is measured in the same run, for
 the batched / PettingZoo ratio.
 """
@@ -11,13 +12,12 @@ the batched / PettingZoo ratio.
 from __future__ import annotations
 
 import argparse
-import json
+import multiprocessing
 import platform
 import resource
-import subprocess
-import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -88,25 +88,15 @@ def measure_training(
     return Throughput(spec.name, method_name, batched, rate, peak, collecting, updating)
 
 
-def _measure_in_subprocess(
-    env: str, method_name: str, batched: bool, seconds: float, copies: int
-) -> Throughput:
-    command = [
-        sys.executable,
-        '-m',
-        'liom_trainer.benchmark',
-        env,
-        method_name,
-        str(int(batched)),
-        str(seconds),
-        str(copies),
-    ]
-    completed = subprocess.run(command, capture_output=True, text=True, check=False)
-    if completed.returncode != 0:
-        msg = f'measurement {env}/{method_name} failed:\n{completed.stderr[-2000:]}'
-        raise RuntimeError(msg)
-    data = json.loads(completed.stdout.strip().splitlines()[-1])
-    return Throughput(**data)
+def _row_processes() -> ProcessPoolExecutor:
+    """A pool that runs each measurement in a new process, forked from one that has the imports.
+
+    A new process per row keeps each row's peak memory its own; forking it from a server that
+    has already imported torch and the trainer spares each row that import (about 5 s of CPU).
+    """
+    context = multiprocessing.get_context('forkserver')
+    context.set_forkserver_preload(['liom_trainer.benchmark'])
+    return ProcessPoolExecutor(max_workers=1, mp_context=context, max_tasks_per_child=1)
 
 
 def _run(arguments: argparse.Namespace) -> int:
@@ -129,12 +119,20 @@ def _run(arguments: argparse.Namespace) -> int:
     print('| environment | method | environments | steps/s (updates included) | peak memory MiB |')
     print('|---|---|---|---:|---:|', flush=True)
     rows: list[Throughput] = []
-    for env, name, from_batched in plan:
-        row = _measure_in_subprocess(env, name, from_batched, arguments.seconds, arguments.copies)
-        rows.append(row)
-        source = 'batched' if row.batched else 'PettingZoo'
-        rate, memory = f'{row.steps_per_second:,.0f}', f'{row.peak_memory_mib:,.0f}'
-        print(f'| {row.environment} | {row.method} | {source} | {rate} | {memory} |', flush=True)
+    with _row_processes() as processes:
+        for env, name, from_batched in plan:
+            measured = processes.submit(
+                measure_training, env, name, from_batched, arguments.seconds, arguments.copies
+            )
+            try:
+                row = measured.result()
+            except Exception as error:  # the row's own failure, or its process's death
+                msg = f'measurement {env}/{name} failed: {error!r}'
+                raise RuntimeError(msg) from error
+            rows.append(row)
+            source = 'batched' if row.batched else 'PettingZoo'
+            rate, memory = f'{row.steps_per_second:,.0f}', f'{row.peak_memory_mib:,.0f}'
+            print(f'| {row.environment} | {row.method} | {source} | {rate} | {memory} |', flush=True)
     missed = []
     for env in arguments.env:
         liom = [r for r in rows if r.environment == load_environment(env).name and r.method == 'liom']
@@ -171,14 +169,3 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         '--target', action=argparse.BooleanOptionalAction, default=True, help='exit 1 below the LIOM targets'
     )
     parser.set_defaults(run=_run)
-
-
-def _main(argv: Sequence[str]) -> int:
-    env, method_name, batched, seconds, copies = argv
-    result = measure_training(env, method_name, bool(int(batched)), float(seconds), int(copies))
-    print(json.dumps(result.__dict__))
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(_main(sys.argv[1:]))
