@@ -242,8 +242,11 @@ def training_commands(ws: Workspace, commands: tuple[str, ...]) -> None:
 
 
 def suite_selections(ws: Workspace, commands: tuple[str, ...]) -> None:
-    # The selections only: running them would nest the suite in itself.
+    # The selections only: running them would nest the suite in itself. Collected in one process
+    # (LIOM_TEST_WORKERS=0): the workers would each collect the same set again.
     quick, ros, directory = commands
+    ws = Workspace(ws.path, {**ws.env, 'LIOM_TEST_WORKERS': '0'})
+    collected = {}
     for command, selected in (
         (quick, 'tests/liom_msgs_py/'),
         (ros, 'tests/integration/'),
@@ -252,8 +255,8 @@ def suite_selections(ws: Workspace, commands: tuple[str, ...]) -> None:
         done = ws.run([*shlex.split(command), '--collect-only', '-q'], timeout_s=600, cwd=ROOT)
         assert done.returncode == 0, done.stdout + done.stderr
         assert selected in done.stdout, done.stdout
-    quick_set = ws.run([*shlex.split(quick), '--collect-only', '-q'], cwd=ROOT).stdout
-    assert 'tests/integration/' not in quick_set
+        collected[command] = done.stdout
+    assert 'tests/integration/' not in collected[quick]
 
 
 # --- the package READMEs -----------------------------------------------------------------------
