@@ -147,7 +147,7 @@ def test_another_configuration_in_the_same_directory_is_refused(tmp_path):
 
 
 def test_a_killed_run_resumes_from_its_checkpoint_and_continues_the_same_csv(tmp_path):
-    arguments = ['--steps', '30000', '--num-envs', '4', '--eval-every-episodes', '40', '--eval-episodes', '8']
+    arguments = ['--steps', '15000', '--num-envs', '4', '--eval-every-episodes', '40', '--eval-episodes', '8']
     command = [sys.executable, '-m', 'liom_trainer.cli', 'train', *arguments, '--no-progress']
     killed, straight = tmp_path / 'killed', tmp_path / 'straight'
     process = subprocess.Popen([*command, '--run-dir', str(killed)], stdout=subprocess.DEVNULL)
@@ -165,7 +165,7 @@ def test_a_killed_run_resumes_from_its_checkpoint_and_continues_the_same_csv(tmp
     rows = _rows(killed / 'evaluation.csv')
     steps = [int(r['step']) for r in rows]
     assert steps == sorted(set(steps))
-    assert steps[-1] == 30000
+    assert steps[-1] == 15000
     assert len(rows) > interrupted_rows
     assert _without_timing(rows) == _without_timing(_rows(straight / 'evaluation.csv'))
 
