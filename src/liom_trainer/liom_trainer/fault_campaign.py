@@ -78,7 +78,7 @@ COPIES = 2
 """Environment copies per arena in every fault run (small: the campaign measures recovery)."""
 EPISODES = 40
 """Episodes each env plays in the execute and record runs."""
-TRAIN_STEPS = 12_000
+TRAIN_STEPS = 8_000
 """Steps of the train runs: past the trainer's first checkpoint, so that a killed trainer resumes."""
 LOSSY_TRAIN_STEPS = 500
 """Steps of the training over lossy links (2 arenas of 2 copies: 50 updates)."""
