@@ -1,7 +1,7 @@
 """At the default preset LIOM learns its opponent model and beats NOM on speaker-listener at 1M steps.
 
-Its own file so that a suite spread over workers file by file (scripts/test.sh) runs it beside the
-other learning test rather than after it.
+The suite's one in-process learning test (the longest test): its own file, so that a suite spread
+over workers file by file (scripts/test.sh) runs the other files beside it.
 """
 
 from __future__ import annotations
