@@ -50,7 +50,7 @@ publish() {
         fi
     done
     "$LIOM" curves --runs "$out/$env" --out "$out/$env" \
-        --title "${env//_/-}, preset $PRESET, 5 seeds, $("$root/.venv/bin/python" -c "from liom_trainer.curves import format_steps; print(format_steps($STEPS))") steps"
+        --title "${env//_/-}, preset $PRESET, budget 5 seeds x $("$root/.venv/bin/python" -c "from liom_trainer.curves import format_steps; print(format_steps($STEPS))") steps"
     local groups=() method
     for method in liom fiom nom; do
         [ -d "$out/$env/$method" ] && groups+=("results/paper_budget/$env/$method")

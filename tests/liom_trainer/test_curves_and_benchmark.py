@@ -49,6 +49,20 @@ def test_curves_average_seeds_with_a_student_t_interval(tmp_path, capsys):
     assert '| liom | 3 | 1,000 | -18.00 +- ' in capsys.readouterr().out
 
 
+def test_a_seed_ahead_of_the_others_is_drawn_to_its_end_and_the_mean_to_the_shortest(tmp_path):
+    _fake_run(tmp_path / 'runs', 'liom', 0, [-30.0, -20.0, -10.0, -5.0])  # steps 0 to 3000
+    _fake_run(tmp_path / 'runs', 'liom', 1, [-28.0, -16.0])  # still training: to 1000
+    (curve,) = load_curves(tmp_path / 'runs', ['liom'])
+    np.testing.assert_array_equal(curve.step, [0, 1000])
+    (first_step, first_returns), (second_step, _) = curve.seed_runs
+    np.testing.assert_array_equal(first_step, [0, 1000, 2000, 3000])
+    np.testing.assert_allclose(first_returns, [-30.0, -20.0, -10.0, -5.0])
+    np.testing.assert_array_equal(second_step, [0, 1000])
+    out = tmp_path / 'sl'
+    assert main(['curves', '--runs', str(tmp_path / 'runs'), '--out', str(out)]) == 0
+    assert 'LIOM: mean of 2 seeds, 95% CI (to 1k, the shortest seed)' in out.with_suffix('.svg').read_text()
+
+
 def test_curves_refuse_missing_methods(tmp_path):
     _fake_run(tmp_path, 'liom', 0, [-1.0, -2.0])
     with pytest.raises(ValueError, match="no runs of 'fiom'"):

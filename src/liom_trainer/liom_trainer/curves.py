@@ -60,6 +60,8 @@ class MethodCurve:
     """Evaluation return, (seeds, steps)."""
     wall_time: NDArray[np.float64]
     """Training wall time of each seed at its last evaluation, seconds."""
+    seed_runs: tuple[tuple[NDArray[np.int64], NDArray[np.float64]], ...]
+    """Each seed's own (steps, returns), uncut: a seed ahead of the others is drawn to its end."""
 
     @property
     def mean(self) -> NDArray[np.float64]:
@@ -85,13 +87,13 @@ def _read(path: Path) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
 
 
 def load_curves(runs: Path, methods: list[str]) -> list[MethodCurve]:
-    """Read every seed of every method under ``runs``; seeds are cut to their common length.
+    """Read every seed of every method under ``runs``; the mean is over their common length.
 
     Seeds evaluate every so many *episodes*; where episodes end early (LBF) the seeds' evaluation
     steps differ. Their returns are then interpolated linearly onto one grid: as many evenly
     spaced steps as the shortest seed has evaluations, from 0 to the last step every seed reached
     (all runs that finished their budget end on the same step, so the final point is measured, not
-    interpolated).
+    interpolated). Each seed's whole curve is kept beside it (:attr:`MethodCurve.seed_runs`).
 
     Raises:
         ValueError: A method has no runs.
@@ -113,7 +115,12 @@ def load_curves(runs: Path, methods: list[str]) -> list[MethodCurve]:
             returns = np.stack([np.interp(step, other, r) for other, r, _ in read])
         curves.append(
             MethodCurve(
-                name, tuple(p.parent.name for p in paths), step, returns, np.array([w for _, _, w in read])
+                name,
+                tuple(p.parent.name for p in paths),
+                step,
+                returns,
+                np.array([w for _, _, w in read]),
+                tuple((own_step, own_returns) for own_step, own_returns, _ in read),
             )
         )
     return curves
@@ -150,23 +157,23 @@ def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, titl
     for curve in curves:
         mean, half = curve.mean, curve.ci95
         seeds = len(curve.seeds)
-        (line,) = axes.plot(
-            curve.step,
-            mean,
-            linewidth=1.8,
-            label=f'{curve.method.upper()}: mean of {seeds} seeds, 95% CI'
+        label = (
+            f'{curve.method.upper()}: mean of {seeds} seeds, 95% CI'
             if seeds > 1
-            else f'{curve.method.upper()}: one seed',
+            else f'{curve.method.upper()}: one seed'
         )
+        if seeds > 1 and max(int(step[-1]) for step, _ in curve.seed_runs) > int(curve.step[-1]):
+            label += f' (to {format_steps(int(curve.step[-1]))}, the shortest seed)'
+        (line,) = axes.plot(curve.step, mean, linewidth=1.8, label=label)
         colour = line.get_color()
         axes.fill_between(curve.step, mean - half, mean + half, color=colour, alpha=0.2, linewidth=0)
-        for returns in curve.returns:
-            axes.plot(curve.step, returns, color=colour, linewidth=0.6, alpha=0.45)
+        for step, returns in curve.seed_runs:
+            axes.plot(step, returns, color=colour, linewidth=0.6, alpha=0.45)
     if curves:
         # The axis spans the seeds' own returns: a wide interval (few seeds, one diverged) is cut
         # at the edge rather than flattening every curve.
-        low = min(float(curve.returns.min()) for curve in curves)
-        high = max(float(curve.returns.max()) for curve in curves)
+        low = min(float(r.min()) for curve in curves for _, r in curve.seed_runs)
+        high = max(float(r.max()) for curve in curves for _, r in curve.seed_runs)
         margin = 0.05 * (high - low) or 1.0
         axes.set_ylim(low - margin, high + margin)
     axes.xaxis.set_major_formatter(FuncFormatter(lambda value, _: format_steps(value)))
