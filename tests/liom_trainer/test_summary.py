@@ -26,10 +26,11 @@ def _write_run(run, rows, preset='default', **changes):
             writer.writerow({column: row.get(column, 'nan') for column in CSV_COLUMNS})
 
 
-def _row(step, value, observation=0.3, entropy=1.0, share=0.0):
+def _row(step, value, observation=0.3, entropy=1.0, share=0.0, opponent=None):
     return {
         'step': step,
         'eval_return_mean': value,
+        'eval_opponent_return_mean': value if opponent is None else opponent,
         'observation_reconstruction': observation,
         'eval_entropy': entropy,
         'eval_deterministic_share': share,
@@ -67,6 +68,28 @@ def test_a_window_averages_each_seeds_last_evaluations_up_to_the_common_step(tmp
     table = capsys.readouterr().out
     assert 'each seed the mean of its last 2 evaluations' in table
     assert '| -18.50 +- ' in table
+
+
+def test_the_opponents_return_has_a_column_only_where_it_is_not_the_agents(tmp_path, capsys):
+    for seed, theirs in enumerate((0.30, 0.20)):  # LBF: each agent's share of the food
+        _write_run(
+            tmp_path / 'lbf' / f'seed{seed}',
+            [_row(0, 0.0), _row(100, 0.1, opponent=0.5), _row(200, 0.2, opponent=theirs)],
+        )
+    _write_run(tmp_path / 'sl' / 'seed0', [_row(0, -40), _row(100, -20)])  # a shared reward
+    lbf = summarise(tmp_path / 'lbf', window=2)
+    assert lbf.opponent_return_mean == pytest.approx(np.mean([0.40, 0.35]))
+    assert lbf.opponent_return_ci95 == pytest.approx(confidence_interval(np.array([0.40, 0.35])))
+    assert lbf.opponent_return_differs
+    assert not summarise(tmp_path / 'sl').opponent_return_differs
+    assert main(['summary', str(tmp_path / 'sl')]) == 0
+    assert "opponent's return" not in capsys.readouterr().out
+    assert main(['summary', '--window', '2', str(tmp_path / 'lbf'), str(tmp_path / 'sl')]) == 0
+    header, rule, lbf_row, sl_row = capsys.readouterr().out.strip().splitlines()
+    assert "| per seed | opponent's return | observation term |" in header
+    assert rule.count('|') == header.count('|') == lbf_row.count('|') == sl_row.count('|')
+    assert '| 0.15, 0.15 | 0.38 +- ' in lbf_row
+    assert '| -30.00 | -30.00 +- nan |' in sl_row  # the same number, where a table needs the column
 
 
 @pytest.mark.parametrize(

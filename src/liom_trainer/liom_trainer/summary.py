@@ -4,7 +4,8 @@ A group is a directory holding one run directory per seed (``<group>/seed<k>/eva
 Each row gives the last evaluation that every seed of the group has reached: the return's mean
 and Student-t 95% CI over seeds (each seed's return optionally the mean of its last ``window``
 evaluations up to that step: one evaluation is only 100 episodes), the VAE's observation term,
-the policy entropy and the share of states played deterministically (for collapse), and the
+the policy entropy and the share of states played deterministically (for collapse), the
+opponent's own return where it differs from the controlled agent's (LBF), and the
 preset the runs used, with every field on which they differ from that preset as it is today
 (``default + mmd_kernel=gaussian``: a run of an earlier default stays told apart). With
 ``--per-seed`` a second table gives every run at its own last evaluation: its return, entropy
@@ -56,6 +57,15 @@ class GroupSummary:
     per_seed: tuple[float, ...]
     window: int = 1
     """Evaluations averaged into each seed's return."""
+    opponent_return_mean: float = float('nan')
+    """The opponent's own return, over seeds as ``return_mean`` (LBF's Table 1 figure)."""
+    opponent_return_ci95: float = float('nan')
+
+    @property
+    def opponent_return_differs(self) -> bool:
+        """Whether the opponent's return is known and not the controlled agent's (LBF, not MPE)."""
+        theirs, ours = self.opponent_return_mean, self.return_mean
+        return not (np.isnan(theirs) or np.isclose(theirs, ours, rtol=0, atol=1e-9))
 
 
 @dataclass(frozen=True)
@@ -104,7 +114,11 @@ def summarise(group: Path, window: int = 1) -> GroupSummary:
     def column(name: str) -> np.ndarray:
         return np.array([float(row.get(name) or 'nan') for row in last])
 
-    returns = np.array([np.mean([float(r['eval_return_mean']) for r in rows[-window:]]) for rows in reached])
+    def window_means(name: str) -> np.ndarray:
+        return np.array([np.mean([float(r.get(name) or 'nan') for r in rows[-window:]]) for rows in reached])
+
+    returns = window_means('eval_return_mean')
+    opponent = window_means('eval_opponent_return_mean')
     paths = [run / 'config.json' for run in runs]
     configs = [json.loads(path.read_text()) for path in paths if path.exists()]
     presets = sorted({_preset_label(config) for config in configs})
@@ -120,6 +134,8 @@ def summarise(group: Path, window: int = 1) -> GroupSummary:
         preset='/'.join(presets) or 'none',
         per_seed=tuple(float(r) for r in returns),
         window=window,
+        opponent_return_mean=float(opponent.mean()),
+        opponent_return_ci95=float(confidence_interval(opponent)) if len(opponent) > 1 else float('nan'),
     )
 
 
@@ -166,21 +182,28 @@ def format_seed_table(finals: list[SeedFinal]) -> str:
 
 
 def format_table(summaries: list[GroupSummary]) -> str:
-    """A Markdown table of ``summaries``."""
+    """A Markdown table of ``summaries``.
+
+    The opponent's return gets a column of its own only where some group's differs from the
+    controlled agent's: with a shared reward (the particle tasks) it would repeat the return.
+    """
     windows = sorted({s.window for s in summaries})
     over = ''
     if windows != [1]:
         over = f', each seed the mean of its last {"/".join(str(w) for w in windows)} evaluations'
+    opponent = any(s.opponent_return_differs for s in summaries)
     lines = [
-        f'| runs | preset | seeds | step | return (mean +- 95% CI{over}) | per seed | observation term '
-        '| entropy | deterministic share |',
-        '|---|---|---:|---:|---:|---|---:|---:|---:|',
+        f'| runs | preset | seeds | step | return (mean +- 95% CI{over}) | per seed '
+        + ("| opponent's return " if opponent else '')
+        + '| observation term | entropy | deterministic share |',
+        '|---|---|---:|---:|---:|---|' + ('---:|' if opponent else '') + '---:|---:|---:|',
     ]
     for s in summaries:
         seeds = ', '.join(f'{r:.2f}' for r in s.per_seed)
+        theirs = f'| {s.opponent_return_mean:.2f} +- {s.opponent_return_ci95:.2f} ' if opponent else ''
         lines.append(
             f'| {s.name} | {s.preset} | {s.seeds} | {s.step:,} | {s.return_mean:.2f} +- {s.return_ci95:.2f} '
-            f'| {seeds} | {s.observation_term:.3f} | {s.entropy:.3f} | {s.deterministic_share:.3f} |'
+            f'| {seeds} {theirs}| {s.observation_term:.3f} | {s.entropy:.3f} | {s.deterministic_share:.3f} |'
         )
     return '\n'.join(lines)
 
