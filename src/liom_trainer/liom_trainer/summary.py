@@ -127,7 +127,7 @@ def summarise(group: Path, window: int = 1) -> GroupSummary:
         seeds=len(tables),
         step=step,
         return_mean=float(returns.mean()),
-        return_ci95=float(confidence_interval(returns)) if len(returns) > 1 else float('nan'),
+        return_ci95=_ci95(returns),
         observation_term=float(column('observation_reconstruction').mean()),
         entropy=float(column('eval_entropy').mean()),
         deterministic_share=float(column('eval_deterministic_share').mean()),
@@ -135,8 +135,13 @@ def summarise(group: Path, window: int = 1) -> GroupSummary:
         per_seed=tuple(float(r) for r in returns),
         window=window,
         opponent_return_mean=float(opponent.mean()),
-        opponent_return_ci95=float(confidence_interval(opponent)) if len(opponent) > 1 else float('nan'),
+        opponent_return_ci95=_ci95(opponent),
     )
+
+
+def _ci95(per_seed: np.ndarray) -> float:
+    """Half-width of the 95% CI of the mean over seeds; NaN for one seed."""
+    return float(confidence_interval(per_seed)) if len(per_seed) > 1 else float('nan')
 
 
 def _preset_label(stored: dict[str, object]) -> str:
