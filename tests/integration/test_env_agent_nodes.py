@@ -754,6 +754,7 @@ def test_a_second_env_in_an_occupied_arena_stops_naming_the_first(nodes, probe):
     assert f'{ARENA} already has an env node' in second.output()
     assert "2 copies of 'speaker_listener'" in second.output()
     assert first.returncode() is None, first.output()  # the first keeps the arena
+    probe.spin_until(lambda: 'a second env node (' in first.output(), 30, 'the refusal in the first env')
     nodes.stop([first.name])
     summary = summary_line(first.output(), 'LIOM_ENV')
     assert summary is not None, first.output()

@@ -14,7 +14,8 @@ Topics (relative, so the node's namespace is its arena, e.g. ``/arena_0``):
 * publishes ``env/spec`` once (transient-local): the environment and its sizes, which the agent
   and the trainer check their model against. It reads the topic too: a second env node in the
   same arena (two lockstep loops on one set of topics drop each other's answers) stops with exit
-  code 2 and a message naming the first, which keeps running.
+  code 2 and a message naming the first, which keeps running and counts it (the second waits
+  for the first to acknowledge its spec, at most ``flush_timeout_s``).
 
 Each tick waits for every copy's answer as :class:`~liom_env_node.answer_wait.AnswerWait` decides:
 without a limit for an agent's first answer, at most ``action_timeout_s`` once it has answered
@@ -186,6 +187,8 @@ class EnvNode(Node):
             opponent_action_sizes=tuple(spaces.opponent_action_sizes),
         )
         self._refused_envs: set[str] = set()
+        self._refusal: ValueError | None = None
+        self._refusal_deadline = 0.0
         self._spec_pub = self.create_publisher(ArenaSpecMessage, topics.ARENA_SPEC, topics.spec_qos())
         self._spec_pub.publish(encode_arena_spec(self.arena_spec))
         self.create_subscription(ArenaSpecMessage, topics.ARENA_SPEC, self._on_spec, topics.spec_qos())
@@ -318,14 +321,34 @@ class EnvNode(Node):
                 'it stops, this one keeps the arena'
             )
             return
+        if self._refusal is not None:
+            return
         self._timer.cancel()
-        msg_text = (
+        self._refusal = ValueError(
             f'{own.arena} already has an env node (id {other.env_id}, {other.copies} copies of '
             f"{other.describe()}): two env nodes in one arena drop each other's answers; run this "
             'one in another namespace (for example -r __ns:=/arena_1)'
         )
-        if not self.done.done():
-            self.done.set_exception(ValueError(msg_text))
+        self._refusal_deadline = time.monotonic() + self._flush_s
+        self._refusal_timer = self.create_timer(0.05, self._stop_refused)
+
+    def _stop_refused(self) -> None:
+        """Stop once the env node that keeps the arena has this one's spec, so it counts the refusal.
+
+        This node has the other's spec before the other has its own: a process that exits then
+        takes its spec with it. The other's reader is the second one matched to this node's spec
+        (the first is this node's own). ``flush_timeout_s`` bounds the wait, for another that has
+        gone meanwhile.
+        """
+        remaining = self._refusal_deadline - time.monotonic()
+        matched = self._spec_pub.get_subscription_count() >= 2
+        if not matched and remaining > 0:
+            return
+        if matched:
+            wait_for_acknowledgements([self._spec_pub], max(0.0, remaining))
+        self._refusal_timer.cancel()
+        if self._refusal is not None and not self.done.done():
+            self.done.set_exception(self._refusal)
 
     def _on_action(self, msg: AgentAction) -> None:
         try:
