@@ -335,10 +335,10 @@ class EnvNode(Node):
     def _stop_refused(self) -> None:
         """Stop once the env node that keeps the arena has this one's spec, so it counts the refusal.
 
-        This node has the other's spec before the other has its own: a process that exits then
-        takes its spec with it. The other's reader is the second one matched to this node's spec
-        (the first is this node's own). ``flush_timeout_s`` bounds the wait, for another that has
-        gone meanwhile.
+        This node may have the other's spec before the other has this one's, and a process that
+        exits takes its unacknowledged messages with it. So it waits until a reader besides its
+        own is matched (in an arena of env nodes alone, the other's) and every matched reader has
+        acknowledged. ``flush_timeout_s`` bounds the wait, for another that has gone meanwhile.
         """
         remaining = self._refusal_deadline - time.monotonic()
         matched = self._spec_pub.get_subscription_count() >= 2
