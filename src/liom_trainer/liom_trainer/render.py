@@ -132,6 +132,10 @@ def write_animation(steps: BagSteps, scene: Scene, out: Path, fps: int) -> int:
                     panel.clear()
                 scene.draw(axes, episode, index)
                 writer.grab_frame()
+                if not frames:
+                    # Every frame has the same panels, labels and title lines: the layout the
+                    # first one got fits them all, and solving it again took a third of each frame.
+                    figure.set_layout_engine('none')
                 frames += 1
     return frames
 

@@ -189,10 +189,16 @@ def _window(
     axes.set_xlim(-0.5, window - 0.5)
     axes.set_ylim(window - 0.5, -0.5)  # row 0 at the top, as lbforaging counts rows
     axes.set_aspect('equal')
-    axes.set_xticks(range(window))
-    axes.set_yticks(range(window))
+    # A labelled tick per cell crowds the full field's 20 cells, and matplotlib makes each tick
+    # an artist of its own (most of a frame's drawing time there); the cells' edges are two
+    # line collections instead.
+    ticks = range(0, window, 1 if window <= 10 else 5)
+    axes.set_xticks(ticks)
+    axes.set_yticks(ticks)
     axes.tick_params(labelsize=6)
-    axes.grid(True, linewidth=0.3)
+    edges = np.arange(window + 1) - 0.5
+    axes.vlines(edges, -0.5, window - 0.5, colors='0.8', linewidth=0.3)
+    axes.hlines(edges, -0.5, window - 0.5, colors='0.8', linewidth=0.3)
     axes.set_xlabel(f"{who}'s window: column", fontsize=8)
     axes.set_ylabel('row', fontsize=8)
     values = np.asarray(observation, np.float64)
