@@ -236,8 +236,11 @@ def training_commands(ws: Workspace, commands: tuple[str, ...]) -> None:
     bounds = ws.succeed(with_budget(bound, episodes='20'))
     assert '| mpe2 | squared |' in bounds, bounds
     assert '| mpe | squared |' in bounds, bounds
-    done = ws.run(with_budget(benchmark, seconds='0.5'), timeout_s=900)
+    # One row per default environment: the other methods and the PettingZoo path run the same
+    # measurement, and test_curves_and_benchmark covers them.
+    done = ws.run([*with_budget(benchmark, seconds='0.5', method='liom'), '--no-pettingzoo'], timeout_s=900)
     assert done.returncode in (0, 1), done.stdout + done.stderr
+    assert 'each row its own process (3 rows)' in done.stdout, done.stdout
     assert done.stdout.splitlines()[-1] in ('targets met', 'targets missed'), done.stdout
 
 
