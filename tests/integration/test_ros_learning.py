@@ -4,9 +4,10 @@
 waits for the update learned from each chunk, so the run does not depend on timing) trains LIOM on
 speaker-listener for a fixed seed and budget; then the execute profile plays the untrained and the
 trained agent, 300 episodes each on the same seed, against all ten speakers. Returns are sums of
--squared distance over 25 steps: about -40 untrained. The budget is past the jump the first seeds
-make between 75k and 125k steps (to about -16 in-process, results/paper_budget; this run's
-trainer logged -15.9 over its last 100 training episodes at 150k).
+-squared distance over 25 steps: about -40 untrained. The budget is inside the jump the first
+seeds make between 75k and 125k steps (to about -16 in-process, results/paper_budget): at 100k
+this run's trained agent returned -24.7 against -44.1 untrained, 19.4 apart (at 150k, its
+trainer logged -15.9 over its last 100 training episodes).
 
 The time limits are hang guards only, several times what the run takes on a loaded 2-core machine
 (250k steps took 600 s there beside the rest of the suite and two trainings).
@@ -19,7 +20,7 @@ from tests.launching import run_launch
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-STEPS = 150_000
+STEPS = 100_000
 MARGIN = 5.0
 """Return the trained agent must beat the untrained one by."""
 
