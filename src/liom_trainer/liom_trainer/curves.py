@@ -179,7 +179,7 @@ def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, titl
     axes.xaxis.set_major_formatter(FuncFormatter(lambda value, _: format_steps(value)))
     axes.set_xlabel('environment steps (thin lines: single seeds)')
     axes.set_ylabel('evaluation return (100 episodes)')
-    axes.set_title(title)
+    axes.set_title(title, fontsize='medium')  # the runs' long titles fit the figure's width
     axes.grid(alpha=0.3)
     axes.legend(fontsize='small')
     figure.tight_layout()
