@@ -13,7 +13,12 @@ import torch
 from liom_env_node.environments import FORAGING_POLICY_WEIGHTS, builtin_environment
 from liom_env_node.message_maps import NAVIGATOR_WEIGHTS
 from liom_env_node.pairs import UniformRandomPolicy, play_pair
-from liom_env_node.trained_policies import TrainedPolicies, load_policy_weights, shipped_weights
+from liom_env_node.trained_policies import (
+    PolicyWeights,
+    TrainedPolicies,
+    load_policy_weights,
+    shipped_weights,
+)
 from liom_trainer.opponent_report import action_distances, member_comparisons
 from liom_trainer.opponent_training import (
     PAIR_PLANS,
@@ -84,11 +89,43 @@ def test_pairs_already_trained_with_the_same_settings_are_kept(tmp_path: Path) -
     [
         ({'env': 'speaker_listener'}, 'env must be one of double_speaker_listener, level_based_foraging'),
         ({'env': 'level_based_foraging', 'total_steps': 0}, 'total_steps must be at least 1, got 0'),
+        ({'env': 'level_based_foraging', 'keep': 'first'}, "keep must be one of best, last, got 'first'"),
     ],
 )
 def test_bad_opponent_training_settings_are_refused(changes, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         OpponentTrainingConfig(**changes)
+
+
+def _layers_equal(a: PolicyWeights, b: PolicyWeights) -> bool:
+    return all(
+        np.array_equal(x, y)
+        for pa, pb in zip(a.layers, b.layers, strict=True)
+        for x, y in zip(pa, pb, strict=True)
+    )
+
+
+@pytest.mark.parametrize('env', list(PAIR_PLANS))
+def test_a_pair_ships_the_weights_of_its_best_evaluation(tmp_path: Path, env: str) -> None:
+    def trained(name: str, **changes) -> PolicyWeights:
+        # A large step size, so that the tiny pairs' evaluations differ; with seed 1 each
+        # environment's best is inside the run (at 1,000-1,750 steps here).
+        settings = {'total_steps': 3000, 'eval_every_steps': 250, 'a2c_learning_rate': 0.01, 'seed': 1}
+        config = tiny(env, **{**settings, **changes})
+        return train_pair(config, 0, tmp_path / f'{name}.csv', report=lambda line: None)
+
+    best = trained('best')
+    rows = [line.split(',') for line in (tmp_path / 'best.csv').read_text().splitlines()[1:]]
+    steps, returns = [int(r[0]) for r in rows], [float(r[1]) for r in rows]
+    kept = best.provenance['kept_step']
+    assert kept == steps[int(np.argmax(returns))]
+    assert best.provenance['kept_team_return'] == pytest.approx(max(returns), rel=1e-5)
+    assert 0 < kept < 3000, returns  # the precondition of the two checks below
+    # The same training stopped at that step, bit for bit; the last weights are others.
+    assert _layers_equal(trained('stopped', total_steps=kept, keep='last'), best)
+    last = trained('last', keep='last')
+    assert last.provenance['kept_step'] == 3000
+    assert not _layers_equal(last, best)
 
 
 def test_pairs_that_do_not_exist_are_refused(tmp_path: Path) -> None:

@@ -90,6 +90,12 @@ Array = NDArray[np.float32]
 LOG_COLUMNS = ('step', 'team_return_mean', 'team_return_ci95', 'wall_time_s')
 """Columns of a pair's training log (evaluations of the deployed form, in both seats)."""
 
+KEEP_CHOICES = ('best', 'last')
+"""Which of a pair's evaluated weights it ships. The authors' code ships each MADDPG foraging
+policy from its best saved step (`lb_foraging/pretrained_output.py`): a pair's training can
+collapse late (full-sight foraging pairs 1 and 2 fell from team returns 0.60 and 0.59 to 0.17
+and 0.26 by their last evaluation), and its last weights are then a partner that barely forages."""
+
 
 def _option(default: Any, help_text: str) -> Any:
     return field(default=default, metadata={'help': help_text})
@@ -113,10 +119,17 @@ class OpponentTrainingConfig:
     bootstrap_truncated: bool = _option(True, 'bootstrap time limits from V(last observation)')
     eval_every_steps: int = _option(200_000, 'evaluate the deployed form after every this many steps')
     eval_episodes: int = _option(200, 'episodes per evaluation')
+    keep: str = _option(
+        'best',
+        "the weights a pair ships: 'best' (of its evaluations, the highest team return) or 'last'",
+    )
 
     def __post_init__(self) -> None:
         if self.env not in PAIR_PLANS:
             msg = f'env must be one of {", ".join(PAIR_PLANS)}, got {self.env!r}'
+            raise ValueError(msg)
+        if self.keep not in KEEP_CHOICES:
+            msg = f'keep must be one of {", ".join(KEEP_CHOICES)}, got {self.keep!r}'
             raise ValueError(msg)
         for name in (
             'total_steps',
@@ -349,7 +362,9 @@ def train_pair(
 ) -> PolicyWeights:
     """Train pair ``pair`` for ``config.total_steps`` steps; log evaluations to ``log_path`` (CSV).
 
-    Returns the two members' exported policies (member order as in the pair).
+    Returns the two members' exported policies (member order as in the pair), at the evaluation
+    ``config.keep`` names (the first of equal best ones); their provenance names its step and team
+    return (``kept_step``, ``kept_team_return``).
     """
     spec = builtin_environment(config.env)
     plan = PAIR_PLANS[config.env]
@@ -375,6 +390,8 @@ def train_pair(
     def views(observed: BatchObservation | BatchStep) -> tuple[Array, Array]:
         return observed.observation[:, layout], observed.opponent_observation
 
+    kept: list[PolicyWeights] = []
+
     def evaluation(step: int, wall_time: float, writer: Any) -> None:
         weights = export_policies([s.learner for s in seats], names, provenance)
         family = deployed_family(config.env, weights, members)
@@ -383,6 +400,13 @@ def train_pair(
         writer.writerow([step, f'{team.mean():.6g}', f'{confidence_interval(team):.6g}', f'{wall_time:.1f}'])
         ci95 = confidence_interval(team)
         report(f'{config.env} pair {pair}: step {step:,}, team return {team.mean():.3f} +- {ci95:.3f}')
+        if config.keep == 'last' or not kept or team.mean() > kept[0].provenance['kept_team_return']:
+            kept[:] = [
+                dataclasses.replace(
+                    weights,
+                    provenance={**provenance, 'kept_step': step, 'kept_team_return': float(team.mean())},
+                )
+            ]
 
     log_path.parent.mkdir(parents=True, exist_ok=True)
     step, wall_time, next_evaluation = 0, 0.0, config.eval_every_steps
@@ -448,7 +472,12 @@ def train_pair(
                 evaluation(step, wall_time, writer)
                 stream.flush()
                 next_evaluation += config.eval_every_steps
-    return export_policies([s.learner for s in seats], names, provenance)
+    (shipped,) = kept
+    report(
+        f'{config.env} pair {pair}: keeps the weights of step {shipped.provenance["kept_step"]:,}'
+        f' ({config.keep}, team return {shipped.provenance["kept_team_return"]:.3f})'
+    )
+    return shipped
 
 
 def _member_name(env: str, member: int) -> str:
@@ -524,7 +553,14 @@ def train_opponents(
             for k in range(len(parts[0].layers))
         ),
         action_sizes=parts[0].action_sizes,
-        provenance={'members': list(plan.members), 'config': config.to_json()},
+        provenance={
+            'members': list(plan.members),
+            'config': config.to_json(),
+            'kept': [
+                {key: part.provenance.get(key) for key in ('pair', 'kept_step', 'kept_team_return')}
+                for part in parts
+            ],
+        },
     )
 
 
