@@ -16,7 +16,7 @@ spec's ``opponent_layout``), so both members of a pair can be deployed as oppone
 
 Everything random derives from ``(seed, pair)``: rerunning the command gives the same weights.
 The exported policy is the actor without its value head, in the env node's weights format
-(:mod:`liom_env_node.trained_policies`).
+(:mod:`liom_env_node.trained_policies`), taken at the pair's best evaluation (``keep``).
 """
 
 from __future__ import annotations
@@ -390,9 +390,10 @@ def train_pair(
     def views(observed: BatchObservation | BatchStep) -> tuple[Array, Array]:
         return observed.observation[:, layout], observed.opponent_observation
 
-    kept: list[PolicyWeights] = []
+    shipped: PolicyWeights | None = None
 
     def evaluation(step: int, wall_time: float, writer: Any) -> None:
+        nonlocal shipped
         weights = export_policies([s.learner for s in seats], names, provenance)
         family = deployed_family(config.env, weights, members)
         result = evaluate_pair(spec, family.member(0), family.member(1), config.eval_episodes, eval_seed)
@@ -400,13 +401,9 @@ def train_pair(
         writer.writerow([step, f'{team.mean():.6g}', f'{confidence_interval(team):.6g}', f'{wall_time:.1f}'])
         ci95 = confidence_interval(team)
         report(f'{config.env} pair {pair}: step {step:,}, team return {team.mean():.3f} +- {ci95:.3f}')
-        if config.keep == 'last' or not kept or team.mean() > kept[0].provenance['kept_team_return']:
-            kept[:] = [
-                dataclasses.replace(
-                    weights,
-                    provenance={**provenance, 'kept_step': step, 'kept_team_return': float(team.mean())},
-                )
-            ]
+        if config.keep == 'last' or shipped is None or team.mean() > shipped.provenance['kept_team_return']:
+            kept = {'kept_step': step, 'kept_team_return': float(team.mean())}
+            shipped = dataclasses.replace(weights, provenance={**provenance, **kept})
 
     log_path.parent.mkdir(parents=True, exist_ok=True)
     step, wall_time, next_evaluation = 0, 0.0, config.eval_every_steps
@@ -472,7 +469,7 @@ def train_pair(
                 evaluation(step, wall_time, writer)
                 stream.flush()
                 next_evaluation += config.eval_every_steps
-    (shipped,) = kept
+    assert shipped is not None  # step 0 is always evaluated
     report(
         f'{config.env} pair {pair}: keeps the weights of step {shipped.provenance["kept_step"]:,}'
         f' ({config.keep}, team return {shipped.provenance["kept_team_return"]:.3f})'
