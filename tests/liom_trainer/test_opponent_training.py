@@ -23,6 +23,7 @@ from liom_trainer.opponent_report import action_distances, member_comparisons
 from liom_trainer.opponent_training import (
     PAIR_PLANS,
     OpponentTrainingConfig,
+    _same_networks,
     deployed_family,
     evaluate_pair,
     export_policies,
@@ -97,14 +98,6 @@ def test_bad_opponent_training_settings_are_refused(changes, match: str) -> None
         OpponentTrainingConfig(**changes)
 
 
-def _layers_equal(a: PolicyWeights, b: PolicyWeights) -> bool:
-    return all(
-        np.array_equal(x, y)
-        for pa, pb in zip(a.layers, b.layers, strict=True)
-        for x, y in zip(pa, pb, strict=True)
-    )
-
-
 @pytest.mark.parametrize('env', list(PAIR_PLANS))
 def test_a_pair_ships_the_weights_of_its_best_evaluation(tmp_path: Path, env: str) -> None:
     def trained(name: str, **changes) -> PolicyWeights:
@@ -122,10 +115,10 @@ def test_a_pair_ships_the_weights_of_its_best_evaluation(tmp_path: Path, env: st
     assert best.provenance['kept_team_return'] == pytest.approx(max(returns), rel=1e-5)
     assert 0 < kept < 3000, returns  # the precondition of the two checks below
     # The same training stopped at that step, bit for bit; the last weights are others.
-    assert _layers_equal(trained('stopped', total_steps=kept, keep='last'), best)
+    assert _same_networks(trained('stopped', total_steps=kept, keep='last'), best)
     last = trained('last', keep='last')
     assert last.provenance['kept_step'] == 3000
-    assert not _layers_equal(last, best)
+    assert not _same_networks(last, best)
 
 
 def test_pairs_that_do_not_exist_are_refused(tmp_path: Path) -> None:
