@@ -30,6 +30,7 @@ from liom_msgs_py import (
     topics,
 )
 from liom_trainer.processes import node_command, ros_arguments, summary_line
+from liom_trainer.run_lock import RunDirectoryLock
 
 pytestmark = pytest.mark.ros
 
@@ -793,6 +794,18 @@ def test_a_trainer_of_another_environment_stops_naming_both(nodes, tmp_path):
     assert "this trainer trains 'nom' on 'double_speaker_listener'" in trainer.output()
     assert f"{ARENA} runs 'speaker_listener'" in trainer.output()
     nodes.stop([env.name])
+
+
+def test_a_trainer_on_a_run_directory_in_use_stops_naming_it(nodes, tmp_path):
+    run = tmp_path / 'run'
+    run.mkdir()
+    with RunDirectoryLock(run):
+        trainer = nodes.start(
+            'trainer', node_command('liom_trainer', 'trainer_node', ros_arguments(None, {'run_dir': run}))
+        )
+        assert nodes.wait([trainer.name], timeout_s=120)[trainer.name] == 2, trainer.output()
+    assert f"parameter 'run_dir': {run} is in use: another training is writing to it" in trainer.output()
+    assert list(run.iterdir()) == []
 
 
 def test_an_agent_fed_models_of_another_method_stops_naming_the_trainer(nodes, tmp_path):

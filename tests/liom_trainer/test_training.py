@@ -23,6 +23,7 @@ from liom_msgs_py.archive import ArchiveError
 from liom_trainer.checkpoint import load_training_checkpoint, save_training_checkpoint
 from liom_trainer.cli import config_from_arguments, main, train_parser
 from liom_trainer.config import PRESETS, TrainConfig, command_line_options, preset_values
+from liom_trainer.run_lock import RunDirectoryLock
 from liom_trainer.training import CSV_COLUMNS, build_learner, train
 
 
@@ -144,6 +145,19 @@ def test_another_configuration_in_the_same_directory_is_refused(tmp_path):
     train(_small(total_steps=1000), tmp_path, progress_stream=None, log=lambda _: None)
     with pytest.raises(ValueError, match=r'entropy_coef: 0\.01 vs 0\.001'):
         train(_small(total_steps=2000, entropy_coef=0.001), tmp_path, progress_stream=None)
+
+
+def test_a_run_directory_another_training_holds_is_refused_and_left_as_it_was(tmp_path, capsys):
+    arguments = ['--steps', '1000', '--num-envs', '4', '--eval-every-episodes', '40', '--eval-episodes', '8']
+    command = ['train', *arguments, '--no-progress', '--run-dir', str(tmp_path)]
+    assert main(command) == 0
+    before = {path.name: path.read_bytes() for path in tmp_path.iterdir()}
+    with RunDirectoryLock(tmp_path):
+        assert main([*command, '--steps', '2000']) == 2
+    assert f'liom train: error: {tmp_path} is in use' in capsys.readouterr().err
+    assert {path.name: path.read_bytes() for path in tmp_path.iterdir()} == before
+    assert main([*command, '--steps', '2000']) == 0  # released: the run continues
+    assert [int(r['step']) for r in _rows(tmp_path / 'evaluation.csv')][-1] == 2000
 
 
 def test_a_killed_run_resumes_from_its_checkpoint_and_continues_the_same_csv(tmp_path):

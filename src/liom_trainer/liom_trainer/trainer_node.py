@@ -100,6 +100,7 @@ from liom_trainer.embedding_markers import embedding_markers
 from liom_trainer.embedding_view import EmbeddingWindow
 from liom_trainer.learner import METRICS
 from liom_trainer.methods import method
+from liom_trainer.run_lock import RunDirectoryBusyError, RunDirectoryLock
 from liom_trainer.stream_join import ArenaStream
 from liom_trainer.tensorboard_log import TensorBoardLog
 from liom_trainer.training import build_learner, configure_compute
@@ -214,6 +215,12 @@ class TrainerNode(Node):
         configure_compute(config)
         self._config = config
         self._run_dir = Path(run_dir)
+        self._run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self._run_lock = RunDirectoryLock(self._run_dir)
+        except RunDirectoryBusyError as error:
+            msg = f"parameter 'run_dir': {error}"
+            raise RunDirectoryBusyError(msg) from None
         self._checkpoint = self._run_dir / 'checkpoint.npz'
         self._learner = build_learner(config, spec, spec.spaces())
         self._progress = TrainingProgress(0, 0, 0, 0, 0, 0.0)
@@ -543,6 +550,11 @@ class TrainerNode(Node):
     def close(self) -> None:
         """Write the final checkpoint (also when stopped by a signal)."""
         self._publish()
+
+    def destroy_node(self) -> None:
+        """Destroy the node and let its run directory go to the next trainer."""
+        super().destroy_node()
+        self._run_lock.release()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -50,6 +50,7 @@ from liom_trainer.learner import METRICS, Learner
 from liom_trainer.methods import Method, method
 from liom_trainer.progress import ProgressLine
 from liom_trainer.rollout import ArenaActor, RolloutCollector, encoder_input_dim
+from liom_trainer.run_lock import RunDirectoryLock
 from liom_trainer.tensorboard_log import TensorBoardLog
 
 __all__ = [
@@ -274,9 +275,23 @@ def train(
 
     Raises:
         ValueError: ``run_dir`` holds a run of another configuration, or its files disagree.
+        RunDirectoryBusyError: Another training is writing to ``run_dir``.
         ArchiveError: Its checkpoint is damaged or does not fit the model.
     """
     configure_compute(config)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with RunDirectoryLock(run_dir):
+        return _train_held(config, run_dir, progress_stream, log, tensorboard)
+
+
+def _train_held(
+    config: TrainConfig,
+    run_dir: Path,
+    progress_stream: TextIO | None,
+    log: Callable[[str], None],
+    tensorboard: Path | None,
+) -> RunSummary:
+    """:func:`train`, with the run directory held."""
     files = RunFiles(run_dir)
     resumed = _prepare_directory(config, files) is not None
     spec = load_environment(config.env)
@@ -287,7 +302,6 @@ def train(
     eval_arena = build_arena(config, spec, config.eval_episodes, config.seed)
     actor = ArenaActor(arena, learner.model, chosen, config.bootstrap_truncated)
     collector = RolloutCollector(actor, config.rollout_length)
-    run_dir.mkdir(parents=True, exist_ok=True)
 
     def evaluation(progress: TrainingProgress, keep_embeddings: bool = False) -> Evaluation:
         seed = segment_seeds(config.seed, progress.segment)[2]
