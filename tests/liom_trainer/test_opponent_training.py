@@ -30,6 +30,7 @@ from liom_trainer.opponent_training import (
     train_opponents,
     train_pair,
 )
+from liom_trainer.run_lock import RunDirectoryBusyError, RunDirectoryLock
 
 
 def tiny(env: str, **changes) -> OpponentTrainingConfig:
@@ -83,6 +84,12 @@ def test_pairs_already_trained_with_the_same_settings_are_kept(tmp_path: Path) -
     changed = tiny('level_based_foraging', total_steps=500, seed=5)
     assert train_opponents(changed, tmp_path, pairs=[0], report=lambda line: None) is None
     assert (tmp_path / 'pair0.npz').stat().st_mtime_ns != first
+
+
+def test_a_directory_another_opponent_training_holds_is_refused_untouched(tmp_path: Path) -> None:
+    with RunDirectoryLock(tmp_path), pytest.raises(RunDirectoryBusyError, match=rf'{tmp_path} is in use'):
+        train_opponents(tiny('level_based_foraging', total_steps=500), tmp_path, report=lambda line: None)
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize(

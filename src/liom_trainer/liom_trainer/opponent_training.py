@@ -70,6 +70,7 @@ from liom_msgs_py.actions import sample_actions
 from liom_trainer.config import TrainConfig
 from liom_trainer.gradients import record_acting
 from liom_trainer.learner import Chunk, Learner
+from liom_trainer.run_lock import RunDirectoryLock
 from liom_trainer.statistics import confidence_interval
 from liom_trainer.time_major import stack_steps
 
@@ -520,6 +521,10 @@ def train_opponents(
     A pair whose weights in ``out`` were trained with the same configuration is not retrained.
     Returns the merged weights (members in :attr:`PairPlan.members` order), or ``None`` while
     some pair is missing.
+
+    Raises:
+        ValueError: A pair index is out of range.
+        RunDirectoryBusyError: Another training is writing to ``out``.
     """
     plan = PAIR_PLANS[config.env]
     chosen = list(range(len(plan.pairs))) if pairs is None else pairs
@@ -527,8 +532,17 @@ def train_opponents(
         if not 0 <= pair < len(plan.pairs):
             msg = f'{config.env} has pairs 0..{len(plan.pairs) - 1}, got {pair}'
             raise ValueError(msg)
-    todo = [pair for pair in chosen if not _finished(out / f'pair{pair}.npz', config)]
     out.mkdir(parents=True, exist_ok=True)
+    with RunDirectoryLock(out):
+        return _train_pairs_held(config, out, chosen, jobs, report)
+
+
+def _train_pairs_held(
+    config: OpponentTrainingConfig, out: Path, chosen: list[int], jobs: int, report: Callable[[str], None]
+) -> PolicyWeights | None:
+    """:func:`train_pairs`, with ``out`` held."""
+    plan = PAIR_PLANS[config.env]
+    todo = [pair for pair in chosen if not _finished(out / f'pair{pair}.npz', config)]
     if todo:
         report(f'training {config.env} pairs {todo} ({config.total_steps:,} steps each, {jobs} at a time)')
         if jobs == 1:
