@@ -1,6 +1,8 @@
 """Prepare results/ablations/lbf_finetune.grid: a trained NOM run continued against one opponent.
 
-Usage: python results/lbf_finetune.py [GENERALIST_RUN]   (default runs/ablations/lbf_full_sight/nom/seed0)
+Usage: python results/lbf_finetune.py [GENERALIST_RUN [GRID_NAME]]
+(defaults runs/ablations/lbf_full_sight/nom/seed0 and lbf_finetune: the runs go to
+runs/ablations/GRID_NAME/, for results/ablations/GRID_NAME.grid)
 
 NOM trained from scratch against a single foraging opponent (lbf_specialists.grid) is no fair
 best response: against H3, which loads the foods it can reach first, it never learns to forage.
@@ -30,10 +32,11 @@ VARIANTS = {'all': (), **{f'opp{k}': (k,) for k in range(10)}}
 def main() -> None:
     """Write every variant's starting run directory."""
     generalist = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / 'runs/ablations/lbf_full_sight/nom/seed0'
+    name = sys.argv[2] if len(sys.argv) > 2 else 'lbf_finetune'
     arrays, metadata = read_archive(generalist / 'checkpoint.npz', TRAINING_CHECKPOINT)
     config = TrainConfig.from_json(metadata['config'])
     for variant, opponents in VARIANTS.items():
-        run = ROOT / 'runs/ablations/lbf_finetune' / variant / f'seed{config.seed}'
+        run = ROOT / 'runs/ablations' / name / variant / f'seed{config.seed}'
         if (run / 'checkpoint.npz').exists():
             continue
         run.mkdir(parents=True)
