@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from liom_trainer.statistics import confidence_interval, t_quantile_975
+from liom_trainer.statistics import confidence_interval, format_estimate, t_quantile_975
 
 
 def test_100_episodes_get_the_normal_interval():
@@ -31,3 +31,20 @@ def test_t_quantiles(dof, quantile):
 def test_one_value_has_no_interval():
     assert math.isnan(float(confidence_interval(np.array([3.0]))))
     assert np.isnan(confidence_interval(np.ones((1, 4)), axis=0)).all()
+
+
+@pytest.mark.parametrize(
+    ('mean', 'ci95', 'shown'),
+    [
+        (-13.2156, 1.547, '-13.22 +- 1.55'),  # a particle return: two decimals
+        (-6.8213, 0.2104, '-6.82 +- 0.21'),
+        (0.25196, 0.04106, '0.252 +- 0.041'),  # a foraging share over 100 episodes
+        (0.24581, 0.00382, '0.2458 +- 0.0038'),  # ... over 10,000
+        (0.5, 1e-9, '0.5000 +- 0.0000'),  # at most four decimals
+        (0.2396, float('nan'), '0.240 +- nan'),  # one seed: the mean's size decides
+        (-30.0, float('nan'), '-30.00 +- nan'),
+        (0.0, 0.0, '0.00 +- 0.00'),
+    ],
+)
+def test_an_estimate_shows_its_interval_to_two_significant_digits(mean, ci95, shown):
+    assert format_estimate(mean, ci95) == shown

@@ -88,7 +88,7 @@ def test_the_opponents_return_has_a_column_only_where_it_is_not_the_agents(tmp_p
     header, rule, lbf_row, sl_row = capsys.readouterr().out.strip().splitlines()
     assert "| per seed | opponent's return | observation term |" in header
     assert rule.count('|') == header.count('|') == lbf_row.count('|') == sl_row.count('|')
-    assert '| 0.15, 0.15 | 0.38 +- ' in lbf_row
+    assert '| 0.150 +- 0.000 | 0.150, 0.150 | 0.38 +- 0.32 |' in lbf_row  # a zero interval: the mean's size
     assert '| -30.00 | -30.00 +- nan |' in sl_row  # the same number, where a table needs the column
 
 

@@ -24,7 +24,7 @@ from liom_env_node.environments import load_environment
 from liom_trainer.checkpoint import load_training_checkpoint, read_checkpoint_config
 from liom_trainer.evaluation import Evaluation, evaluate
 from liom_trainer.methods import method
-from liom_trainer.statistics import confidence_interval
+from liom_trainer.statistics import confidence_interval, format_estimate
 from liom_trainer.training import build_arena, build_learner
 
 __all__ = ['RunEvaluation', 'add_parser', 'evaluate_run', 'format_evaluations', 'format_per_opponent']
@@ -101,7 +101,7 @@ def format_evaluations(evaluations: list[RunEvaluation]) -> str:
         r = e.result
         lines.append(
             f'| {e.run} | {e.env} | {e.method} | {e.step:,} | {e.actions} '
-            f'| {len(r.returns):,} | {r.mean:.2f} +- {r.ci95:.2f} | {r.entropy:.3f} '
+            f'| {len(r.returns):,} | {format_estimate(r.mean, r.ci95)} | {r.entropy:.3f} '
             f'| {r.deterministic_share:.3f} | {e.embedding_norm:.2f} | {e.embedding_peak:.2f} |'
         )
     return '\n'.join(lines)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['confidence_interval', 't_quantile_975']
+__all__ = ['confidence_interval', 'estimate_decimals', 'format_estimate', 't_quantile_975']
 
 _T_975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
           2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
@@ -34,3 +34,22 @@ def confidence_interval(values: NDArray[np.float64], axis: int = 0) -> NDArray[n
         return np.full(shape, np.nan)
     spread: NDArray[np.float64] = values.std(axis=axis, ddof=1) / math.sqrt(count)
     return t_quantile_975(count - 1) * spread
+
+
+def estimate_decimals(mean: float, ci95: float) -> int:
+    """Decimals that show ``ci95`` to two significant digits (2 to 4 decimals).
+
+    Without a finite, positive interval (one seed) the mean's own size decides, to three
+    significant digits: a foraging share of 0.24 is shown as 0.240 and a particle return of
+    -13.4 as -13.40, where a fixed two decimals would hide the foraging differences that matter.
+    """
+    reference, digits = (ci95, 1) if math.isfinite(ci95) and ci95 > 0 else (abs(mean), 2)
+    if not math.isfinite(reference) or reference == 0:
+        return 2
+    return min(4, max(2, digits - math.floor(math.log10(reference))))
+
+
+def format_estimate(mean: float, ci95: float) -> str:
+    """``mean +- ci95`` at :func:`estimate_decimals`, as the results tables print it."""
+    decimals = estimate_decimals(mean, ci95)
+    return f'{mean:.{decimals}f} +- {ci95:.{decimals}f}'

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from liom_trainer.config import TrainConfig
-from liom_trainer.statistics import confidence_interval
+from liom_trainer.statistics import confidence_interval, estimate_decimals, format_estimate
 
 __all__ = [
     'DEGENERATE_SHARE',
@@ -180,7 +180,7 @@ def format_seed_table(finals: list[SeedFinal]) -> str:
     ]
     for f in finals:
         lines.append(
-            f'| {f.run} | {f.step:,} | {f.return_mean:.2f} +- {f.return_ci95:.2f} | {f.entropy:.3f} '
+            f'| {f.run} | {f.step:,} | {format_estimate(f.return_mean, f.return_ci95)} | {f.entropy:.3f} '
             f'| {f.deterministic_share:.3f} | {"yes" if f.degenerate else "no"} |'
         )
     return '\n'.join(lines)
@@ -204,10 +204,12 @@ def format_table(summaries: list[GroupSummary]) -> str:
         '|---|---|---:|---:|---:|---|' + ('---:|' if opponent else '') + '---:|---:|---:|',
     ]
     for s in summaries:
-        seeds = ', '.join(f'{r:.2f}' for r in s.per_seed)
-        theirs = f'| {s.opponent_return_mean:.2f} +- {s.opponent_return_ci95:.2f} ' if opponent else ''
+        decimals = estimate_decimals(s.return_mean, s.return_ci95)
+        seeds = ', '.join(f'{r:.{decimals}f}' for r in s.per_seed)
+        theirs = f'| {format_estimate(s.opponent_return_mean, s.opponent_return_ci95)} ' if opponent else ''
+        estimate = format_estimate(s.return_mean, s.return_ci95)
         lines.append(
-            f'| {s.name} | {s.preset} | {s.seeds} | {s.step:,} | {s.return_mean:.2f} +- {s.return_ci95:.2f} '
+            f'| {s.name} | {s.preset} | {s.seeds} | {s.step:,} | {estimate} '
             f'| {seeds} {theirs}| {s.observation_term:.3f} | {s.entropy:.3f} | {s.deterministic_share:.3f} |'
         )
     return '\n'.join(lines)
