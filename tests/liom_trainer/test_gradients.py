@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 from dataclasses import replace
 
 import numpy as np
@@ -146,8 +145,9 @@ def test_a_record_from_other_weights_is_not_used():
     assert twin.decoder is not None
     assert learner.decoder is not None
     twin.decoder.load_state_dict(learner.decoder.state_dict())
-    # (A deep copy: the optimiser would otherwise share its moment tensors with the original.)
-    twin.optimizer.optimizer.load_state_dict(copy.deepcopy(learner.optimizer.optimizer.state_dict()))
+    for group, state in enumerate(learner.optimizer.state):
+        if state is not None:
+            twin.optimizer.load_state(group, state)  # (a copy: the moments are not shared)
     twin.generator.set_state(learner.generator.get_state())
     twin.return_statistics, twin.reward_scaler = learner.return_statistics, learner.reward_scaler
     twin.vae_history.clear()

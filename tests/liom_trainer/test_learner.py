@@ -165,7 +165,7 @@ def test_the_actor_critic_learning_rate_warms_up_linearly_and_the_vae_rate_does_
     rates = []
     for _ in range(6):
         learner.update(collector.collect())
-        rates.append([group['lr'] for group in learner.optimizer.optimizer.param_groups])
+        rates.append(list(learner.optimizer.learning_rates))
     a2c = [rate[0] / config.a2c_learning_rate for rate in rates]
     np.testing.assert_allclose(a2c, [0.2, 0.4, 0.6, 0.8, 1.0, 1.0])
     assert all(rate[1] == config.vae_learning_rate for rate in rates)

@@ -21,6 +21,7 @@ from liom_msgs_py.archive import ArchiveError, read_archive, write_archive
 from liom_trainer.config import TrainConfig
 from liom_trainer.learner import Learner
 from liom_trainer.normalization import ReturnStatistics, RewardScaler
+from liom_trainer.optimizer import AdamState
 
 __all__ = [
     'TRAINING_CHECKPOINT',
@@ -68,10 +69,10 @@ def save_training_checkpoint(
     if learner.reward_scaler is not None:
         # Checkpoints are written where episodes restart: only the statistics are state.
         arrays['rewards.statistics'] = learner.reward_scaler.statistics.to_array()
-    state = learner.optimizer.optimizer.state_dict()['state']
-    for index, entry in state.items():
-        for key, value in entry.items():
-            arrays[f'optimizer.{index}.{key}'] = value.detach().numpy().copy()
+    for index, state in enumerate(learner.optimizer.state):
+        if state is not None:  # a group that has not stepped yet has no state
+            for key in ('step', 'exp_avg', 'exp_avg_sq'):
+                arrays[f'optimizer.{index}.{key}'] = getattr(state, key).detach().numpy().copy()
     write_archive(
         path, TRAINING_CHECKPOINT, arrays, {'config': config.to_json(), 'progress': asdict(progress)}
     )
@@ -120,8 +121,6 @@ def load_training_checkpoint(path: Path, learner: Learner) -> TrainingProgress:
         learner.return_statistics = _statistics(arrays, 'returns', path)
     if learner.reward_scaler is not None:
         learner.reward_scaler = RewardScaler(_statistics(arrays, 'rewards', path))
-    optimizer = learner.optimizer.optimizer
-    state_dict = optimizer.state_dict()
     groups = len(learner.optimizer.flat)
     stored = {k for k in arrays if k.startswith('optimizer.')}
     if stored and stored != {
@@ -129,22 +128,20 @@ def load_training_checkpoint(path: Path, learner: Learner) -> TrainingProgress:
     }:
         msg = f'{path}: optimiser state has entries {sorted(stored)}; this learner has {groups} groups'
         raise ArchiveError(msg)
-    state_dict['state'] = {
-        i: {
-            key: torch.from_numpy(np.array(arrays[f'optimizer.{i}.{key}']))
-            for key in ('step', 'exp_avg', 'exp_avg_sq')
-        }
-        for i in range(groups)
-        if f'optimizer.{i}.step' in arrays
-    }
-    for i, entry in state_dict['state'].items():
-        expected = tuple(learner.optimizer.flat[i].shape)
-        for key in ('exp_avg', 'exp_avg_sq'):
-            if tuple(entry[key].shape) != expected:
-                shape = tuple(entry[key].shape)
-                msg = f'{path}: optimiser {key} of group {i} has shape {shape}, this learner needs {expected}'
-                raise ArchiveError(msg)
-    optimizer.load_state_dict(state_dict)
+    for i in range(groups):
+        if f'optimizer.{i}.step' not in arrays:
+            continue
+        state = AdamState(
+            *(
+                torch.from_numpy(np.array(arrays[f'optimizer.{i}.{key}']))
+                for key in ('step', 'exp_avg', 'exp_avg_sq')
+            )
+        )
+        try:
+            learner.optimizer.load_state(i, state)
+        except ValueError as error:
+            msg = f'{path}: {error}'
+            raise ArchiveError(msg) from error
     try:
         return TrainingProgress(**metadata['progress'])
     except (KeyError, TypeError) as error:

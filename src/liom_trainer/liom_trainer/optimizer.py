@@ -1,10 +1,14 @@
-"""Parameter groups packed into flat buffers, optimised by torch's fused Adam.
+"""Parameter groups packed into flat buffers, optimised by torch's fused Adam kernel.
 
 The networks here are small (about 160k weights in ~30 tensors), and torch's Adam spends most of
 an update on per-tensor bookkeeping. Each group's parameters (and gradients) are therefore moved
 into views of one flat tensor per group; the optimiser, the clipping and the zeroing then see one
-tensor per group. Arithmetic stays torch's own: ``torch.optim.Adam(fused=True)``, and
-``clip_grad_norm_``'s rule applied to the one tensor.
+tensor per group. Arithmetic stays torch's own: the kernel ``torch.optim.Adam(fused=True)`` runs,
+``torch._fused_adam_``, called the way that optimiser calls it (tested equal bit for bit), and
+``clip_grad_norm_``'s rule applied to the one tensor. The kernel is called directly because every
+method of ``torch.optim.Optimizer`` first imports TorchDynamo, the compiler, which no update here
+uses: about 3 s of CPU at the start of every process that trains (a measurement on the
+development machine: ``import torch`` 3.9 s user, with ``torch._dynamo`` 6.7-7.0 s).
 
 Weight matrices are stored transposed: torch's (out, in) weight is a view of (in, out)
 row-major memory. Acting and the hand-derived backward pass multiply in NumPy, where x @ W^T on a
@@ -20,7 +24,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-__all__ = ['FlatAdam', 'ParameterGroup']
+__all__ = ['AdamState', 'FlatAdam', 'ParameterGroup']
 
 
 @dataclass(frozen=True)
@@ -46,6 +50,22 @@ def _view_as(segment: Tensor, parameter: Tensor) -> Tensor:
     return segment.view_as(parameter)
 
 
+@dataclass(frozen=True)
+class AdamState:
+    """One group's Adam state, as ``torch.optim.Adam(fused=True)`` keeps it."""
+
+    step: Tensor
+    """Steps taken, a float32 scalar tensor (the fused kernel reads it)."""
+    exp_avg: Tensor
+    """First-moment estimate, the group's flat shape."""
+    exp_avg_sq: Tensor
+    """Second-moment estimate, the group's flat shape."""
+
+
+BETAS = (0.9, 0.999)
+"""torch's Adam defaults, which the paper's Appendix D leaves as they are."""
+
+
 class FlatAdam:
     """Adam with per-group learning rate and gradient clip, one flat tensor per group."""
 
@@ -55,6 +75,7 @@ class FlatAdam:
             msg = 'a parameter appears in more than one group'
             raise ValueError(msg)
         self.groups = list(groups)
+        self.eps = eps
         self.flat: list[Tensor] = []
         for group in groups:
             flat = torch.cat([_stored(p.detach()).flatten() for p in group.parameters]).requires_grad_()
@@ -67,24 +88,35 @@ class FlatAdam:
                 p.grad = _view_as(flat.grad[offset : offset + size], p)
                 offset += size
             self.flat.append(flat)
-        self.optimizer = torch.optim.Adam(
-            [
-                {'params': [flat], 'lr': group.learning_rate}
-                for flat, group in zip(self.flat, groups, strict=True)
-            ],
-            eps=eps,
-            fused=True,
-        )
+        self.learning_rates = [group.learning_rate for group in groups]
+        """Each group's learning rate for the next step."""
+        self.state: list[AdamState | None] = [None] * len(groups)
+        """Each group's state; ``None`` until its first step, as torch's Adam creates it lazily."""
 
     def steps_taken(self, group: int) -> int:
         """Adam steps the group has taken (restored with the optimiser's state)."""
-        state = self.optimizer.state.get(self.flat[group], {})
-        step = state.get('step')
-        return 0 if step is None else int(step)
+        state = self.state[group]
+        return 0 if state is None else int(state.step)
 
     def scale_learning_rate(self, group: int, factor: float) -> None:
         """Set the group's learning rate to ``factor`` times its configured one, for the next steps."""
-        self.optimizer.param_groups[group]['lr'] = self.groups[group].learning_rate * factor
+        self.learning_rates[group] = self.groups[group].learning_rate * factor
+
+    def load_state(self, group: int, state: AdamState) -> None:
+        """Take ``state`` (a checkpoint's) as the group's.
+
+        Raises:
+            ValueError: A moment's shape is not the group's.
+        """
+        expected = tuple(self.flat[group].shape)
+        for key in ('exp_avg', 'exp_avg_sq'):
+            shape = tuple(getattr(state, key).shape)
+            if shape != expected:
+                msg = f'optimiser {key} of group {group} has shape {shape}, this learner needs {expected}'
+                raise ValueError(msg)
+        self.state[group] = AdamState(
+            state.step.to(torch.float32).reshape(()).clone(), state.exp_avg.clone(), state.exp_avg_sq.clone()
+        )
 
     def zero_grad(self) -> None:
         """Zero every gradient in place (the parameters keep their gradient views)."""
@@ -92,8 +124,8 @@ class FlatAdam:
             if flat.grad is not None:
                 flat.grad.zero_()
 
-    def step(self, skip: Sequence[int] = ()) -> None:
-        """Clip each group's gradient norm, then take one Adam step (groups in ``skip`` stay put)."""
+    def clip_gradients(self) -> None:
+        """Scale each clipped group's gradient to at most its ``max_grad_norm`` (L2)."""
         for flat, group in zip(self.flat, self.groups, strict=True):
             if group.max_grad_norm is not None and flat.grad is not None:
                 # clip_grad_norm_'s rule (scale by max / (norm + 1e-6) when below 1) on one tensor;
@@ -101,16 +133,39 @@ class FlatAdam:
                 coefficient = group.max_grad_norm / (float(torch.linalg.vector_norm(flat.grad)) + 1e-6)
                 if coefficient < 1.0:
                     flat.grad.mul_(coefficient)
-        if not skip:
-            self.optimizer.step()
-            return
-        # A zero learning rate leaves those parameters where they are for this step.
-        settings = self.optimizer.param_groups
-        rates = [setting['lr'] for setting in settings]
-        for index in skip:
-            settings[index]['lr'] = 0.0
-        try:
-            self.optimizer.step()
-        finally:
-            for setting, rate in zip(settings, rates, strict=True):
-                setting['lr'] = rate
+
+    def step(self, skip: Sequence[int] = ()) -> None:
+        """Clip each group's gradient norm, then take one Adam step (groups in ``skip`` stay put).
+
+        A skipped group still takes the step at a learning rate of zero: its moments and its step
+        count move on, as they did when this was ``torch.optim.Adam`` with the rate set to zero.
+        """
+        self.clip_gradients()
+        with torch.no_grad():
+            for index, flat in enumerate(self.flat):
+                if flat.grad is None:
+                    continue
+                state = self.state[index]
+                if state is None:
+                    state = AdamState(
+                        torch.zeros((), dtype=torch.float32), torch.zeros_like(flat), torch.zeros_like(flat)
+                    )
+                    self.state[index] = state
+                state.step.add_(1)
+                torch._fused_adam_(
+                    [flat],
+                    [flat.grad],
+                    [state.exp_avg],
+                    [state.exp_avg_sq],
+                    [],
+                    [state.step],
+                    amsgrad=False,
+                    lr=0.0 if index in skip else self.learning_rates[index],
+                    beta1=BETAS[0],
+                    beta2=BETAS[1],
+                    weight_decay=0.0,
+                    eps=self.eps,
+                    maximize=False,
+                    grad_scale=None,
+                    found_inf=None,
+                )
