@@ -11,8 +11,7 @@ from liom_env_node import goal_bound
 from liom_env_node.arena import Arena
 from liom_env_node.environments import builtin_environment
 from liom_env_node.goal_bound import best_plans, format_bounds, listener_bounds, speaker_listener_starts
-from liom_env_node.particle_reference import HORIZON
-from liom_env_node.particles import INTEGRATIONS, MOVEMENTS, goal_cost, integrate, movement_force
+from liom_env_node.particles import HORIZON, INTEGRATIONS, MOVEMENTS, goal_cost, integrate, movement_force
 from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
 
 

@@ -13,8 +13,8 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 from liom_env_node.double_speaker_listener import DoubleSpeakerListener
 from liom_env_node.double_speaker_listener_batched import BatchedDoubleSpeakerListener
 from liom_env_node.particle_batched import BatchedParticleEnv
-from liom_env_node.particle_reference import HORIZON, ParticleReferenceEnv
-from liom_env_node.particles import ParticleState
+from liom_env_node.particle_reference import ParticleReferenceEnv
+from liom_env_node.particles import HORIZON, ParticleState
 from liom_env_node.speaker_listener import SpeakerListener
 from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
 

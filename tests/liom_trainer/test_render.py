@@ -11,7 +11,7 @@ from PIL.GifImagePlugin import GifImageFile
 from tests.bag_files import records, rollout_batches, write_bag
 from tests.recording import ARENA, record_episodes
 
-from liom_env_node.particle_reference import HORIZON
+from liom_env_node.particles import HORIZON
 from liom_msgs_py import AgentEmbeddingBatch, OpponentEpisodeBatch
 from liom_trainer.bag_steps import read_bag_steps
 from liom_trainer.cli import main

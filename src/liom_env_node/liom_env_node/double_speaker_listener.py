@@ -36,8 +36,8 @@ from gymnasium import spaces
 from mpe2.simple_reference.simple_reference import ExtendedAgent, ExtendedWorld, Scenario
 from numpy.typing import NDArray
 
-from liom_env_node.particle_reference import HORIZON, ParticleReferenceEnv
-from liom_env_node.particles import MESSAGE_SIZE, MOVEMENTS, check_goal_cost, goal_cost
+from liom_env_node.particle_reference import ParticleReferenceEnv
+from liom_env_node.particles import HORIZON, MESSAGE_SIZE, MOVEMENTS, check_goal_cost, goal_cost
 
 __all__ = ['DoubleSpeakerListener', 'DoubleSpeakerListenerScenario']
 

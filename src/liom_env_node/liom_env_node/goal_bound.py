@@ -35,9 +35,9 @@ from numpy.typing import NDArray
 from liom_env_node.arena import Arena
 from liom_env_node.message_maps import speaker_listener_opponents
 from liom_env_node.opponents import OpponentSet
-from liom_env_node.particle_reference import HORIZON
 from liom_env_node.particles import (
     GOAL_COSTS,
+    HORIZON,
     INTEGRATIONS,
     MOVEMENTS,
     ParticleState,

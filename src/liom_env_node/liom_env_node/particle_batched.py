@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from liom_env_node.particle_reference import HORIZON
 from liom_env_node.particles import (
+    HORIZON,
     MESSAGE_SIZE,
     ParticleState,
     check_goal_cost,

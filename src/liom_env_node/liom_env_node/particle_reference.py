@@ -23,12 +23,9 @@ from pettingzoo.utils.conversions import aec_to_parallel
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from liom_env_node.actions import check_agent_actions
-from liom_env_node.particles import MESSAGE_SIZE, ParticleState, check_integration
+from liom_env_node.particles import HORIZON, MESSAGE_SIZE, ParticleState, check_integration
 
-__all__ = ['HORIZON', 'ParticleReferenceEnv']
-
-HORIZON = 25
-"""Episode length of both particle environments (the paper's and mpe2's ``max_cycles``)."""
+__all__ = ['ParticleReferenceEnv']
 
 
 class _OriginalIntegration:

@@ -26,6 +26,7 @@ __all__ = [
     'DAMPING',
     'DT',
     'GOAL_COSTS',
+    'HORIZON',
     'INTEGRATIONS',
     'LANDMARK_RGBA',
     'MESSAGE_SIZE',
@@ -52,6 +53,8 @@ DAMPING = 0.25
 """Fraction of velocity lost per step."""
 SENSITIVITY = 5.0
 """Acceleration of a discrete movement (mpe2's default when an agent sets no ``accel``)."""
+HORIZON = 25
+"""Episode length of both particle environments (the paper's and mpe2's ``max_cycles``)."""
 MESSAGE_SIZE = 5
 """Length of the one-hot communication message, as in the paper (mpe2 uses 3 and 10)."""
 MOVEMENTS = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])

@@ -32,8 +32,8 @@ import numpy as np
 from mpe2.simple_speaker_listener.simple_speaker_listener import ExtendedAgent, ExtendedWorld, Scenario
 from numpy.typing import NDArray
 
-from liom_env_node.particle_reference import HORIZON, ParticleReferenceEnv
-from liom_env_node.particles import MESSAGE_SIZE, check_goal_cost, goal_cost
+from liom_env_node.particle_reference import ParticleReferenceEnv
+from liom_env_node.particles import HORIZON, MESSAGE_SIZE, check_goal_cost, goal_cost
 
 __all__ = ['SpeakerListener', 'SpeakerListenerScenario']
 
