@@ -540,7 +540,7 @@ def train_opponents(
 def _train_pairs_held(
     config: OpponentTrainingConfig, out: Path, chosen: list[int], jobs: int, report: Callable[[str], None]
 ) -> PolicyWeights | None:
-    """:func:`train_pairs`, with ``out`` held."""
+    """:func:`train_opponents`, with ``out`` held."""
     plan = PAIR_PLANS[config.env]
     todo = [pair for pair in chosen if not _finished(out / f'pair{pair}.npz', config)]
     if todo:

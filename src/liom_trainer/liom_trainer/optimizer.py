@@ -7,8 +7,8 @@ tensor per group. Arithmetic stays torch's own: the kernel ``torch.optim.Adam(fu
 ``torch._fused_adam_``, called the way that optimiser calls it (tested equal bit for bit), and
 ``clip_grad_norm_``'s rule applied to the one tensor. The kernel is called directly because every
 method of ``torch.optim.Optimizer`` first imports TorchDynamo, the compiler, which no update here
-uses: about 3 s of CPU at the start of every process that trains (a measurement on the
-development machine: ``import torch`` 3.9 s user, with ``torch._dynamo`` 6.7-7.0 s).
+uses: ``import torch`` took 3.9 s of CPU on the development machine, with ``torch._dynamo``
+6.7-7.0 s, and a 500-step ``liom train`` 2 s less without it (src/liom_trainer/README.md, "Speed").
 
 Weight matrices are stored transposed: torch's (out, in) weight is a view of (in, out)
 row-major memory. Acting and the hand-derived backward pass multiply in NumPy, where x @ W^T on a
