@@ -425,11 +425,15 @@ def test_malformed_messages_are_dropped_and_counted_and_nobody_crashes(
     nan.observation_dim = 13
     nan.observation = [float('nan')] * 26
     for bad, warning in ((encode_agent_observation(small, 0), 'wrong observation size'), (nan, 'malformed')):
-        # Resent until the agent has logged it: the graph can count a reader before it is matched.
-        deadline = time.monotonic() + 20
+        # Sent once, the next only after the agent has dropped it: the agent keeps the last two
+        # messages of agent/observation, so resending could push the env's first tick out of its
+        # history before the agent had read it, and the env would wait for that tick's answer
+        # forever (seen in CI on a loaded machine). Both sides are transient-local, so a reader
+        # the graph counts before it is matched still gets the message.
+        observation_pub.publish(bad)
+        deadline = time.monotonic() + 60
         while f'dropped AgentObservation ({warning})' not in agent.output():
             assert time.monotonic() < deadline, f'the agent never dropped the {warning} observation'
-            observation_pub.publish(bad)
             probe.spin_until(lambda: True, 1, 'nothing')
             time.sleep(0.2)
     broken_model = encode_model_update(model_update(AgentModel(liom_config()), version=5), 0)
