@@ -15,4 +15,5 @@ echo "test: mypy"
 echo "test: pytest"
 # By file: tests of one file share state in order (the documented commands use earlier ones' runs).
 # (xdist 3.8's loadgroup does not group under pytest 9: it renames a node id pytest 9 ignores.)
-exec "$venv/bin/python" -m pytest -n "${LIOM_TEST_WORKERS:-auto}" --dist loadfile "$@"
+# Files in collection order, which tests/conftest.py sets to the longest first (tests/suite_order.py).
+exec "$venv/bin/python" -m pytest -n "${LIOM_TEST_WORKERS:-auto}" --dist loadfile --no-loadscope-reorder "$@"

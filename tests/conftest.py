@@ -26,6 +26,7 @@ from domain_coordinator import domain_id
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from tests.suite_order import longest_first
 
 from liom_msgs_py import (
     AgentActionBatch,
@@ -40,6 +41,12 @@ from liom_msgs_py import (
 from liom_trainer.processes import ProcessGroup
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Run the files with the longest tests first (tests/suite_order.py says why)."""
+    default_s = config.getoption('timeout', None) or config.getini('timeout') or 0
+    items[:] = longest_first(items, float(default_s))
 
 
 def make_keys(n: int, episode: int = 3, step: int = 7) -> StepKeys:
