@@ -6,10 +6,26 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 from tests.conftest import REPO
 
 LEARNING_FILE = 'tests/liom_trainer/test_learning_default_preset.py'
+
+
+def collected(paths: list[str], cwd: Path) -> list[str]:
+    """The node ids ``pytest --collect-only`` lists for ``paths``, in its order."""
+    done = subprocess.run(
+        [sys.executable, '-m', 'pytest', '--collect-only', '-q', '-p', 'no:cacheprovider', *paths],
+        cwd=cwd,
+        env={**os.environ, 'PYTHONPATH': str(REPO)},
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    return [line for line in done.stdout.splitlines() if '::' in line]
 
 
 def test_files_are_ordered_by_their_longest_hang_guard_and_keep_their_own_order(tmp_path):
@@ -32,43 +48,14 @@ def test_files_are_ordered_by_their_longest_hang_guard_and_keep_their_own_order(
     }
     for name, text in files.items():
         (tmp_path / name).write_text(text)
-    done = subprocess.run(
-        [sys.executable, '-m', 'pytest', '--collect-only', '-q', '-p', 'no:cacheprovider', str(tmp_path)],
-        cwd=tmp_path,
-        env={**os.environ, 'PYTHONPATH': str(REPO)},
-        capture_output=True,
-        text=True,
-        check=False,
-        timeout=120,
-    )
-    assert done.returncode == 0, done.stdout + done.stderr
-    order = [line.split('::')[1] for line in done.stdout.splitlines() if '::' in line]
+    order = [node.split('::')[1] for node in collected([str(tmp_path)], tmp_path)]
     # c (900 s) before b (50 s) before a and d (the 30 s default), each file's tests as written.
     assert order == ['test_c1', 'test_c2', 'test_c3', 'test_b1', 'test_a1', 'test_a2', 'test_d1']
 
 
 def test_the_suite_collects_its_longest_file_first() -> None:
     # Given after a shorter file, the learning test's file is collected first all the same.
-    done = subprocess.run(
-        [
-            sys.executable,
-            '-m',
-            'pytest',
-            '--collect-only',
-            '-q',
-            '-p',
-            'no:cacheprovider',
-            'tests/test_install.py',
-            LEARNING_FILE,
-        ],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        check=False,
-        timeout=300,
-    )
-    assert done.returncode == 0, done.stdout + done.stderr
-    files = [line.split('::')[0] for line in done.stdout.splitlines() if '::' in line]
+    files = [node.split('::')[0] for node in collected(['tests/test_install.py', LEARNING_FILE], REPO)]
     assert files[0] == LEARNING_FILE, files
     assert set(files) == {LEARNING_FILE, 'tests/test_install.py'}, files
 
