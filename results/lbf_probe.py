@@ -19,9 +19,29 @@ from pathlib import Path
 import torch
 
 from liom_trainer.evaluate_runs import evaluate_run
+from liom_trainer.evaluation import EvaluationEmbeddings
 
 EPISODES = 4000
 SEED = 7
+
+
+def probe_accuracy(embeddings: EvaluationEmbeddings, step: int) -> tuple[int, float]:
+    """Fit the probe on mu(z) at ``step`` of each episode: (episodes, held-out accuracy).
+
+    Its initial weights come from torch's global generator: seed it once before a series.
+    """
+    at = embeddings.step == step
+    x = torch.tensor(embeddings.mean[at])
+    x = (x - x.mean(0)) / (x.std(0) + 1e-6)
+    y = torch.tensor(embeddings.opponent_id[at])
+    fit = torch.arange(len(y)) < int(0.7 * len(y))
+    probe = torch.nn.Linear(x.shape[1], 10)
+    optimiser = torch.optim.Adam(probe.parameters(), lr=0.05)
+    for _ in range(500):
+        optimiser.zero_grad()
+        torch.nn.functional.cross_entropy(probe(x[fit]), y[fit]).backward()
+        optimiser.step()
+    return len(y), (probe(x[~fit]).argmax(1) == y[~fit]).float().mean().item()
 
 
 def main() -> None:
@@ -31,22 +51,10 @@ def main() -> None:
     (played,) = evaluate_run(run, EPISODES, SEED)
     if played.result.embeddings is None:
         raise SystemExit(f'{run}: method {played.method!r} has no encoder to probe')
-    kept = played.result.embeddings
     torch.manual_seed(SEED)
     for step in steps:
-        at = kept.step == step
-        x = torch.tensor(kept.mean[at])
-        x = (x - x.mean(0)) / (x.std(0) + 1e-6)
-        y = torch.tensor(kept.opponent_id[at])
-        fit = torch.arange(len(y)) < int(0.7 * len(y))
-        probe = torch.nn.Linear(x.shape[1], 10)
-        optimiser = torch.optim.Adam(probe.parameters(), lr=0.05)
-        for _ in range(500):
-            optimiser.zero_grad()
-            torch.nn.functional.cross_entropy(probe(x[fit]), y[fit]).backward()
-            optimiser.step()
-        accuracy = (probe(x[~fit]).argmax(1) == y[~fit]).float().mean().item()
-        print(f'{run} step {step}: {len(y)} episodes, held-out accuracy of the opponent id {accuracy:.3f}')
+        episodes, accuracy = probe_accuracy(played.result.embeddings, step)
+        print(f'{run} step {step}: {episodes} episodes, held-out accuracy of the opponent id {accuracy:.3f}')
 
 
 if __name__ == '__main__':
