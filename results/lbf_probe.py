@@ -44,16 +44,26 @@ def probe_accuracy(embeddings: EvaluationEmbeddings, step: int) -> tuple[int, fl
     return len(y), (probe(x[~fit]).argmax(1) == y[~fit]).float().mean().item()
 
 
+def probe_run(run: Path, steps: list[int]) -> list[tuple[int, float]] | None:
+    """Play RUN's checkpoint on the probe's episodes and probe mu(z) at each step, in order.
+
+    Returns (episodes, held-out accuracy) per step; ``None`` for a method without an encoder.
+    """
+    (played,) = evaluate_run(run, EPISODES, SEED)
+    if played.result.embeddings is None:
+        return None
+    torch.manual_seed(SEED)
+    return [probe_accuracy(played.result.embeddings, step) for step in steps]
+
+
 def main() -> None:
     """Print the probe's held-out accuracy at each step asked for."""
     run = Path(sys.argv[1])
     steps = [int(a) for a in sys.argv[2:]] or [5, 20]
-    (played,) = evaluate_run(run, EPISODES, SEED)
-    if played.result.embeddings is None:
-        raise SystemExit(f'{run}: method {played.method!r} has no encoder to probe')
-    torch.manual_seed(SEED)
-    for step in steps:
-        episodes, accuracy = probe_accuracy(played.result.embeddings, step)
+    probed = probe_run(run, steps)
+    if probed is None:
+        raise SystemExit(f'{run}: its method has no encoder to probe')
+    for step, (episodes, accuracy) in zip(steps, probed, strict=True):
         print(f'{run} step {step}: {episodes} episodes, held-out accuracy of the opponent id {accuracy:.3f}')
 
 

@@ -18,14 +18,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
-from lbf_probe import EPISODES as PROBE_EPISODES
-from lbf_probe import SEED as PROBE_SEED
-from lbf_probe import probe_accuracy
+from lbf_probe import probe_run
 from numpy.typing import NDArray
 
 from liom_trainer.evaluate_runs import evaluate_run
-from liom_trainer.statistics import confidence_interval
+from liom_trainer.statistics import confidence_interval, format_estimate
 
 RUNS = Path('runs/paper_budget/level_based_foraging_full_sight')
 EPISODES = 10_000
@@ -33,16 +30,13 @@ SEED = 0
 METHODS = ('liom', 'fiom', 'nom')
 
 
-def _estimate(values: NDArray[np.float64]) -> str:
-    return f'{values.mean():.4f} +- {float(confidence_interval(values)):.4f}'
+def _paired(difference: NDArray[np.float64]) -> str:
+    return format_estimate(float(difference.mean()), float(confidence_interval(difference)))
 
 
 def _probe(run: Path) -> str:
-    (played,) = evaluate_run(run, PROBE_EPISODES, PROBE_SEED)
-    if played.result.embeddings is None:
-        return ''
-    torch.manual_seed(PROBE_SEED)
-    return ' / '.join(f'{probe_accuracy(played.result.embeddings, step)[1]:.3f}' for step in (5, 20))
+    probed = probe_run(run, [5, 20])
+    return '' if probed is None else ' / '.join(f'{accuracy:.3f}' for _, accuracy in probed)
 
 
 def main() -> None:
@@ -61,10 +55,11 @@ def main() -> None:
             (played,) = evaluate_run(run, EPISODES, SEED)
             own[name] = played.result.returns.astype(np.float64)
             theirs[name] = float(played.result.opponent_returns.mean())
-            probes[name] = _probe(run)
+            # Only a method with an encoder has an embedding to probe (NOM has none).
+            probes[name] = '' if played.result.embeddings is None else _probe(run)
         print(
             f'| {seed} | {own["liom"].mean():.4f} | {own["fiom"].mean():.4f} | {own["nom"].mean():.4f} '
-            f'| {_estimate(own["liom"] - own["nom"])} | {_estimate(own["fiom"] - own["nom"])} '
+            f'| {_paired(own["liom"] - own["nom"])} | {_paired(own["fiom"] - own["nom"])} '
             f'| {theirs["liom"]:.3f} / {theirs["fiom"]:.3f} / {theirs["nom"]:.3f} '
             f'| {probes["liom"]}; {probes["fiom"]} |',
             flush=True,
