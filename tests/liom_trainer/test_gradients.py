@@ -99,6 +99,7 @@ def test_hand_gradient_equals_autograd(env, method_name):
         {'action_reconstruction_weight': 0.3},
         {'latent_sampling': False},
         {'separate_vae_clipping': True, 'init': 'torch'},
+        {'decoder_reads_observation': False},
     ],
 )
 def test_hand_gradient_follows_the_loss_options(options):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 import torch
@@ -17,8 +19,8 @@ from liom_trainer.rollout import ArenaActor, RolloutCollector
 from liom_trainer.training import build_arena, build_learner
 
 
-def _learner_and_chunk(env: str, method_name: str, seed: int = 0) -> tuple[Learner, Chunk]:
-    config = TrainConfig(env=env, method=method_name, seed=seed)
+def _learner_and_chunk(env: str, method_name: str, seed: int = 0, **options: Any) -> tuple[Learner, Chunk]:
+    config = TrainConfig(env=env, method=method_name, seed=seed, **options)
     spec = builtin_environment(env)
     learner = build_learner(config, spec, spec.spaces())
     actor = ArenaActor(build_arena(config, spec, 4, seed), learner.model, method(method_name))
@@ -85,6 +87,23 @@ def test_the_decoder_action_head_reads_the_opponents_observation_and_z():
     width = chunk.opponent_observation.shape[-1]
     torch.testing.assert_close(seen[0][:, :width], chunk.opponent_observation.reshape(steps * copies, width))
     assert seen[0].shape[1] == width + learner.model.config.latent_dim
+
+
+def test_a_decoder_that_does_not_read_the_observation_predicts_the_action_from_z_alone():
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom', decoder_reads_observation=False)
+    decoder = learner.decoder
+    assert decoder is not None
+    latent = learner.model.config.latent_dim
+    assert decoder.action_net[0].in_features == latent
+    rows = chunk.action.shape[0] * chunk.action.shape[1]
+    z = torch.randn(rows, latent, generator=torch.Generator().manual_seed(3))
+    observation = chunk.opponent_observation.reshape(rows, -1)
+    with torch.no_grad():
+        read = decoder.action(observation, z).logits
+        other = decoder.action(torch.randn_like(observation), z).logits
+        moved = decoder.action(observation, z + 1.0).logits
+    torch.testing.assert_close(read, other, rtol=0.0, atol=0.0)
+    assert not torch.allclose(read, moved)
 
 
 def test_nom_has_no_opponent_model_and_fiom_reads_the_opponent():

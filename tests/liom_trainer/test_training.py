@@ -244,7 +244,11 @@ def test_the_presets_differ_where_the_docs_say():
     authors = TrainConfig.from_preset('authors')
     assert (paper.entropy_coef, paper.value_coef, paper.return_normalization) == (1e-3, 1.0, False)
     assert (authors.entropy_coef, authors.value_coef, authors.return_normalization) == (1e-2, 0.5, True)
-    assert TrainConfig.from_preset('authors', env='level_based_foraging').entropy_coef == 1e-3
+    for foraging in ('level_based_foraging', 'level_based_foraging_full_sight'):
+        authors_foraging = TrainConfig.from_preset('authors', env=foraging)
+        assert (authors_foraging.entropy_coef, authors_foraging.decoder_reads_observation) == (1e-3, False)
+    assert authors.decoder_reads_observation
+    assert paper.decoder_reads_observation
     assert TrainConfig.from_preset('default') == TrainConfig()
     with pytest.raises(ValueError, match="unknown preset 'mine': use one of default, paper, authors"):
         TrainConfig.from_preset('mine')

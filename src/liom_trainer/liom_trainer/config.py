@@ -122,10 +122,13 @@ def preset_values(preset: str, env: str) -> dict[str, Any]:
     if preset == 'paper':
         return dict(_PAPER)
     if preset == 'authors':
+        foraging = env.startswith('level_based_foraging')
         return {
             **_PAPER,
             # run_tests.py: 0.01 for double speaker-listener; lb_foraging/agent.py: 0.001.
-            'entropy_coef': 1e-3 if env == 'level_based_foraging' else 1e-2,
+            'entropy_coef': 1e-3 if foraging else 1e-2,
+            # lb_foraging/models.py: the decoder's action net reads z alone (models.py: [z, o-1]).
+            'decoder_reads_observation': not foraging,
             # agent.py: value_loss_coef 0.5 times the 0.5 squared error.
             'value_coef': 0.5,
             # double_speaker_listener/storage.py: value targets normalised by running statistics.
@@ -212,6 +215,9 @@ class TrainConfig:
     )
     action_reconstruction_weight: float = _option(
         1.0, "weight of the decoder's action term in the VAE loss (9)"
+    )
+    decoder_reads_observation: bool = _option(
+        True, "the decoder's action net reads [o-1, z] (eq. 7); off: z alone (authors' foraging code)"
     )
     latent_sampling: bool = _option(
         True, 'the decoder reads z sampled from q(z) (reparameterised); off: its mean'

@@ -3,6 +3,9 @@
 Paper §4 eq. (7) and Appendix D: two feed-forward nets with two hidden ReLU layers of 128; the
 action net reads the opponent's (true) observation together with z and ends in one categorical
 per action component; the observation net's output is the mean of a unit-variance Gaussian.
+The authors' foraging code (``lb_foraging/models.py``, ``Decoder``) has the action net read z
+alone, p_u(a-1 | z): then z must carry what the opponent's action depends on, its identity
+included, rather than leave it to the observation (``reads_observation=False``).
 """
 
 from __future__ import annotations
@@ -34,12 +37,16 @@ class OpponentDecoder(nn.Module):
         opponent_observation_dim: int,
         opponent_action_sizes: tuple[int, ...],
         hidden_size: int = 128,
+        reads_observation: bool = True,
     ) -> None:
         super().__init__()
         self.opponent_observation_dim = opponent_observation_dim
         self.opponent_action_sizes = opponent_action_sizes
+        self.reads_observation = reads_observation
+        """The action net reads [o-1, z] (eq. 7); else z alone."""
         self.observation_net = _mlp(latent_dim, opponent_observation_dim, hidden_size)
-        self.action_net = _mlp(opponent_observation_dim + latent_dim, sum(opponent_action_sizes), hidden_size)
+        action_input = opponent_observation_dim + latent_dim if reads_observation else latent_dim
+        self.action_net = _mlp(action_input, sum(opponent_action_sizes), hidden_size)
 
     def observation(self, z: Tensor) -> Tensor:
         """Mean of p_u(o-1 | z)."""
@@ -47,6 +54,7 @@ class OpponentDecoder(nn.Module):
         return mean
 
     def action(self, opponent_observation: Tensor, z: Tensor) -> MultiCategorical:
-        """p_u(a-1 | o-1, z)."""
-        logits = self.action_net(torch.cat([opponent_observation, z], dim=-1))
+        """p_u(a-1 | o-1, z), or p_u(a-1 | z) when the decoder does not read the observation."""
+        net_input = torch.cat([opponent_observation, z], dim=-1) if self.reads_observation else z
+        logits = self.action_net(net_input)
         return MultiCategorical(logits, self.opponent_action_sizes)

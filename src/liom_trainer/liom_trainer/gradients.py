@@ -199,6 +199,7 @@ class HandGradients:
             self.observation_net = _ReluMlp(_mlp_layers(decoder.observation_net))
             self.action_net = _ReluMlp(_mlp_layers(decoder.action_net))
             self.opponent_action_sizes = decoder.opponent_action_sizes
+            self.decoder_reads_observation = decoder.reads_observation
 
     def compute(
         self,
@@ -358,8 +359,10 @@ class HandGradients:
         dz = self.observation_net.backward(error * inv_rows, observation_pass, input_grad=True)
         assert dz is not None
 
-        # Action term: -log p(a-1 | o-1, z), the action net reading [o-1, z].
-        action_pass = self.action_net.forward(np.concatenate([opponent_observation, z], axis=1))
+        # Action term: -log p(a-1 | o-1, z), the action net reading [o-1, z] (or z alone).
+        reads_observation = self.decoder_reads_observation
+        action_input = np.concatenate([opponent_observation, z], axis=1) if reads_observation else z
+        action_pass = self.action_net.forward(action_input)
         dist = _categoricals(action_pass[-1], self.opponent_action_sizes)
         action_term = -float(_chosen(dist.log_probs, opponent_action).mean())
         action_weight = np.float32(self.config.action_reconstruction_weight * inv_rows)
@@ -369,7 +372,7 @@ class HandGradients:
             input_grad=True,
         )
         assert d_action_input is not None
-        dz += d_action_input[:, opponent_observation.shape[1] :]
+        dz += d_action_input[:, opponent_observation.shape[1] :] if reads_observation else d_action_input
 
         mmd, d_mmd = self._mmd(z, noise.prior)
         dz += np.float32(self.config.mmd_weight) * d_mmd

@@ -174,6 +174,7 @@ def build_learner(config: TrainConfig, spec: EnvironmentSpec, spaces: Environmen
                 spaces.opponent_observation_dim,
                 spaces.opponent_action_sizes,
                 config.hidden_size,
+                config.decoder_reads_observation,
             )
             if shapes.has_encoder
             else None
