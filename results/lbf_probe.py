@@ -16,7 +16,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
 import torch
+from numpy.typing import NDArray
 
 from liom_trainer.evaluate_runs import evaluate_run
 from liom_trainer.evaluation import EvaluationEmbeddings
@@ -31,9 +33,18 @@ def probe_accuracy(embeddings: EvaluationEmbeddings, step: int) -> tuple[int, fl
     Its initial weights come from torch's global generator: seed it once before a series.
     """
     at = embeddings.step == step
-    x = torch.tensor(embeddings.mean[at])
+    return int(at.sum()), linear_probe(embeddings.mean[at], embeddings.opponent_id[at])
+
+
+def linear_probe(features: NDArray[np.float32], identity: NDArray[np.int64]) -> float:
+    """Held-out accuracy of a softmax regression from ``features`` (standardised) to the opponent id.
+
+    Fit on the first 70% of the rows, scored on the rest; initial weights from torch's global
+    generator.
+    """
+    x = torch.tensor(features)
     x = (x - x.mean(0)) / (x.std(0) + 1e-6)
-    y = torch.tensor(embeddings.opponent_id[at])
+    y = torch.tensor(identity)
     fit = torch.arange(len(y)) < int(0.7 * len(y))
     probe = torch.nn.Linear(x.shape[1], 10)
     optimiser = torch.optim.Adam(probe.parameters(), lr=0.05)
@@ -41,7 +52,8 @@ def probe_accuracy(embeddings: EvaluationEmbeddings, step: int) -> tuple[int, fl
         optimiser.zero_grad()
         torch.nn.functional.cross_entropy(probe(x[fit]), y[fit]).backward()
         optimiser.step()
-    return len(y), (probe(x[~fit]).argmax(1) == y[~fit]).float().mean().item()
+    accuracy: float = (probe(x[~fit]).argmax(1) == y[~fit]).float().mean().item()
+    return accuracy
 
 
 def probe_run(run: Path, steps: list[int]) -> list[tuple[int, float]] | None:
