@@ -4,8 +4,8 @@ Paper §4 eq. (7) and Appendix D: two feed-forward nets with two hidden ReLU lay
 action net reads the opponent's (true) observation together with z and ends in one categorical
 per action component; the observation net's output is the mean of a unit-variance Gaussian.
 The authors' foraging code (``lb_foraging/models.py``, ``Decoder``) has the action net read z
-alone, p_u(a-1 | z): then z must carry what the opponent's action depends on, its identity
-included, rather than leave it to the observation (``reads_observation=False``).
+alone, p_u(a-1 | z) (``reads_observation=False``): z must then carry everything the opponent's
+action depends on instead of leaving its observation to the action net.
 """
 
 from __future__ import annotations
