@@ -1,6 +1,6 @@
 """How much of who the opponent is can any encoder of LIOM's shape learn from 20 foraging steps?
 
-Usage: python results/lbf_identifiable.py RUN [--episodes N] [--truncate T] [--objective O]
+Usage: python results/lbf_identifiable.py RUN [--episodes N] [--truncate T] [--objective O] [--probe P]
 
 The VAE's encoders name the opponent 18-20% of the time at step 20 (`lbf_probe.py`, chance 10%).
 That is either all that 20 steps reveal, or the VAE's objective does not ask for more. This
@@ -16,6 +16,7 @@ offline on 70% of them from two inputs, LIOM's own (o1, previous a1, previous r1
   the id is then read from mu(z) by `lbf_probe.py`'s held-out linear probe, as for a trained run.
 - ``--objective authors``: the same, with the loss of the authors' foraging code (no MMD, z = mu,
   the decoder's action net reading z alone).
+- ``--probe mlp``: mu(z) read by a probe with one hidden layer instead (what it holds non-linearly).
 
 With ``--truncate T`` the gradient reaches back T steps only, as the trainer's truncated BPTT over
 5-step chunks: each T-step chunk is one optimiser step, starting from the state the previous chunk
@@ -178,7 +179,26 @@ def identity_accuracy(inputs: Array, game: Played, truncate: int) -> list[float]
     return [(predicted[:, step - 1] == y[fit:]).float().mean().item() for step in PROBED_STEPS]
 
 
-def vae_probe_accuracy(inputs: Array, game: Played, truncate: int, authors: bool = False) -> list[float]:
+def mlp_probe(features: Array, identity: NDArray[np.int64]) -> float:
+    """:func:`lbf_probe.linear_probe` with a hidden layer (128, ReLU): what mu(z) holds non-linearly."""
+    x = torch.from_numpy(features)
+    x = (x - x.mean(0)) / (x.std(0) + 1e-6)
+    y = torch.from_numpy(identity)
+    fit = int(0.7 * len(y))
+    probe = nn.Sequential(nn.Linear(x.shape[1], 128), nn.ReLU(), nn.Linear(128, 10))
+    optimiser = torch.optim.Adam(probe.parameters(), lr=1e-3)
+    for _ in range(2000):
+        optimiser.zero_grad()
+        nn.functional.cross_entropy(probe(x[:fit]), y[:fit]).backward()
+        optimiser.step()
+    with torch.no_grad():
+        accuracy: float = (probe(x[fit:]).argmax(1) == y[fit:]).float().mean().item()
+    return accuracy
+
+
+def vae_probe_accuracy(
+    inputs: Array, game: Played, truncate: int, authors: bool = False, probe: str = 'linear'
+) -> list[float]:
     """Train encoder and decoder on (9) with the first 70% of the episodes; probe mu(z) on them all.
 
     ``authors``: the loss of the authors' foraging code instead (``lb_foraging/agent.py``): no MMD,
@@ -227,7 +247,8 @@ def vae_probe_accuracy(inputs: Array, game: Played, truncate: int, authors: bool
             x, torch.zeros(STEPS, episodes, dtype=torch.bool), encoder.initial_state(episodes)
         )
     # The probe fits its own first 70% and scores the rest: the episodes the VAE never saw.
-    return [linear_probe(q.mean[step - 1].numpy(), game.identity) for step in PROBED_STEPS]
+    read = linear_probe if probe == 'linear' else mlp_probe
+    return [read(q.mean[step - 1].numpy(), game.identity) for step in PROBED_STEPS]
 
 
 def main() -> None:
@@ -239,22 +260,27 @@ def main() -> None:
     parser.add_argument(
         '--objective', choices=('id', 'vae', 'authors'), default='id', help='what the encoder learns'
     )
+    parser.add_argument(
+        '--probe', choices=('linear', 'mlp'), default='linear', help='how mu(z) is read (vae, authors)'
+    )
+    parser.add_argument(
+        '--inputs', choices=('both', 'liom'), default='both', help="FIOM's too, or LIOM's only"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     game = played(args.run, args.episodes)
     print(
         f'{args.run}: {len(game.identity)} episodes of {args.episodes} last {STEPS} steps; 70% fit, '
-        f'30% held out; objective {args.objective}; gradient through {args.truncate or STEPS} steps'
+        f'30% held out; objective {args.objective}; gradient through {args.truncate or STEPS} steps; '
+        f'probe {args.probe}'
     )
     accuracy_of: dict[str, Callable[[Array, Played, int], list[float]]] = {
         'id': identity_accuracy,
-        'vae': vae_probe_accuracy,
-        'authors': functools.partial(vae_probe_accuracy, authors=True),
+        'vae': functools.partial(vae_probe_accuracy, probe=args.probe),
+        'authors': functools.partial(vae_probe_accuracy, authors=True, probe=args.probe),
     }
-    for name, inputs in (
-        ("LIOM's input (o1, a1, r1)", game.local),
-        ("FIOM's input (o-1, a-1)", game.privileged),
-    ):
+    inputs_by_name = [("LIOM's input (o1, a1, r1)", game.local), ("FIOM's input (o-1, a-1)", game.privileged)]
+    for name, inputs in inputs_by_name[: 1 if args.inputs == 'liom' else 2]:
         accuracy = accuracy_of[args.objective](inputs, game, args.truncate)
         text = ', '.join(f'step {s} {a:.3f}' for s, a in zip(PROBED_STEPS, accuracy, strict=True))
         print(f'| {name} | {text} |')

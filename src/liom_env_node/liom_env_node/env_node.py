@@ -96,6 +96,10 @@ class EnvNode(Node):
     def __init__(self) -> None:
         """Declare and validate the parameters, build the arena and the endpoints."""
         super().__init__('env_node')
+        # Which of two env nodes in one arena came first is decided by this time: taken as the node
+        # joins the graph, not after the environment has loaded (which takes seconds on a busy
+        # machine), so that a node seen in the graph first is also the one that keeps the arena.
+        started_ns = self.get_clock().now().nanoseconds
         environment = self._string(
             'environment', 'speaker_listener', 'built-in name or package.module:attribute'
         )
@@ -178,7 +182,7 @@ class EnvNode(Node):
         self.arena_spec = ArenaSpec(
             arena=self._arena_name,
             env_id=uuid.uuid4().hex,
-            started_ns=self.get_clock().now().nanoseconds,
+            started_ns=started_ns,
             environment=spec.name,
             copies=copies,
             observation_dim=spaces.controlled_observation_dim,
