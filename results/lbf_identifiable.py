@@ -34,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
-from lbf_probe import linear_probe
+from lbf_probe import held_out_probe, linear_probe
 from numpy.typing import NDArray
 from torch import nn
 
@@ -181,19 +181,8 @@ def identity_accuracy(inputs: Array, game: Played, truncate: int) -> list[float]
 
 def mlp_probe(features: Array, identity: NDArray[np.int64]) -> float:
     """:func:`lbf_probe.linear_probe` with a hidden layer (128, ReLU): what mu(z) holds non-linearly."""
-    x = torch.from_numpy(features)
-    x = (x - x.mean(0)) / (x.std(0) + 1e-6)
-    y = torch.from_numpy(identity)
-    fit = int(0.7 * len(y))
-    probe = nn.Sequential(nn.Linear(x.shape[1], 128), nn.ReLU(), nn.Linear(128, 10))
-    optimiser = torch.optim.Adam(probe.parameters(), lr=1e-3)
-    for _ in range(2000):
-        optimiser.zero_grad()
-        nn.functional.cross_entropy(probe(x[:fit]), y[:fit]).backward()
-        optimiser.step()
-    with torch.no_grad():
-        accuracy: float = (probe(x[fit:]).argmax(1) == y[fit:]).float().mean().item()
-    return accuracy
+    probe = nn.Sequential(nn.Linear(features.shape[1], 128), nn.ReLU(), nn.Linear(128, 10))
+    return held_out_probe(features, identity, probe, 1e-3, 2000)
 
 
 def vae_probe_accuracy(

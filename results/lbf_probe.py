@@ -42,17 +42,31 @@ def linear_probe(features: NDArray[np.float32], identity: NDArray[np.int64]) -> 
     Fit on the first 70% of the rows, scored on the rest; initial weights from torch's global
     generator.
     """
+    return held_out_probe(features, identity, torch.nn.Linear(features.shape[1], 10), 0.05, 500)
+
+
+def held_out_probe(
+    features: NDArray[np.float32],
+    identity: NDArray[np.int64],
+    probe: torch.nn.Module,
+    learning_rate: float,
+    iterations: int,
+) -> float:
+    """Fit ``probe`` (features -> 10 logits) full-batch on the first 70% of the standardised rows.
+
+    Returns its accuracy on the other 30%.
+    """
     x = torch.tensor(features)
     x = (x - x.mean(0)) / (x.std(0) + 1e-6)
     y = torch.tensor(identity)
     fit = torch.arange(len(y)) < int(0.7 * len(y))
-    probe = torch.nn.Linear(x.shape[1], 10)
-    optimiser = torch.optim.Adam(probe.parameters(), lr=0.05)
-    for _ in range(500):
+    optimiser = torch.optim.Adam(probe.parameters(), lr=learning_rate)
+    for _ in range(iterations):
         optimiser.zero_grad()
         torch.nn.functional.cross_entropy(probe(x[fit]), y[fit]).backward()
         optimiser.step()
-    accuracy: float = (probe(x[~fit]).argmax(1) == y[~fit]).float().mean().item()
+    with torch.no_grad():
+        accuracy: float = (probe(x[~fit]).argmax(1) == y[~fit]).float().mean().item()
     return accuracy
 
 
