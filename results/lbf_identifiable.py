@@ -16,6 +16,8 @@ offline on 70% of them from two inputs, LIOM's own (o1, previous a1, previous r1
   the id is then read from mu(z) by `lbf_probe.py`'s held-out linear probe, as for a trained run.
 - ``--objective authors``: the same, with the loss of the authors' foraging code (no MMD, z = mu,
   the decoder's action net reading z alone).
+- ``--objective untrained``: the VAE's encoder as initialised, no update: the control for the
+  probes, what they read from the inputs through a random network.
 - ``--probe mlp``: mu(z) read by a probe with one hidden layer instead (what it holds non-linearly).
 
 With ``--truncate T`` the gradient reaches back T steps only, as the trainer's truncated BPTT over
@@ -34,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
-from lbf_probe import held_out_probe, linear_probe
+from lbf_probe import PROBES
 from numpy.typing import NDArray
 from torch import nn
 
@@ -179,19 +181,19 @@ def identity_accuracy(inputs: Array, game: Played, truncate: int) -> list[float]
     return [(predicted[:, step - 1] == y[fit:]).float().mean().item() for step in PROBED_STEPS]
 
 
-def mlp_probe(features: Array, identity: NDArray[np.int64]) -> float:
-    """:func:`lbf_probe.linear_probe` with a hidden layer (128, ReLU): what mu(z) holds non-linearly."""
-    probe = nn.Sequential(nn.Linear(features.shape[1], 128), nn.ReLU(), nn.Linear(128, 10))
-    return held_out_probe(features, identity, probe, 1e-3, 2000)
-
-
 def vae_probe_accuracy(
-    inputs: Array, game: Played, truncate: int, authors: bool = False, probe: str = 'linear'
+    inputs: Array,
+    game: Played,
+    truncate: int,
+    authors: bool = False,
+    probe: str = 'linear',
+    epochs: int = VAE_EPOCHS,
 ) -> list[float]:
     """Train encoder and decoder on (9) with the first 70% of the episodes; probe mu(z) on them all.
 
     ``authors``: the loss of the authors' foraging code instead (``lb_foraging/agent.py``): no MMD,
-    z = mu (their encoder has no variance), the action net reading z alone.
+    z = mu (their encoder has no variance), the action net reading z alone. ``epochs`` 0 probes
+    the encoder as initialised: what the probe reads from the inputs through an untrained network.
     """
     torch.manual_seed(SEED)
     x = _standardised(inputs).transpose(0, 1).contiguous()  # time-major, as the trainer's chunks
@@ -206,7 +208,7 @@ def vae_probe_accuracy(
     parameters = [*encoder.parameters(), *decoder.parameters()]
     optimiser = torch.optim.Adam(parameters, lr=7e-4)
     no_start = torch.zeros(STEPS, VAE_BATCH, dtype=torch.bool)
-    for _ in range(VAE_EPOCHS):
+    for _ in range(epochs):
         order = torch.randperm(fit)
         for begin in range(0, fit - VAE_BATCH + 1, VAE_BATCH):
             rows = order[begin : begin + VAE_BATCH]
@@ -236,8 +238,7 @@ def vae_probe_accuracy(
             x, torch.zeros(STEPS, episodes, dtype=torch.bool), encoder.initial_state(episodes)
         )
     # The probe fits its own first 70% and scores the rest: the episodes the VAE never saw.
-    read = linear_probe if probe == 'linear' else mlp_probe
-    return [read(q.mean[step - 1].numpy(), game.identity) for step in PROBED_STEPS]
+    return [PROBES[probe](q.mean[step - 1].numpy(), game.identity) for step in PROBED_STEPS]
 
 
 def main() -> None:
@@ -247,7 +248,10 @@ def main() -> None:
     parser.add_argument('--episodes', type=int, default=10_000, help='episodes to play')
     parser.add_argument('--truncate', type=int, default=0, help='BPTT chunk length (0: all 20 steps)')
     parser.add_argument(
-        '--objective', choices=('id', 'vae', 'authors'), default='id', help='what the encoder learns'
+        '--objective',
+        choices=('id', 'vae', 'authors', 'untrained'),
+        default='id',
+        help='what the encoder learns',
     )
     parser.add_argument(
         '--probe', choices=('linear', 'mlp'), default='linear', help='how mu(z) is read (vae, authors)'
@@ -267,6 +271,7 @@ def main() -> None:
         'id': identity_accuracy,
         'vae': functools.partial(vae_probe_accuracy, probe=args.probe),
         'authors': functools.partial(vae_probe_accuracy, authors=True, probe=args.probe),
+        'untrained': functools.partial(vae_probe_accuracy, probe=args.probe, epochs=0),
     }
     inputs_by_name = [("LIOM's input (o1, a1, r1)", game.local), ("FIOM's input (o-1, a-1)", game.privileged)]
     for name, inputs in inputs_by_name[: 1 if args.inputs == 'liom' else 2]:

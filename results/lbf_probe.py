@@ -1,10 +1,13 @@
-"""How well a run's embedding mean mu(z_t) names the opponent: a held-out linear probe.
+"""How well a run's embedding mean mu(z_t) names the opponent: a held-out probe.
 
-Usage: python results/lbf_probe.py RUN [STEP ...]   (default steps 5 and 20)
+Usage: python results/lbf_probe.py RUN [STEP ...] [--probe linear|mlp] [--episodes N]
+(default steps 5 and 20, the linear probe, 4,000 episodes)
 
-Plays 4,000 evaluation episodes of RUN's checkpoint (seed 7), takes mu(z) at step t of each
+Plays N evaluation episodes of RUN's checkpoint (seed 7), takes mu(z) at step t of each
 episode, and fits a softmax regression from it to the opponent id on 70% of the episodes; prints
-the accuracy on the other 30%. Chance is 1/10. In full-view foraging H2 and H4 act alike, so about
+the accuracy on the other 30%. With ``--probe mlp`` the probe has one hidden layer: what mu(z)
+holds in a form a linear read misses (it needs more episodes to fit: give tens of thousands).
+Chance is 1/10. In full-view foraging H2 and H4 act alike, so about
 0.9 is the most a perfect encoder can reach there. In speaker-listener an episode shows one
 colour's message, and each colour's message is shared by groups of the ten maps, so the most
 there is 0.5. The analyses issue makes this a command; this script is the lead that motivated
@@ -13,42 +16,54 @@ it (results/ablations/lbf_identity.md).
 
 from __future__ import annotations
 
-import sys
+import argparse
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
+from torch import nn
 
 from liom_trainer.evaluate_runs import evaluate_run
 from liom_trainer.evaluation import EvaluationEmbeddings
 
 EPISODES = 4000
 SEED = 7
+Features = NDArray[np.float32]
+Identity = NDArray[np.int64]
 
 
-def probe_accuracy(embeddings: EvaluationEmbeddings, step: int) -> tuple[int, float]:
-    """Fit the probe on mu(z) at ``step`` of each episode: (episodes, held-out accuracy).
+def probe_accuracy(
+    embeddings: EvaluationEmbeddings, step: int, probe: Callable[[Features, Identity], float]
+) -> tuple[int, float]:
+    """Fit ``probe`` on mu(z) at ``step`` of each episode: (episodes, held-out accuracy).
 
     Its initial weights come from torch's global generator: seed it once before a series.
     """
     at = embeddings.step == step
-    return int(at.sum()), linear_probe(embeddings.mean[at], embeddings.opponent_id[at])
+    return int(at.sum()), probe(embeddings.mean[at], embeddings.opponent_id[at])
 
 
-def linear_probe(features: NDArray[np.float32], identity: NDArray[np.int64]) -> float:
+def linear_probe(features: Features, identity: Identity) -> float:
     """Held-out accuracy of a softmax regression from ``features`` (standardised) to the opponent id.
 
     Fit on the first 70% of the rows, scored on the rest; initial weights from torch's global
     generator.
     """
-    return held_out_probe(features, identity, torch.nn.Linear(features.shape[1], 10), 0.05, 500)
+    return held_out_probe(features, identity, nn.Linear(features.shape[1], 10), 0.05, 500)
+
+
+def mlp_probe(features: Features, identity: Identity) -> float:
+    """:func:`linear_probe` with a hidden layer (128, ReLU): what mu(z) holds non-linearly."""
+    probe = nn.Sequential(nn.Linear(features.shape[1], 128), nn.ReLU(), nn.Linear(128, 10))
+    return held_out_probe(features, identity, probe, 1e-3, 2000)
 
 
 def held_out_probe(
-    features: NDArray[np.float32],
-    identity: NDArray[np.int64],
-    probe: torch.nn.Module,
+    features: Features,
+    identity: Identity,
+    probe: nn.Module,
     learning_rate: float,
     iterations: int,
 ) -> float:
@@ -70,27 +85,40 @@ def held_out_probe(
     return accuracy
 
 
-def probe_run(run: Path, steps: list[int]) -> list[tuple[int, float]] | None:
+PROBES = {'linear': linear_probe, 'mlp': mlp_probe}
+
+
+def probe_run(
+    run: Path, steps: list[int], probe: str = 'linear', episodes: int = EPISODES
+) -> list[tuple[int, float]] | None:
     """Play RUN's checkpoint on the probe's episodes and probe mu(z) at each step, in order.
 
     Returns (episodes, held-out accuracy) per step; ``None`` for a method without an encoder.
     """
-    (played,) = evaluate_run(run, EPISODES, SEED)
+    (played,) = evaluate_run(run, episodes, SEED)
     if played.result.embeddings is None:
         return None
     torch.manual_seed(SEED)
-    return [probe_accuracy(played.result.embeddings, step) for step in steps]
+    return [probe_accuracy(played.result.embeddings, step, PROBES[probe]) for step in steps]
 
 
 def main() -> None:
     """Print the probe's held-out accuracy at each step asked for."""
-    run = Path(sys.argv[1])
-    steps = [int(a) for a in sys.argv[2:]] or [5, 20]
-    probed = probe_run(run, steps)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('run', type=Path, help='a run directory with checkpoint.npz')
+    parser.add_argument('steps', type=int, nargs='*', default=[5, 20], help='episode steps to probe')
+    parser.add_argument('--probe', choices=tuple(PROBES), default='linear', help='how mu(z) is read')
+    parser.add_argument('--episodes', type=int, default=EPISODES, help='episodes to play')
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    probed = probe_run(args.run, args.steps, args.probe, args.episodes)
     if probed is None:
-        raise SystemExit(f'{run}: its method has no encoder to probe')
-    for step, (episodes, accuracy) in zip(steps, probed, strict=True):
-        print(f'{run} step {step}: {episodes} episodes, held-out accuracy of the opponent id {accuracy:.3f}')
+        raise SystemExit(f'{args.run}: its method has no encoder to probe')
+    for step, (episodes, accuracy) in zip(args.steps, probed, strict=True):
+        print(
+            f'{args.run} step {step}: {episodes} episodes, {args.probe} probe, '
+            f'held-out accuracy of the opponent id {accuracy:.3f}'
+        )
 
 
 if __name__ == '__main__':

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import time
 from pathlib import Path
@@ -764,6 +765,55 @@ def test_a_second_env_in_an_occupied_arena_stops_naming_the_first(nodes, probe):
     summary = summary_line(first.output(), 'LIOM_ENV')
     assert summary is not None, first.output()
     assert summary['envs_refused'] == 1
+
+
+HELD_ENVIRONMENT = """
+import os
+import time
+from pathlib import Path
+
+from liom_env_node.environments import builtin_environment
+
+
+def spec():
+    # Held until the test creates the release file: the node has joined the graph, its
+    # environment has not loaded yet.
+    release = Path(os.environ['LIOM_TEST_RELEASE'])
+    for _ in range(6000):
+        if release.exists():
+            break
+        time.sleep(0.02)
+    return builtin_environment('speaker_listener')
+"""
+
+
+def test_the_env_node_seen_first_keeps_the_arena_however_long_its_environment_loads(nodes, probe, tmp_path):
+    # The first env node is in the graph but still loading its environment when the second one
+    # claims the arena: the first one's claim still comes first (it dates from joining the graph).
+    (tmp_path / 'held_environment.py').write_text(HELD_ENVIRONMENT)
+    release = tmp_path / 'release'
+    held = {'PYTHONPATH': f'{tmp_path}:{os.environ.get("PYTHONPATH", "")}', 'LIOM_TEST_RELEASE': str(release)}
+    first = nodes.start(
+        'env-first',
+        node_command('liom_env_node', 'env_node', ros_args(environment='held_environment:spec', copies=2)),
+        env=held,
+    )
+    probe.spin_until(lambda: probe.has_node('env_node', ARENA), 30, 'the first env node in the graph')
+    second = nodes.start(
+        'env-second',
+        node_command('liom_env_node', 'env_node', ros_args(environment='double_speaker_listener', copies=3)),
+    )
+    probe.spin_until(
+        lambda: 'double_speaker_listener: 3 copies' in second.output(), 60, 'the second env node running'
+    )
+    assert 'speaker_listener: 2 copies' not in first.output(), first.output()  # still loading
+    release.touch()
+    assert nodes.wait([second.name], timeout_s=60)[second.name] == 2, second.output()
+    assert f'{ARENA} already has an env node' in second.output()
+    assert "2 copies of 'speaker_listener'" in second.output()
+    probe.spin_until(lambda: 'a second env node (' in first.output(), 30, 'the refusal in the first env')
+    assert first.returncode() is None, first.output()
+    nodes.stop([first.name])
 
 
 def test_an_agent_whose_checkpoint_does_not_fit_the_arena_stops_naming_both(nodes, tmp_path):
