@@ -1,6 +1,6 @@
 """How well a run's embedding mean mu(z_t) names the opponent: a held-out probe.
 
-Usage: python results/lbf_probe.py RUN [STEP ...] [--probe linear|mlp] [--episodes N]
+Usage: python results/lbf_probe.py RUN [STEP ...] [--probe linear|mlp ...] [--episodes N]
 (default steps 5 and 20, the linear probe, 4,000 episodes)
 
 Plays N evaluation episodes of RUN's checkpoint (seed 7), takes mu(z) at step t of each
@@ -89,34 +89,41 @@ PROBES = {'linear': linear_probe, 'mlp': mlp_probe}
 
 
 def probe_run(
-    run: Path, steps: list[int], probe: str = 'linear', episodes: int = EPISODES
+    run: Path, steps: list[int], probes: tuple[str, ...] = ('linear',), episodes: int = EPISODES
 ) -> list[tuple[int, float]] | None:
-    """Play RUN's checkpoint on the probe's episodes and probe mu(z) at each step, in order.
+    """Play RUN's checkpoint once on the probe's episodes; probe mu(z) with each probe at each step.
 
-    Returns (episodes, held-out accuracy) per step; ``None`` for a method without an encoder.
+    Returns (episodes, held-out accuracy) per probe and step, probe-major, in the order given;
+    ``None`` for a method without an encoder.
     """
     (played,) = evaluate_run(run, episodes, SEED)
     if played.result.embeddings is None:
         return None
-    torch.manual_seed(SEED)
-    return [probe_accuracy(played.result.embeddings, step, PROBES[probe]) for step in steps]
+    probed = []
+    for probe in probes:
+        torch.manual_seed(SEED)
+        probed += [probe_accuracy(played.result.embeddings, step, PROBES[probe]) for step in steps]
+    return probed
 
 
 def main() -> None:
-    """Print the probe's held-out accuracy at each step asked for."""
+    """Print each probe's held-out accuracy at each step asked for."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('run', type=Path, help='a run directory with checkpoint.npz')
     parser.add_argument('steps', type=int, nargs='*', default=[5, 20], help='episode steps to probe')
-    parser.add_argument('--probe', choices=tuple(PROBES), default='linear', help='how mu(z) is read')
+    parser.add_argument(
+        '--probe', choices=tuple(PROBES), nargs='+', default=['linear'], help='how mu(z) is read'
+    )
     parser.add_argument('--episodes', type=int, default=EPISODES, help='episodes to play')
     args = parser.parse_args()
     torch.set_num_threads(1)
-    probed = probe_run(args.run, args.steps, args.probe, args.episodes)
+    probed = probe_run(args.run, args.steps, tuple(args.probe), args.episodes)
     if probed is None:
         raise SystemExit(f'{args.run}: its method has no encoder to probe')
-    for step, (episodes, accuracy) in zip(args.steps, probed, strict=True):
+    asked = [(probe, step) for probe in args.probe for step in args.steps]
+    for (probe, step), (episodes, accuracy) in zip(asked, probed, strict=True):
         print(
-            f'{args.run} step {step}: {episodes} episodes, {args.probe} probe, '
+            f'{args.run} step {step}: {episodes} episodes, {probe} probe, '
             f'held-out accuracy of the opponent id {accuracy:.3f}'
         )
 

@@ -145,3 +145,33 @@ def test_truncated_steps_carry_the_value_of_the_last_observation(bootstrap):
         np.testing.assert_allclose(acted.truncation_value[rows], expected[rows], rtol=1e-6)
         assert not acted.truncation_value[~rows].any()
     assert truncations == 1  # the 25-step horizon ends once in 30 steps
+
+
+def test_nom_id_reads_the_id_of_the_opponent_of_each_step_and_of_the_episode_that_ended():
+    config = TrainConfig(env='speaker_listener', method='nom_id', seed=7, bootstrap_truncated=True)
+    spec = builtin_environment('speaker_listener')
+    learner = build_learner(config, spec, spec.spaces())
+    width = spec.spaces().controlled_observation_dim
+    assert learner.model.config.observation_dim == width + 10
+    actor = ArenaActor(build_arena(config, spec, 4, 7), learner.model, method('nom_id'), True)
+    actor.reset(7)
+    played: list[np.ndarray] = [actor.arena.opponent_id.copy()]
+    checked_ends = 0
+    for _ in range(60):
+        acted = actor.step()
+        # Each step's policy input is o1 followed by the one-hot id of the opponent playing it.
+        np.testing.assert_array_equal(acted.observation[:, width:], np.eye(10)[acted.arena.opponent_id])
+        np.testing.assert_array_equal(acted.arena.opponent_id, played[-1])
+        result = acted.arena.result
+        rows = result.truncated
+        if rows.any():
+            # The last observation's value is taken with the id of the episode that ended.
+            final = np.concatenate(
+                [result.final_observation[rows], np.eye(10)[acted.arena.opponent_id[rows]]], 1
+            )
+            value = actor.acting.step(None, final.astype(np.float32), None).value
+            np.testing.assert_allclose(acted.truncation_value[rows], value, rtol=1e-6)
+            checked_ends += 1
+        played.append(actor.arena.opponent_id.copy())
+    assert checked_ends >= 2
+    assert len({tuple(p) for p in played}) > 1  # new episodes brought other opponents

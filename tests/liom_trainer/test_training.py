@@ -73,9 +73,10 @@ def test_a_run_logs_the_evaluation_protocol_and_exports_the_agent(tmp_path):
         assert torch.equal(value, agent.state_dict()[name])
 
 
-def test_fiom_has_no_execution_checkpoint(tmp_path):
+@pytest.mark.parametrize('method_name', ['fiom', 'nom_id'])
+def test_a_method_that_reads_the_opponent_has_no_execution_checkpoint(tmp_path, method_name):
     train(
-        _small(method='fiom', total_steps=1000),
+        _small(method=method_name, total_steps=1000),
         tmp_path,
         progress_stream=None,
         log=lambda _: None,

@@ -164,7 +164,9 @@ class TrainConfig:
     preset: str = _option(
         'default', 'named settings the other values started from: default, paper or authors'
     )
-    method: str = _option('liom', 'learner: liom, fiom, nom, liom_obs_act, liom_obs_rew or liom_act_rew')
+    method: str = _option(
+        'liom', 'learner: liom, fiom, nom, liom_obs_act, liom_obs_rew, liom_act_rew or nom_id'
+    )
     seed: int = _option(0, 'seed of the environments, opponents, initial weights and sampling')
     total_steps: int = _option(10_000_000, 'environment steps to train for, summed over the parallel copies')
     num_envs: int = _option(10, 'parallel environment copies E')

@@ -25,11 +25,19 @@ class Method:
     """LIOM family: the controlled agent's local history the encoder reads."""
     privileged: bool = False
     """FIOM: the encoder reads the opponent's observation and previous action instead."""
+    sees_opponent_id: bool = False
+    """The policy reads the opponent's id (one-hot) beside its observation: a reference for
+    analyses, the most any model of the opponent could tell it; privileged at execution."""
 
     @property
     def has_opponent_model(self) -> bool:
         """Whether the method trains an encoder and a decoder."""
         return self.local_inputs is not None or self.privileged
+
+    @property
+    def executable(self) -> bool:
+        """Whether the agent node can run it: it reads the controlled agent's own topics only."""
+        return not (self.privileged or self.sees_opponent_id)
 
 
 METHODS: dict[str, Method] = {
@@ -42,6 +50,11 @@ METHODS: dict[str, Method] = {
             privileged=True,
         ),
         Method('nom', 'NOM: A2C without an opponent model'),
+        Method(
+            'nom_id',
+            "NOM told the opponent's id: A2C on o1 and the id one-hot, no opponent model (a reference)",
+            sees_opponent_id=True,
+        ),
         Method('liom_obs_act', 'LIOM ablation: observation and action', LocalInputs(reward=False)),
         Method('liom_obs_rew', 'LIOM ablation: observation and reward', LocalInputs(action=False)),
         Method('liom_act_rew', 'LIOM ablation: action and reward', LocalInputs(observation=False)),

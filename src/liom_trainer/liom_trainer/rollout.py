@@ -92,7 +92,11 @@ class ArenaActor:
         spaces = arena.env.spaces
         self.action_sizes = spaces.controlled_action_sizes
         self.opponent_action_sizes = spaces.opponent_action_sizes
-        self._observation = np.zeros((self.copies, spaces.controlled_observation_dim), np.float32)
+        sees_id = method.sees_opponent_id
+        self._opponent_ids = np.eye(len(arena.opponents), dtype=np.float32) if sees_id else None
+        self._observation = self._policy_observation(
+            np.zeros((self.copies, spaces.controlled_observation_dim), np.float32), arena.opponent_id
+        )
         self._opponent_observation = np.zeros((self.copies, spaces.opponent_observation_dim), np.float32)
         self._previous_action = np.zeros((self.copies, sum(self.action_sizes)), np.float32)
         self._previous_reward = np.zeros(self.copies, np.float32)
@@ -118,7 +122,7 @@ class ArenaActor:
         self.rng = np.random.default_rng([seed, 1])
         self._noise = self._noise[:0]
         self._noise_used = 0
-        self._observation = first.observation
+        self._observation = self._policy_observation(first.observation, self.arena.opponent_id)
         self._opponent_observation = first.opponent_observation
         self._previous_action[:] = 0.0
         self._previous_reward[:] = 0.0
@@ -150,9 +154,15 @@ class ArenaActor:
             return None
         return self.method.local_inputs.build(observation, previous_action, previous_reward)
 
+    def _policy_observation(self, observation: Array, opponent_id: NDArray[np.int64]) -> Array:
+        """What the policy reads: o1, and for :attr:`Method.sees_opponent_id` the id one-hot after it."""
+        if self._opponent_ids is None:
+            return observation
+        return np.concatenate([observation, self._opponent_ids[opponent_id]], axis=1)
+
     @property
     def observation(self) -> Array:
-        """o1 of the current step."""
+        """The policy's input of the current step: o1 (and the opponent's id, if the method sees it)."""
         return self._observation
 
     @property
@@ -175,7 +185,8 @@ class ArenaActor:
         arena_step = self.arena.step(action)
         result = arena_step.result
         done = result.done
-        self._observation = result.observation
+        # The arena has drawn the opponents of the episodes that start with this observation.
+        self._observation = self._policy_observation(result.observation, self.arena.opponent_id)
         self._opponent_observation = result.opponent_observation
         if self._cut_at.any():
             # Synchronised copies of a fixed-horizon environment put every episode end into the
@@ -189,7 +200,7 @@ class ArenaActor:
             self._cut_at[done | cut] = 0
             if cut.any():
                 restarted = self.arena.reset_copies(cut)
-                self._observation = restarted.observation
+                self._observation = self._policy_observation(restarted.observation, self.arena.opponent_id)
                 self._opponent_observation = restarted.opponent_observation
                 done = done | cut
         truncation_value = np.zeros(self.copies, np.float32)
@@ -238,7 +249,8 @@ class ArenaActor:
             one_hot_codes(arena_step.opponent_action[rows], self.opponent_action_sizes),
         )
         state = None if out.hidden is None or out.cell is None else (out.hidden[rows], out.cell[rows])
-        value: Array = self.acting.step(encoder_input, result.final_observation[rows], state).value
+        observation = self._policy_observation(result.final_observation[rows], arena_step.opponent_id[rows])
+        value: Array = self.acting.step(encoder_input, observation, state).value
         return value
 
     def _next_noise(self) -> Array:

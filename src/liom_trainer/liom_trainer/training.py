@@ -133,7 +133,8 @@ def model_config(config: TrainConfig, spec: EnvironmentSpec, spaces: Environment
     return AgentModelConfig(
         environment=spec.name,
         method=chosen.name,
-        observation_dim=spaces.controlled_observation_dim,
+        observation_dim=spaces.controlled_observation_dim
+        + (len(spec.make_opponents()) if chosen.sees_opponent_id else 0),
         action_sizes=spaces.controlled_action_sizes,
         latent_dim=config.latent_size if chosen.has_opponent_model else 0,
         encoder_input_dim=encoder_input_dim(
@@ -417,7 +418,7 @@ def _train_held(
         if board is not None:
             board.add_scalars(step, row)
         save_training_checkpoint(files.checkpoint, config, learner, progress)
-        if chosen.local_inputs is not None or not chosen.has_opponent_model:
+        if chosen.executable:
             save_execution_checkpoint(files.agent, learner.model)
         last = (row['eval_return_mean'], row['eval_return_ci95'])
     if bar is not None:
