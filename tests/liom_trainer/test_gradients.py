@@ -67,7 +67,7 @@ def _hand(learner: Learner, chunk: Chunk, record: ActingRecord | None, noise: No
 
 
 @pytest.mark.parametrize('env', ['speaker_listener', 'double_speaker_listener', 'level_based_foraging'])
-@pytest.mark.parametrize('method_name', ['liom', 'fiom', 'nom', 'liom_act_rew'])
+@pytest.mark.parametrize('method_name', ['liom', 'fiom', 'nom', 'liom_act_rew', 'nom_id'])
 def test_hand_gradient_equals_autograd(env, method_name):
     learner, chunk = _learner_and_chunk(env, method_name)
     noise = learner.draw_noise(chunk.action.shape[0] * chunk.action.shape[1])
@@ -77,7 +77,7 @@ def test_hand_gradient_equals_autograd(env, method_name):
     expected = _gradients(learner)
     metrics = _hand(learner, chunk, None, noise)
     hand = _gradients(learner)
-    assert len(hand) == (1 if method_name == 'nom' else 2)
+    assert len(hand) == (1 if method_name.startswith('nom') else 2)
     for want, got in zip(expected, hand, strict=True):
         assert want.abs().max() > 0
         torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))
