@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from liom_trainer.evaluate_runs import evaluate_run
-from liom_trainer.statistics import confidence_interval, format_estimate
+from liom_trainer.statistics import format_mean
 
 RUNS = Path('runs/ablations/lbf_finetune_best')
 OPPONENTS = 10
@@ -38,18 +38,14 @@ def headroom(seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     theirs = np.zeros(OPPONENTS)
     for opponent in range(OPPONENTS):
         (specialist,) = evaluate_run(RUNS / f'opp{opponent}' / f'seed{seed}', SPECIALIST_EPISODES, SEED)
-        if set(np.unique(specialist.result.opponent_ids)) != {opponent}:
-            played = np.unique(specialist.result.opponent_ids)
+        played = np.unique(specialist.result.opponent_ids)
+        if played.tolist() != [opponent]:
             msg = f'{specialist.run} played opponents {played}, not {opponent} alone'
             raise SystemExit(msg)
         against = control.result.opponent_ids == opponent
         gain[opponent] = specialist.result.returns.mean() - control.result.returns[against].mean()
         theirs[opponent] = specialist.result.opponent_returns.mean()
     return gain, theirs
-
-
-def _over_seeds(values: NDArray[np.float64]) -> str:
-    return format_estimate(float(values.mean()), float(confidence_interval(values)))
 
 
 def main() -> None:
@@ -68,10 +64,10 @@ def main() -> None:
     for opponent in range(OPPONENTS):
         cells = ' | '.join(f'{g:+.3f}' for g in gain[opponent])
         beside = np.mean([t[opponent] for t in theirs])
-        print(f'| {opponent} | {cells} | {_over_seeds(gain[opponent])} | {beside:.3f} |')
+        print(f'| {opponent} | {cells} | {format_mean(gain[opponent])} | {beside:.3f} |')
     mean = gain.mean(0)
     cells = ' | '.join(f'{g:+.4f}' for g in mean)
-    print(f'| mean of the ten | {cells} | {_over_seeds(mean)} | {np.mean(theirs):.3f} |')
+    print(f'| mean of the ten | {cells} | {format_mean(mean)} | {np.mean(theirs):.3f} |')
 
 
 if __name__ == '__main__':

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from liom_trainer.evaluate_runs import evaluate_run
-from liom_trainer.statistics import confidence_interval, format_estimate
+from liom_trainer.statistics import format_mean
 
 SEED = 0
 
@@ -44,15 +44,14 @@ def main() -> None:
         returns_a = played_a.result.returns.astype(np.float64)
         returns_b = played_b.result.returns.astype(np.float64)
         difference = returns_a - returns_b
-        paired = format_estimate(float(difference.mean()), float(confidence_interval(difference)))
+        paired = format_mean(difference)
         print(f'| {a} | {b} | {returns_a.mean():.4f} | {returns_b.mean():.4f} | {paired} |', flush=True)
         opponents = played_a.result.opponent_ids
         if not np.array_equal(opponents, played_b.result.opponent_ids):
             parser.error(f'{a} and {b} met other opponents in the same episodes: not a pair')
         for opponent in np.unique(opponents):
             against = difference[opponents == opponent]
-            estimate = format_estimate(float(against.mean()), float(confidence_interval(against)))
-            split.append(f'| {a} | {b} | {opponent} | {len(against):,} | {estimate} |')
+            split.append(f'| {a} | {b} | {opponent} | {len(against):,} | {format_mean(against)} |')
     if args.per_opponent:
         print('\n| A | B | opponent | episodes | A - B (paired) |\n|---|---|---:|---:|---:|')
         print('\n'.join(split))

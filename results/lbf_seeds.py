@@ -22,16 +22,12 @@ from lbf_probe import probe_run
 from numpy.typing import NDArray
 
 from liom_trainer.evaluate_runs import evaluate_run
-from liom_trainer.statistics import confidence_interval, format_estimate
+from liom_trainer.statistics import format_mean
 
 RUNS = Path('runs/paper_budget/level_based_foraging_full_sight')
 EPISODES = 10_000
 SEED = 0
 METHODS = ('liom', 'fiom', 'nom')
-
-
-def _paired(difference: NDArray[np.float64]) -> str:
-    return format_estimate(float(difference.mean()), float(confidence_interval(difference)))
 
 
 def _probe(run: Path) -> str:
@@ -59,7 +55,7 @@ def main() -> None:
             probes[name] = '' if played.result.embeddings is None else _probe(run)
         print(
             f'| {seed} | {own["liom"].mean():.4f} | {own["fiom"].mean():.4f} | {own["nom"].mean():.4f} '
-            f'| {_paired(own["liom"] - own["nom"])} | {_paired(own["fiom"] - own["nom"])} '
+            f'| {format_mean(own["liom"] - own["nom"])} | {format_mean(own["fiom"] - own["nom"])} '
             f'| {theirs["liom"]:.3f} / {theirs["fiom"]:.3f} / {theirs["nom"]:.3f} '
             f'| {probes["liom"]}; {probes["fiom"]} |',
             flush=True,

@@ -77,7 +77,7 @@ def test_hand_gradient_equals_autograd(env, method_name):
     expected = _gradients(learner)
     metrics = _hand(learner, chunk, None, noise)
     hand = _gradients(learner)
-    assert len(hand) == (1 if method_name.startswith('nom') else 2)
+    assert len(hand) == (2 if method(method_name).has_opponent_model else 1)
     for want, got in zip(expected, hand, strict=True):
         assert want.abs().max() > 0
         torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from liom_trainer.statistics import confidence_interval, format_estimate, t_quantile_975
+from liom_trainer.statistics import confidence_interval, format_estimate, format_mean, t_quantile_975
 
 
 def test_100_episodes_get_the_normal_interval():
@@ -48,3 +48,10 @@ def test_one_value_has_no_interval():
 )
 def test_an_estimate_shows_its_interval_to_two_significant_digits(mean, ci95, shown):
     assert format_estimate(mean, ci95) == shown
+
+
+def test_a_mean_is_shown_with_the_interval_of_its_values():
+    values = np.array([0.241, 0.2249, 0.2449, 0.2391, 0.25])
+    assert format_mean(values) == format_estimate(float(values.mean()), float(confidence_interval(values)))
+    assert format_mean(values) == '0.240 +- 0.012'
+    assert format_mean(np.array([0.2396])) == '0.240 +- nan'

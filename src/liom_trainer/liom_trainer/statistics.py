@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ['confidence_interval', 'estimate_decimals', 'format_estimate', 't_quantile_975']
+__all__ = ['confidence_interval', 'estimate_decimals', 'format_estimate', 'format_mean', 't_quantile_975']
 
 _T_975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
           2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
@@ -53,3 +53,8 @@ def format_estimate(mean: float, ci95: float) -> str:
     """``mean +- ci95`` at :func:`estimate_decimals`, as the results tables print it."""
     decimals = estimate_decimals(mean, ci95)
     return f'{mean:.{decimals}f} +- {ci95:.{decimals}f}'
+
+
+def format_mean(values: NDArray[np.float64]) -> str:
+    """The mean of 1-D ``values`` +- its 95% confidence interval, as :func:`format_estimate` prints it."""
+    return format_estimate(float(values.mean()), float(confidence_interval(values)))
