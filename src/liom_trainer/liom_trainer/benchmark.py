@@ -25,11 +25,12 @@ import torch
 
 from liom_env_node.environments import BUILTIN_ENVIRONMENTS, load_environment
 from liom_trainer.config import TrainConfig
+from liom_trainer.learner import Learner
 from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor, RolloutCollector
 from liom_trainer.training import build_arena, build_learner, configure_compute
 
-__all__ = ['TARGETS', 'Throughput', 'add_parser', 'measure_training']
+__all__ = ['TARGETS', 'Throughput', 'add_parser', 'measure_training', 'training_parts']
 
 TARGETS = {'speaker_listener': 12_000.0, 'double_speaker_listener': 12_000.0, 'level_based_foraging': 8_000.0}
 """LIOM steps/s each built-in environment should reach on the 2-core development machine."""
@@ -50,15 +51,14 @@ class Throughput:
     """Of the timed budget, the time spent in updates."""
 
 
-def measure_training(
+def training_parts(
     env: str,
     method_name: str,
     batched: bool,
-    seconds: float,
     copies: int = 10,
     overrides: Mapping[str, Any] | None = None,
-) -> Throughput:
-    """Train for about ``seconds`` (after a warm-up) in this process and measure it.
+) -> tuple[Learner, RolloutCollector]:
+    """The learner and collector :func:`measure_training` times, after its 10 warm-up updates.
 
     ``overrides`` replaces fields of the default configuration (for example ``vae_replay``).
     """
@@ -72,6 +72,23 @@ def measure_training(
     collector = RolloutCollector(actor, config.rollout_length)
     for _ in range(10):
         learner.update(collector.collect())
+    return learner, collector
+
+
+def measure_training(
+    env: str,
+    method_name: str,
+    batched: bool,
+    seconds: float,
+    copies: int = 10,
+    overrides: Mapping[str, Any] | None = None,
+) -> Throughput:
+    """Train for about ``seconds`` (after a warm-up) in this process and measure it.
+
+    ``overrides`` replaces fields of the default configuration (for example ``vae_replay``).
+    """
+    learner, collector = training_parts(env, method_name, batched, copies, overrides)
+    spec_name = load_environment(env).name
     steps = 0
     collecting = updating = 0.0
     start = time.perf_counter()
@@ -85,7 +102,7 @@ def measure_training(
         steps += chunk.action.shape[0] * chunk.action.shape[1]
     rate = steps / (time.perf_counter() - start)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
-    return Throughput(spec.name, method_name, batched, rate, peak, collecting, updating)
+    return Throughput(spec_name, method_name, batched, rate, peak, collecting, updating)
 
 
 def _row_processes() -> ProcessPoolExecutor:
