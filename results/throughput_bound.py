@@ -162,6 +162,10 @@ def main() -> None:
         key, value = item.split('=', 1)
         overrides[key] = int(value)
     envs = arguments or list(TARGETS)
+    unknown = [env for env in envs if env not in TARGETS]
+    if unknown:
+        msg = f'no throughput target for {", ".join(unknown)}: choose from {", ".join(TARGETS)}'
+        raise SystemExit(msg)
     print(f'# LIOM, 10 copies, one thread, overrides {overrides or "none"}; ms per 50 environment steps')
     print(
         '| environment | measured steps/s | collect + update ms | products | MFLOP | products alone ms |'
