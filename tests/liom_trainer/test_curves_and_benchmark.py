@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from liom_trainer.benchmark import measure_training
+from liom_trainer.benchmark import measure_training, training_parts
 from liom_trainer.cli import main
+from liom_trainer.config import TrainConfig
 from liom_trainer.curves import format_steps, load_curves
 from liom_trainer.statistics import t_quantile_975
 from liom_trainer.training import CSV_COLUMNS
@@ -161,7 +162,7 @@ def test_benchmark_exits_1_naming_a_missed_target(capsys):
     out = capsys.readouterr().out
     if 'below target' in out:
         assert code == 1
-        assert 'below target: speaker_listener LIOM' in out
+        assert 'below target: speaker_listener LIOM at preset default' in out
     else:
         assert code == 0
         assert 'targets met' in out
@@ -179,6 +180,12 @@ def test_a_misspelt_benchmark_row_is_named_before_anything_runs(flags, message, 
     assert message in capsys.readouterr().err
 
 
+def test_an_unknown_benchmark_preset_is_refused_by_the_parser(capsys):
+    with pytest.raises(SystemExit, match='2'):
+        main(['benchmark', '--preset', 'fastest'])
+    assert "argument --preset: invalid choice: 'fastest'" in capsys.readouterr().err
+
+
 def test_a_measurement_splits_its_time_between_acting_and_updates_and_takes_overrides():
     default = measure_training('speaker_listener', 'liom', batched=True, seconds=0.5)
     no_replay = measure_training(
@@ -191,3 +198,13 @@ def test_a_measurement_splits_its_time_between_acting_and_updates_and_takes_over
         measure_training(
             'speaker_listener', 'liom', batched=True, seconds=0.1, overrides={'no_such_field': 1}
         )
+
+
+@pytest.mark.parametrize('preset', ['default', 'paper', 'authors'])
+def test_a_measurement_trains_the_preset_it_is_given_with_overrides_over_it(preset):
+    learner, _ = training_parts(
+        'speaker_listener', 'liom', batched=True, overrides={'seed': 3}, preset=preset
+    )
+    expected = TrainConfig.from_preset(preset, env='speaker_listener', method='liom', seed=3)
+    assert learner.config.preset == preset
+    assert learner.config.differences(expected) == []

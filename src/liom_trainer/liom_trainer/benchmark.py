@@ -1,10 +1,10 @@
 """``liom benchmark``: training throughput of the in-process trainer, updates included.
 
 Each measurement trains one method on one environment (10 copies by default, one torch thread,
-the default configuration otherwise) for a fixed wall-clock budget after a warm-up, and reports
-environment steps/s (copies * steps / s, acting and updates together) and the process's peak
-resident memory. Every measurement runs in its own process (forked from a server that has done
-the imports), so peak memory is that run's alone.
+a preset's configuration otherwise: ``--preset``, the default preset unless given) for a fixed
+wall-clock budget after a warm-up, and reports environment steps/s (copies * steps / s, acting
+and updates together) and the process's peak resident memory. Every measurement runs in its own
+process (forked from a server that has done the imports), so peak memory is that run's alone.
 The same trainer fed by the PettingZoo reference environments is measured in the same run, for
 the batched / PettingZoo ratio.
 """
@@ -24,7 +24,7 @@ from typing import Any
 import torch
 
 from liom_env_node.environments import BUILTIN_ENVIRONMENTS, load_environment
-from liom_trainer.config import TrainConfig
+from liom_trainer.config import PRESETS, TrainConfig
 from liom_trainer.learner import Learner
 from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor, RolloutCollector
@@ -57,12 +57,16 @@ def training_parts(
     batched: bool,
     copies: int = 10,
     overrides: Mapping[str, Any] | None = None,
+    preset: str = 'default',
 ) -> tuple[Learner, RolloutCollector]:
     """The learner and collector :func:`measure_training` times, after its 10 warm-up updates.
 
-    ``overrides`` replaces fields of the default configuration (for example ``vae_replay``).
+    The configuration is ``preset``'s for ``env``; ``overrides`` replaces fields of it (for
+    example ``vae_replay``).
     """
-    config = TrainConfig(env=env, method=method_name, num_envs=copies, batched=batched, **(overrides or {}))
+    config = TrainConfig.from_preset(
+        preset, env=env, method=method_name, num_envs=copies, batched=batched, **(overrides or {})
+    )
     configure_compute(config)
     spec = load_environment(env)
     learner = build_learner(config, spec, spec.spaces())
@@ -82,12 +86,14 @@ def measure_training(
     seconds: float,
     copies: int = 10,
     overrides: Mapping[str, Any] | None = None,
+    preset: str = 'default',
 ) -> Throughput:
     """Train for about ``seconds`` (after a warm-up) in this process and measure it.
 
-    ``overrides`` replaces fields of the default configuration (for example ``vae_replay``).
+    The configuration is ``preset``'s; ``overrides`` replaces fields of it (for example
+    ``vae_replay``).
     """
-    learner, collector = training_parts(env, method_name, batched, copies, overrides)
+    learner, collector = training_parts(env, method_name, batched, copies, overrides, preset)
     spec_name = load_environment(env).name
     steps = 0
     collecting = updating = 0.0
@@ -129,8 +135,8 @@ def _run(arguments: argparse.Namespace) -> int:
     # Each row is printed as soon as it is measured: a long benchmark shows its progress.
     print(
         f'# {platform.processor() or platform.machine()}, torch {torch.__version__}, 1 torch thread, '
-        f'{arguments.copies} copies, {arguments.seconds:g} s per row, each row its own process '
-        f'({len(plan)} rows)',
+        f'{arguments.copies} copies, preset {arguments.preset}, {arguments.seconds:g} s per row, '
+        f'each row its own process ({len(plan)} rows)',
         flush=True,
     )
     print('| environment | method | environments | steps/s (updates included) | peak memory MiB |')
@@ -139,7 +145,13 @@ def _run(arguments: argparse.Namespace) -> int:
     with _row_processes() as processes:
         for env, name, from_batched in plan:
             measured = processes.submit(
-                measure_training, env, name, from_batched, arguments.seconds, arguments.copies
+                measure_training,
+                env,
+                name,
+                from_batched,
+                arguments.seconds,
+                arguments.copies,
+                preset=arguments.preset,
             )
             try:
                 row = measured.result()
@@ -160,7 +172,10 @@ def _run(arguments: argparse.Namespace) -> int:
             print(f'{batched.environment}: LIOM batched / PettingZoo = {ratio:.1f}x')
         target = TARGETS.get(env) if arguments.target else None
         if batched is not None and target is not None and batched.steps_per_second < target:
-            missed.append(f'below target: {env} LIOM {batched.steps_per_second:,.0f} steps/s < {target:,.0f}')
+            missed.append(
+                f'below target: {env} LIOM at preset {arguments.preset} '
+                f'{batched.steps_per_second:,.0f} steps/s < {target:,.0f}'
+            )
     for line in missed:
         print(line)
     print('targets met' if not missed else 'targets missed')
@@ -176,6 +191,9 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument('--method', nargs='+', default=['liom', 'fiom', 'nom'], help='methods')
     parser.add_argument('--seconds', type=float, default=10.0, help='timed budget per row')
     parser.add_argument('--copies', type=int, default=10, help='parallel environment copies')
+    parser.add_argument(
+        '--preset', choices=PRESETS, default='default', help='the configuration measured (targets: default)'
+    )
     parser.add_argument(
         '--pettingzoo',
         action=argparse.BooleanOptionalAction,
