@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from liom_trainer.benchmark import measure_training, training_parts
+from liom_trainer.benchmark import TARGETS, Throughput, measure_training, missed_targets, training_parts
 from liom_trainer.cli import main
 from liom_trainer.config import TrainConfig
 from liom_trainer.curves import format_steps, load_curves
@@ -155,17 +155,55 @@ def test_benchmark_measures_each_method_and_the_pettingzoo_path_in_its_own_proce
     assert code == 0
 
 
-def test_benchmark_exits_1_naming_a_missed_target(capsys):
-    code = main(
-        ['benchmark', '--env', 'speaker_listener', '--method', 'liom', '--seconds', '0.2', '--no-pettingzoo']
-    )
+@pytest.mark.parametrize(
+    ('target', 'flags', 'code', 'verdict'),
+    [
+        (1e12, [], 1, 'targets missed'),
+        (1e12, ['--no-target'], 0, 'targets missed'),  # reported, not failed
+        (1.0, [], 0, 'targets met'),
+    ],
+)
+def test_benchmark_judges_the_measured_rate_against_the_target(
+    target, flags, code, verdict, capsys, monkeypatch
+):
+    # The target is set out of any machine's reach, or within every machine's, so that the
+    # verdict does not depend on how fast this one is today.
+    monkeypatch.setitem(TARGETS, 'speaker_listener', target)
+    argv = [
+        'benchmark',
+        '--env',
+        'speaker_listener',
+        '--method',
+        'liom',
+        '--seconds',
+        '0.2',
+        '--no-pettingzoo',
+    ]
+    assert main([*argv, *flags]) == code
     out = capsys.readouterr().out
-    if 'below target' in out:
-        assert code == 1
-        assert 'below target: speaker_listener LIOM at preset default' in out
-    else:
-        assert code == 0
-        assert 'targets met' in out
+    assert out.splitlines()[-1] == verdict
+    assert ('below target: speaker_listener LIOM at preset default' in out) == (verdict == 'targets missed')
+
+
+def _throughput(env: str, method_name: str, batched: bool, rate: float) -> Throughput:
+    return Throughput(env, method_name, batched, rate, 100.0, 0.5, 0.5)
+
+
+def test_only_batched_liom_rows_are_judged_against_the_targets():
+    slow = 0.5 * TARGETS['speaker_listener']
+    rows = [
+        _throughput('speaker_listener', 'nom', True, slow),
+        _throughput('speaker_listener', 'liom', False, slow),  # PettingZoo: the reference path
+        _throughput('speaker_listener', 'liom', True, slow),
+        _throughput('level_based_foraging', 'liom', True, 2 * TARGETS['level_based_foraging']),
+    ]
+    assert missed_targets(rows, 'paper') == [
+        f'below target: speaker_listener LIOM at preset paper {slow:,.0f} steps/s < '
+        f'{TARGETS["speaker_listener"]:,.0f}'
+    ]
+    assert missed_targets(rows[3:], 'default') == []
+    assert missed_targets(rows[:2], 'default') is None
+    assert missed_targets([_throughput('my_task', 'liom', True, 1.0)], 'default') is None
 
 
 @pytest.mark.parametrize(

@@ -16,7 +16,7 @@ import multiprocessing
 import platform
 import resource
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
@@ -30,7 +30,7 @@ from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor, RolloutCollector
 from liom_trainer.training import build_arena, build_learner, configure_compute
 
-__all__ = ['TARGETS', 'Throughput', 'add_parser', 'measure_training', 'training_parts']
+__all__ = ['TARGETS', 'Throughput', 'add_parser', 'measure_training', 'missed_targets', 'training_parts']
 
 TARGETS = {'speaker_listener': 12_000.0, 'double_speaker_listener': 12_000.0, 'level_based_foraging': 8_000.0}
 """LIOM steps/s each built-in environment should reach on the 2-core development machine."""
@@ -111,6 +111,24 @@ def measure_training(
     return Throughput(spec_name, method_name, batched, rate, peak, collecting, updating)
 
 
+def missed_targets(
+    rows: Sequence[Throughput], preset: str, targets: Mapping[str, float] = TARGETS
+) -> list[str] | None:
+    """A line naming each batched LIOM row below its environment's target, in row order.
+
+    None when no row has a target to be judged by (no LIOM row, or only other environments).
+    """
+    judged = [r for r in rows if r.method == 'liom' and r.batched and r.environment in targets]
+    if not judged:
+        return None
+    return [
+        f'below target: {r.environment} LIOM at preset {preset} '
+        f'{r.steps_per_second:,.0f} steps/s < {targets[r.environment]:,.0f}'
+        for r in judged
+        if r.steps_per_second < targets[r.environment]
+    ]
+
+
 def _row_processes() -> ProcessPoolExecutor:
     """A pool that runs each measurement in a new process, forked from one that has the imports.
 
@@ -162,7 +180,6 @@ def _run(arguments: argparse.Namespace) -> int:
             source = 'batched' if row.batched else 'PettingZoo'
             rate, memory = f'{row.steps_per_second:,.0f}', f'{row.peak_memory_mib:,.0f}'
             print(f'| {row.environment} | {row.method} | {source} | {rate} | {memory} |', flush=True)
-    missed = []
     for env in arguments.env:
         liom = [r for r in rows if r.environment == load_environment(env).name and r.method == 'liom']
         batched = next((r for r in liom if r.batched), None)
@@ -170,16 +187,15 @@ def _run(arguments: argparse.Namespace) -> int:
         if batched is not None and reference is not None:
             ratio = batched.steps_per_second / reference.steps_per_second
             print(f'{batched.environment}: LIOM batched / PettingZoo = {ratio:.1f}x')
-        target = TARGETS.get(env) if arguments.target else None
-        if batched is not None and target is not None and batched.steps_per_second < target:
-            missed.append(
-                f'below target: {env} LIOM at preset {arguments.preset} '
-                f'{batched.steps_per_second:,.0f} steps/s < {target:,.0f}'
-            )
+    missed = missed_targets(rows, arguments.preset)
+    if missed is None:
+        print('no LIOM row on an environment with a target')
+        return 0
     for line in missed:
         print(line)
+    # --no-target still reports the comparison; it only keeps a miss from failing the command.
     print('targets met' if not missed else 'targets missed')
-    return 1 if missed else 0
+    return 1 if missed and arguments.target else 0
 
 
 def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -201,6 +217,9 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help='also measure LIOM on PettingZoo',
     )
     parser.add_argument(
-        '--target', action=argparse.BooleanOptionalAction, default=True, help='exit 1 below the LIOM targets'
+        '--target',
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help='exit 1 below the LIOM targets (off: report them, exit 0)',
     )
     parser.set_defaults(run=_run)
