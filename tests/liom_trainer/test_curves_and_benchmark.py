@@ -121,7 +121,9 @@ def test_seeds_evaluated_at_other_steps_are_interpolated_onto_one_grid(tmp_path)
     np.testing.assert_allclose(curve.returns[1], [-10.0, -10.0 - 10.0 * 1000 / 1500, -30.0])
 
 
-ROW = re.compile(r'^\| (\w+) \| (\w+) \| (batched|PettingZoo) \| ([\d,]+) \| ([\d,]+) \|$', re.MULTILINE)
+ROW = re.compile(
+    r'^\| (\w+) \| (\w+) \| (batched|PettingZoo) \| (\w+) \| ([\d,]+) \| ([\d,]+) \|$', re.MULTILINE
+)
 
 
 def test_benchmark_measures_each_method_and_the_pettingzoo_path_in_its_own_process(capsys):
@@ -141,12 +143,12 @@ def test_benchmark_measures_each_method_and_the_pettingzoo_path_in_its_own_proce
     out = capsys.readouterr().out
     assert 'each row its own process (3 rows)' in out  # the plan, announced before the first row
     rows = ROW.findall(out)
-    assert [(env, m, source) for env, m, source, *_ in rows] == [
-        ('speaker_listener', 'liom', 'batched'),
-        ('speaker_listener', 'nom', 'batched'),
-        ('speaker_listener', 'liom', 'PettingZoo'),
+    assert [(env, m, source, preset) for env, m, source, preset, *_ in rows] == [
+        ('speaker_listener', 'liom', 'batched', 'default'),
+        ('speaker_listener', 'nom', 'batched', 'default'),
+        ('speaker_listener', 'liom', 'PettingZoo', 'default'),
     ]
-    rates = {(m, source): float(rate.replace(',', '')) for _, m, source, rate, _ in rows}
+    rates = {(m, source): float(rate.replace(',', '')) for _, m, source, _, rate, _ in rows}
     assert all(rate > 0 for rate in rates.values())
     assert all(int(memory.replace(',', '')) > 50 for *_, memory in rows)  # MiB: torch alone is more
     ratio = rates[('liom', 'batched')] / rates[('liom', 'PettingZoo')]
@@ -185,8 +187,33 @@ def test_benchmark_judges_the_measured_rate_against_the_target(
     assert ('below target: speaker_listener LIOM at preset default' in out) == (verdict == 'targets missed')
 
 
-def _throughput(env: str, method_name: str, batched: bool, rate: float) -> Throughput:
-    return Throughput(env, method_name, batched, rate, 100.0, 0.5, 0.5)
+def test_a_reference_preset_is_measured_after_each_row_and_only_the_preset_is_judged(capsys, monkeypatch):
+    monkeypatch.setitem(TARGETS, 'speaker_listener', 1.0)  # met by the measured rows, whatever their speed
+    argv = ['benchmark', '--env', 'speaker_listener', '--method', 'liom', 'nom', '--seconds', '0.2']
+    assert main([*argv, '--no-pettingzoo', '--reference', 'paper']) == 0
+    out = capsys.readouterr().out
+    assert 'preset default, reference preset paper' in out
+    rows = ROW.findall(out)
+    assert [(m, preset) for _, m, _, preset, *_ in rows] == [
+        ('liom', 'default'),
+        ('liom', 'paper'),
+        ('nom', 'default'),
+        ('nom', 'paper'),
+    ]
+    rates = {(m, preset): float(rate.replace(',', '')) for _, m, _, preset, rate, _ in rows}
+    for name in ('liom', 'nom'):
+        shown = re.search(rf'{name.upper()} default / paper = ([\d.]+)x', out)
+        assert shown is not None, out
+        assert float(shown.group(1)) == pytest.approx(
+            rates[(name, 'default')] / rates[(name, 'paper')], abs=0.006
+        )
+    assert out.splitlines()[-1] == 'targets met'
+
+
+def _throughput(
+    env: str, method_name: str, batched: bool, rate: float, preset: str = 'default'
+) -> Throughput:
+    return Throughput(env, method_name, batched, rate, 100.0, 0.5, 0.5, preset)
 
 
 def test_only_batched_liom_rows_are_judged_against_the_targets():
@@ -197,11 +224,16 @@ def test_only_batched_liom_rows_are_judged_against_the_targets():
         _throughput('speaker_listener', 'liom', True, slow),
         _throughput('level_based_foraging', 'liom', True, 2 * TARGETS['level_based_foraging']),
     ]
-    assert missed_targets(rows, 'paper') == [
-        f'below target: speaker_listener LIOM at preset paper {slow:,.0f} steps/s < '
+    assert missed_targets(rows, 'default') == [
+        f'below target: speaker_listener LIOM at preset default {slow:,.0f} steps/s < '
         f'{TARGETS["speaker_listener"]:,.0f}'
     ]
     assert missed_targets(rows[3:], 'default') == []
+    # A reference row (--reference) is measured for the ratio, not judged.
+    assert (
+        missed_targets([*rows[3:], _throughput('speaker_listener', 'liom', True, slow, 'paper')], 'default')
+        == []
+    )
     assert missed_targets(rows[:2], 'default') is None
     assert missed_targets([_throughput('my_task', 'liom', True, 1.0)], 'default') is None
 
@@ -211,6 +243,7 @@ def test_only_batched_liom_rows_are_judged_against_the_targets():
     [
         (['--env', 'speaker_listner'], "unknown environment 'speaker_listner'"),
         (['--method', 'telepathy'], "unknown method 'telepathy'"),
+        (['--reference', 'default'], '--reference default is the measured preset itself'),
     ],
 )
 def test_a_misspelt_benchmark_row_is_named_before_anything_runs(flags, message, capsys):

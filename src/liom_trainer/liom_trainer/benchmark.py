@@ -6,7 +6,9 @@ wall-clock budget after a warm-up, and reports environment steps/s (copies * ste
 and updates together) and the process's peak resident memory. Every measurement runs in its own
 process (forked from a server that has done the imports), so peak memory is that run's alone.
 The same trainer fed by the PettingZoo reference environments is measured in the same run, for
-the batched / PettingZoo ratio.
+the batched / PettingZoo ratio, and ``--reference PRESET`` measures each batched row again at
+another preset right after it, for the ratio of the two presets' speeds: speed varies too much
+from one day to the next on a shared machine for rows of different runs to be compared.
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ class Throughput:
     """Of the timed budget, the time spent acting (collecting chunks)."""
     update_seconds: float
     """Of the timed budget, the time spent in updates."""
+    preset: str = 'default'
+    """The preset whose configuration was measured."""
 
 
 def training_parts(
@@ -108,17 +112,22 @@ def measure_training(
         steps += chunk.action.shape[0] * chunk.action.shape[1]
     rate = steps / (time.perf_counter() - start)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
-    return Throughput(spec_name, method_name, batched, rate, peak, collecting, updating)
+    return Throughput(spec_name, method_name, batched, rate, peak, collecting, updating, preset)
 
 
 def missed_targets(
     rows: Sequence[Throughput], preset: str, targets: Mapping[str, float] = TARGETS
 ) -> list[str] | None:
-    """A line naming each batched LIOM row below its environment's target, in row order.
+    """A line naming each batched LIOM row of ``preset`` below its environment's target, in order.
 
     None when no row has a target to be judged by (no LIOM row, or only other environments).
+    Rows of another preset (``--reference``) are not judged.
     """
-    judged = [r for r in rows if r.method == 'liom' and r.batched and r.environment in targets]
+    judged = [
+        r
+        for r in rows
+        if r.method == 'liom' and r.batched and r.preset == preset and r.environment in targets
+    ]
     if not judged:
         return None
     return [
@@ -145,23 +154,31 @@ def _run(arguments: argparse.Namespace) -> int:
         load_environment(env)
     for name in arguments.method:
         method(name)
-    plan: list[tuple[str, str, bool]] = []
+    preset, reference = arguments.preset, arguments.reference
+    if reference == preset:
+        msg = f'--reference {reference} is the measured preset itself: name another one'
+        raise ValueError(msg)
+    plan: list[tuple[str, str, bool, str]] = []
     for env in arguments.env:
-        plan += [(env, name, True) for name in arguments.method]
+        for name in arguments.method:
+            plan.append((env, name, True, preset))
+            if reference is not None:
+                plan.append((env, name, True, reference))
         if arguments.pettingzoo:
-            plan.append((env, 'liom', False))
+            plan.append((env, 'liom', False, preset))
     # Each row is printed as soon as it is measured: a long benchmark shows its progress.
     print(
         f'# {platform.processor() or platform.machine()}, torch {torch.__version__}, 1 torch thread, '
-        f'{arguments.copies} copies, preset {arguments.preset}, {arguments.seconds:g} s per row, '
-        f'each row its own process ({len(plan)} rows)',
+        f'{arguments.copies} copies, preset {preset}'
+        + (f', reference preset {reference}' if reference is not None else '')
+        + f', {arguments.seconds:g} s per row, each row its own process ({len(plan)} rows)',
         flush=True,
     )
-    print('| environment | method | environments | steps/s (updates included) | peak memory MiB |')
-    print('|---|---|---|---:|---:|', flush=True)
+    print('| environment | method | environments | preset | steps/s (updates included) | peak memory MiB |')
+    print('|---|---|---|---|---:|---:|', flush=True)
     rows: list[Throughput] = []
     with _row_processes() as processes:
-        for env, name, from_batched in plan:
+        for env, name, from_batched, row_preset in plan:
             measured = processes.submit(
                 measure_training,
                 env,
@@ -169,25 +186,35 @@ def _run(arguments: argparse.Namespace) -> int:
                 from_batched,
                 arguments.seconds,
                 arguments.copies,
-                preset=arguments.preset,
+                preset=row_preset,
             )
             try:
                 row = measured.result()
             except Exception as error:  # the row's own failure, or its process's death
-                msg = f'measurement {env}/{name} failed: {error!r}'
+                msg = f'measurement {env}/{name} at preset {row_preset} failed: {error!r}'
                 raise RuntimeError(msg) from error
             rows.append(row)
             source = 'batched' if row.batched else 'PettingZoo'
             rate, memory = f'{row.steps_per_second:,.0f}', f'{row.peak_memory_mib:,.0f}'
-            print(f'| {row.environment} | {row.method} | {source} | {rate} | {memory} |', flush=True)
+            print(
+                f'| {row.environment} | {row.method} | {source} | {row.preset} | {rate} | {memory} |',
+                flush=True,
+            )
     for env in arguments.env:
-        liom = [r for r in rows if r.environment == load_environment(env).name and r.method == 'liom']
-        batched = next((r for r in liom if r.batched), None)
-        reference = next((r for r in liom if not r.batched), None)
-        if batched is not None and reference is not None:
-            ratio = batched.steps_per_second / reference.steps_per_second
-            print(f'{batched.environment}: LIOM batched / PettingZoo = {ratio:.1f}x')
-    missed = missed_targets(rows, arguments.preset)
+        name = load_environment(env).name
+        measured_here = [r for r in rows if r.environment == name and r.preset == preset]
+        batched = next((r for r in measured_here if r.batched and r.method == 'liom'), None)
+        pettingzoo = next((r for r in measured_here if not r.batched), None)
+        if batched is not None and pettingzoo is not None:
+            ratio = batched.steps_per_second / pettingzoo.steps_per_second
+            print(f'{name}: LIOM batched / PettingZoo = {ratio:.1f}x')
+        for row in (r for r in measured_here if r.batched and reference is not None):
+            other = next(
+                r for r in rows if r.environment == name and r.method == row.method and r.preset == reference
+            )
+            ratio = row.steps_per_second / other.steps_per_second
+            print(f'{name}: {row.method.upper()} {preset} / {reference} = {ratio:.2f}x')
+    missed = missed_targets(rows, preset)
     if missed is None:
         print('no LIOM row on an environment with a target')
         return 0
@@ -209,6 +236,12 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument('--copies', type=int, default=10, help='parallel environment copies')
     parser.add_argument(
         '--preset', choices=PRESETS, default='default', help='the configuration measured (targets: default)'
+    )
+    parser.add_argument(
+        '--reference',
+        choices=PRESETS,
+        default=None,
+        help='measure each batched row again at this preset, right after it, and print the ratio',
     )
     parser.add_argument(
         '--pettingzoo',
