@@ -201,19 +201,23 @@ def _run(arguments: argparse.Namespace) -> int:
                 flush=True,
             )
     for env in arguments.env:
-        name = load_environment(env).name
-        measured_here = [r for r in rows if r.environment == name and r.preset == preset]
+        spec_name = load_environment(env).name
+        measured_here = [r for r in rows if r.environment == spec_name and r.preset == preset]
         batched = next((r for r in measured_here if r.batched and r.method == 'liom'), None)
         pettingzoo = next((r for r in measured_here if not r.batched), None)
         if batched is not None and pettingzoo is not None:
             ratio = batched.steps_per_second / pettingzoo.steps_per_second
-            print(f'{name}: LIOM batched / PettingZoo = {ratio:.1f}x')
-        for row in (r for r in measured_here if r.batched and reference is not None):
+            print(f'{spec_name}: LIOM batched / PettingZoo = {ratio:.1f}x')
+        if reference is None:
+            continue
+        for row in (r for r in measured_here if r.batched):
             other = next(
-                r for r in rows if r.environment == name and r.method == row.method and r.preset == reference
+                r
+                for r in rows
+                if r.environment == spec_name and r.method == row.method and r.preset == reference
             )
             ratio = row.steps_per_second / other.steps_per_second
-            print(f'{name}: {row.method.upper()} {preset} / {reference} = {ratio:.2f}x')
+            print(f'{spec_name}: {row.method.upper()} {preset} / {reference} = {ratio:.2f}x')
     missed = missed_targets(rows, preset)
     if missed is None:
         print('no LIOM row on an environment with a target')
