@@ -51,7 +51,7 @@ class Throughput:
     """Of the timed budget, the time spent acting (collecting chunks)."""
     update_seconds: float
     """Of the timed budget, the time spent in updates."""
-    preset: str = 'default'
+    preset: str
     """The preset whose configuration was measured."""
 
 
