@@ -440,8 +440,9 @@ class HandGradients:
         cell_from_hidden = o * (one - tanh_c * tanh_c)  # dc/dh through h = o tanh(c)
         carry = f * keep  # dc_{t-1}/dc_t, zero across an episode start
         d_gates = np.empty_like(gates)
-        # W_hh (4H, H) row-major for the T products d @ W_hh (its stored layout is (H, 4H)).
-        w_hh = np.ascontiguousarray(self.w_hh)
+        # W_hh as stored, (4H, H) column-major: BLAS reads it transposed at no cost, where a
+        # row-major copy of it per update took longer than the T products themselves.
+        w_hh = self.w_hh
         dh = d_hidden[steps - 1]
         dc = dh * cell_from_hidden[steps - 1]
         for t in range(steps - 1, -1, -1):
