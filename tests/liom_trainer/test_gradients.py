@@ -10,7 +10,7 @@ import torch
 
 from liom_env_node.environments import builtin_environment
 from liom_trainer.config import TrainConfig
-from liom_trainer.gradients import ActingRecord, Noise
+from liom_trainer.gradients import ActingRecord, AdvantageFn, Noise
 from liom_trainer.learner import Chunk, Learner, chunk_arrays
 from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor, RolloutCollector
@@ -201,8 +201,11 @@ def test_an_option_the_hand_gradient_lacks_is_refused_by_hand_and_taken_by_autog
     assert any(not torch.equal(b, p) for b, p in zip(before, encoder.parameters(), strict=True))
 
 
-def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd():
-    learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay=3)
+@pytest.mark.parametrize('trains_encoder', [True, False])
+def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd(trains_encoder):
+    learner, chunk = _learner_and_chunk(
+        'speaker_listener', 'liom', vae_replay=3, vae_replay_trains_encoder=trains_encoder
+    )
     assert len(learner.vae_history) == 3  # the three warm-up updates' chunks
     vae_chunk = learner.vae_batch(chunk)
     assert vae_chunk.action.shape[1] == 4 * chunk.action.shape[1]
@@ -214,18 +217,56 @@ def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd():
     total.backward()
     expected = _gradients(learner)
     assert learner.hand_gradients is not None
+    learner.optimizer.zero_grad()
+    metrics = learner.hand_gradients.compute(
+        chunk_arrays(chunk), None, noise, _plain_targets(learner, chunk), chunk_arrays(vae_chunk)
+    )
+    for want, got in zip(expected, _gradients(learner), strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))
+    np.testing.assert_allclose(metrics, expected_metrics.numpy(), rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize('trains_encoder', [True, False])
+def test_the_earlier_chunks_reach_the_encoder_only_if_asked(trains_encoder):
+    learner, chunk = _learner_and_chunk(
+        'speaker_listener', 'liom', vae_replay=3, vae_replay_trains_encoder=trains_encoder
+    )
+    vae_chunk = learner.vae_batch(chunk)
+    current = chunk.action.shape[1]
+    # Other reconstruction targets for the earlier chunks' copies only.
+    moved = vae_chunk.opponent_observation.clone()
+    moved[:, current:] += 1.0
+    other = replace(vae_chunk, opponent_observation=moved)
+    noise = learner.draw_noise(vae_chunk.action.shape[0] * vae_chunk.action.shape[1])
+    hand = learner.hand_gradients
+    encoder, decoder = learner.model.encoder, learner.decoder
+    assert hand is not None
+    assert encoder is not None
+    assert decoder is not None
+
+    def gradients(batch: Chunk) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        learner.optimizer.zero_grad()
+        hand.compute(chunk_arrays(chunk), None, noise, _plain_targets(learner, chunk), chunk_arrays(batch))
+        return (
+            [p.grad.numpy().copy() for p in encoder.parameters() if p.grad is not None],
+            [p.grad.numpy().copy() for p in decoder.parameters() if p.grad is not None],
+        )
+
+    encoder_before, decoder_before = gradients(vae_chunk)
+    encoder_after, decoder_after = gradients(other)
+    assert any(not np.array_equal(b, a) for b, a in zip(decoder_before, decoder_after, strict=True))
+    encoder_same = all(np.array_equal(b, a) for b, a in zip(encoder_before, encoder_after, strict=True))
+    assert encoder_same is not trains_encoder
+
+
+def _plain_targets(learner: Learner, chunk: Chunk) -> AdvantageFn:
+    """The learner's A2C targets for ``chunk``, as the hand gradient takes them."""
 
     def targets(value: np.ndarray, next_value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         advantage, returns, _, _ = learner.a2c_targets(chunk, value, next_value)
         return advantage, returns
 
-    learner.optimizer.zero_grad()
-    metrics = learner.hand_gradients.compute(
-        chunk_arrays(chunk), None, noise, targets, chunk_arrays(vae_chunk)
-    )
-    for want, got in zip(expected, _gradients(learner), strict=True):
-        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))
-    np.testing.assert_allclose(metrics, expected_metrics.numpy(), rtol=1e-4, atol=1e-6)
+    return targets
 
 
 def test_without_vae_replay_the_vae_batch_is_the_chunk_and_nothing_is_kept():

@@ -231,6 +231,9 @@ class TrainConfig:
         3, 'earlier chunks added to each VAE batch (0: the current chunk only, as Algorithm 1)'
     )
     vae_replay_capacity: int = _option(500, 'most recent chunks the VAE batches are drawn from')
+    vae_replay_trains_encoder: bool = _option(
+        True, "the earlier chunks' VAE loss trains the encoder too (off: the decoder alone)"
+    )
     eval_every_episodes: int = _option(1000, 'evaluate after every this many training episodes')
     eval_episodes: int = _option(100, 'episodes per evaluation (embedding mean, stochastic policy)')
     opponent_ids: tuple[int, ...] = _option((), 'opponent ids to train and evaluate against; empty = all')

@@ -279,7 +279,7 @@ class HandGradients:
                 # the earlier chunks' encoder runs again, with the current weights.
                 encoded = _join_copies(encoded, self.replay_encoder(_copies_from(vae_chunk, copies)))
             vae_rows = vae_chunk.action.shape[0] * vae_chunk.action.shape[1]
-            metrics[3:] = self._vae(vae_chunk, encoded, noise, vae_rows)
+            metrics[3:] = self._vae(vae_chunk, encoded, noise, vae_rows, copies)
         return metrics
 
     def replay(self, chunk: ChunkArrays) -> ActingRecord:
@@ -340,8 +340,14 @@ class HandGradients:
         value: Array = self.acting.step(step_input, chunk.observation[steps], state).value
         return value
 
-    def _vae(self, chunk: ChunkArrays, record: EncoderPass, noise: Noise, rows: int) -> Array:
-        """VAE loss, eq. (9), and its gradient back through decoder and encoder."""
+    def _vae(
+        self, chunk: ChunkArrays, record: EncoderPass, noise: Noise, rows: int, current_copies: int
+    ) -> Array:
+        """VAE loss, eq. (9), and its gradient back through decoder and encoder.
+
+        The first ``current_copies`` copies of ``chunk`` are the update's own; the others are
+        earlier chunks, which reach the encoder only with ``vae_replay_trains_encoder``.
+        """
         latent = self.latent_dim
         gaussian = record.gaussian.reshape(rows, -1)
         mean = gaussian[:, :latent]
@@ -376,6 +382,8 @@ class HandGradients:
 
         mmd, d_mmd = self._mmd(z, noise.prior)
         dz += np.float32(self.config.mmd_weight) * d_mmd
+        if not self.config.vae_replay_trains_encoder:
+            dz.reshape(chunk.action.shape[0], -1, latent)[:, current_copies:] = 0.0
 
         d_gaussian = np.empty((rows, 2 * latent), np.float32)
         d_gaussian[:, :latent] = dz

@@ -298,8 +298,16 @@ class Learner:
             vae_source, vae_embedding = vae_chunk, self.embed(vae_chunk)
         if vae_embedding is not None and self.decoder is not None and noise is not None:
             rows = steps * vae_source.action.shape[1]
-            mean = vae_embedding.mean[:steps].reshape(rows, -1)
-            log_variance = vae_embedding.log_variance[:steps].reshape(rows, -1)
+            mean, log_variance = vae_embedding.mean[:steps], vae_embedding.log_variance[:steps]
+            if not config.vae_replay_trains_encoder:
+                # The earlier chunks' copies train the decoder alone.
+                current = chunk.action.shape[1]
+                mean = torch.cat([mean[:, :current], mean[:, current:].detach()], dim=1)
+                log_variance = torch.cat(
+                    [log_variance[:, :current], log_variance[:, current:].detach()], dim=1
+                )
+            mean = mean.reshape(rows, -1)
+            log_variance = log_variance.reshape(rows, -1)
             if config.sigma_max > 0:
                 log_variance = log_variance.clamp(max=2.0 * float(np.log(config.sigma_max)))
             z = mean + torch.exp(0.5 * log_variance) * torch.from_numpy(noise.epsilon)  # reparameterisation
