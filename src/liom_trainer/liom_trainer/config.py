@@ -231,6 +231,9 @@ class TrainConfig:
         3, 'earlier chunks added to each VAE batch (0: the current chunk only, as Algorithm 1)'
     )
     vae_replay_capacity: int = _option(500, 'most recent chunks the VAE batches are drawn from')
+    vae_replay_steps: int = _option(
+        0, 'single steps of earlier chunks added to each VAE batch, each from its stored encoder state'
+    )
     vae_replay_trains_encoder: bool = _option(
         True, "the earlier chunks' VAE loss trains the encoder too (off: the decoder alone)"
     )
@@ -292,6 +295,7 @@ class TrainConfig:
             'action_reconstruction_weight',
             'sigma_max',
             'vae_replay',
+            'vae_replay_steps',
         ):
             if getattr(self, name) < 0:
                 msg = f'{name} must not be negative, got {getattr(self, name)}'

@@ -70,6 +70,8 @@ def hand_gradient_gap(config: TrainConfig) -> str | None:
     """What in ``config`` this module's gradient does not compute (``None``: it covers it all)."""
     if config.sigma_max > 0:
         return 'sigma_max bounds log sigma^2 with a clamp'
+    if config.vae_replay_steps > 0:
+        return 'vae_replay_steps replays single steps from stored encoder states'
     return None
 
 

@@ -24,7 +24,7 @@ from torch import Tensor, nn
 
 from liom_agent_node.agent_model import AgentModel
 from liom_agent_node.distributions import MultiCategorical
-from liom_agent_node.encoder import EncoderOutput, EncoderState
+from liom_agent_node.encoder import EncoderOutput, EncoderState, OpponentEncoder, reset_rows
 from liom_trainer.config import TrainConfig
 from liom_trainer.decoder import OpponentDecoder
 from liom_trainer.gradients import (
@@ -39,7 +39,7 @@ from liom_trainer.losses import a2c_loss, generalized_advantages, vae_loss
 from liom_trainer.normalization import ReturnStatistics, RewardScaler
 from liom_trainer.optimizer import FlatAdam, ParameterGroup
 
-__all__ = ['METRICS', 'A2CTargets', 'Chunk', 'Learner', 'chunk_arrays', 'concatenate_copies']
+__all__ = ['METRICS', 'A2CTargets', 'Chunk', 'Learner', 'ReplayedSteps', 'chunk_arrays', 'concatenate_copies']
 
 Array = NDArray[np.float32]
 
@@ -87,6 +87,25 @@ class Chunk:
     the update reuses it when it was computed with the current weights."""
 
 
+class ReplayedSteps(NamedTuple):
+    """Single steps of earlier chunks for the VAE loss (9), each from the encoder state it had then.
+
+    Rows of one kind each, (N, ...): the encoder runs one step from the stored state, so a row
+    costs one step where a replayed chunk costs all of its steps (``vae_replay_steps``).
+    """
+
+    encoder_input: Tensor
+    """The step's encoder input, (N, input_dim)."""
+    hidden: Tensor
+    """LSTM hidden state before the step (after the episode-start reset), (N, lstm_size)."""
+    cell: Tensor
+    """LSTM cell state before the step, (N, lstm_size)."""
+    opponent_observation: Tensor
+    """o-1 of the step, (N, opponent_observation_dim)."""
+    opponent_action: Tensor
+    """a-1 of the step, (N, opponent_components) int64."""
+
+
 class A2CTargets(NamedTuple):
     """What the A2C loss (8) regresses and weights, for one chunk."""
 
@@ -132,6 +151,8 @@ class Learner:
         self.optimizer = FlatAdam(groups, eps=config.adam_eps)
         self.vae_history: deque[Chunk] = deque(maxlen=config.vae_replay_capacity)
         """Recent chunks the VAE batches draw from (``vae_replay``); see :meth:`vae_batch`."""
+        self.step_history: deque[ReplayedSteps] = deque(maxlen=config.vae_replay_capacity)
+        """The steps of recent chunks (``vae_replay_steps``); see :meth:`replay_steps`."""
         self.return_statistics = ReturnStatistics() if config.return_normalization else None
         """Running statistics of the value targets (``None``: the critic predicts raw returns)."""
         self.reward_scaler = RewardScaler() if config.reward_normalization else None
@@ -228,6 +249,7 @@ class Learner:
         The in-process trainer calls it at each segment, so a resumed run is exact.
         """
         self.vae_history.clear()
+        self.step_history.clear()
         if self.reward_scaler is not None:
             self.reward_scaler = self.reward_scaler.restarted()
 
@@ -251,12 +273,68 @@ class Learner:
         picks = torch.randint(len(earlier), (self.config.vae_replay,), generator=self.generator)
         return concatenate_copies([chunk, *(earlier[int(i)] for i in picks)])
 
+    def replay_steps(self, chunk: Chunk) -> ReplayedSteps | None:
+        """``vae_replay_steps`` single steps of earlier chunks for the VAE loss (9); keeps ``chunk``'s.
+
+        Each is drawn uniformly (with replacement, by the learner's generator) from the steps of
+        the last ``vae_replay_capacity`` chunks. A replayed chunk (``vae_replay``) brings about
+        one situation per copy in all of its steps; single steps from many chunks bring as many
+        situations as rows. Each step starts from the encoder state it had when its chunk was
+        first used (the weights of that update), so the encoder's gradient reaches one step back.
+        """
+        encoder = self.model.encoder
+        count = self.config.vae_replay_steps
+        if count == 0 or encoder is None:
+            return None
+        earlier = list(self.step_history)
+        self.step_history.append(self._steps_of(chunk, encoder))
+        if not earlier:
+            return None
+        sizes = torch.tensor([part.encoder_input.shape[0] for part in earlier])
+        which = torch.randint(len(earlier), (count,), generator=self.generator)
+        rows = (torch.rand(count, generator=self.generator) * sizes[which]).long()
+        picked = [earlier[int(k)] for k in which]
+
+        def gathered(field: int) -> Tensor:
+            return torch.stack([part[field][int(row)] for part, row in zip(picked, rows, strict=True)])
+
+        return ReplayedSteps(*(gathered(field) for field in range(len(ReplayedSteps._fields))))
+
+    @staticmethod
+    def _steps_of(chunk: Chunk, encoder: OpponentEncoder) -> ReplayedSteps:
+        """Every step of ``chunk`` as a row, with the encoder state before it under today's weights."""
+        if chunk.encoder_input is None or chunk.initial_state is None:
+            msg = 'the chunk has no encoder input or initial state for the opponent model'
+            raise ValueError(msg)
+        steps, copies = chunk.action.shape[:2]
+        keep = (~chunk.episode_start).to(chunk.encoder_input.dtype).unsqueeze(-1)
+        state = chunk.initial_state
+        hidden, cell = [], []
+        with torch.no_grad():
+            for t in range(steps):
+                state = reset_rows(state, keep[t])
+                hidden.append(state.hidden)
+                cell.append(state.cell)
+                state = encoder.recur(chunk.encoder_input[t], state)
+
+        def rows(x: Tensor) -> Tensor:
+            return x.reshape(steps * copies, *x.shape[2:])
+
+        return ReplayedSteps(
+            rows(chunk.encoder_input[:steps]),
+            rows(torch.stack(hidden)),
+            rows(torch.stack(cell)),
+            rows(chunk.opponent_observation),
+            rows(chunk.opponent_action),
+        )
+
     def loss(
         self,
         chunk: Chunk,
         noise: Noise | None,
         targets: AdvantageFn | None = None,
         vae_chunk: Chunk | None = None,
+        replayed: ReplayedSteps | None = None,
     ) -> tuple[Tensor, Tensor]:
         """(8) + (9) with autograd, and the :data:`METRICS`: the definition the update follows.
 
@@ -264,7 +342,7 @@ class Learner:
         with autograd where the hand gradient (:mod:`liom_trainer.gradients`) does not cover the
         configuration, and the hand gradient is tested against it. ``targets`` maps the values
         to the A2C targets (default: :meth:`a2c_targets`); (9) is computed on ``vae_chunk``
-        (default: ``chunk``), ``noise`` drawn for its rows.
+        (default: ``chunk``) and the ``replayed`` steps after its rows, ``noise`` drawn for all.
         """
         config = self.config
         steps = chunk.action.shape[0]
@@ -308,15 +386,25 @@ class Learner:
                 )
             mean = mean.reshape(rows, -1)
             log_variance = log_variance.reshape(rows, -1)
+            opponent_observation = vae_source.opponent_observation.reshape(rows, -1)
+            opponent_action = vae_source.opponent_action.reshape(rows, -1)
+            if replayed is not None:
+                encoder = self.model.encoder
+                assert encoder is not None  # an embedding came from it
+                state = encoder.recur(replayed.encoder_input, EncoderState(replayed.hidden, replayed.cell))
+                step = encoder.gaussian_parameters(state.hidden)
+                mean = torch.cat([mean, step.mean])
+                log_variance = torch.cat([log_variance, step.log_variance])
+                opponent_observation = torch.cat([opponent_observation, replayed.opponent_observation])
+                opponent_action = torch.cat([opponent_action, replayed.opponent_action])
             if config.sigma_max > 0:
                 log_variance = log_variance.clamp(max=2.0 * float(np.log(config.sigma_max)))
             z = mean + torch.exp(0.5 * log_variance) * torch.from_numpy(noise.epsilon)  # reparameterisation
-            opponent_observation = vae_source.opponent_observation.reshape(rows, -1)
             vae = vae_loss(
                 self.decoder.observation(z),
                 opponent_observation,
                 self.decoder.action(opponent_observation, z),
-                vae_source.opponent_action.reshape(rows, -1),
+                opponent_action,
                 z,
                 torch.from_numpy(noise.prior),
                 config.mmd_weight,
@@ -335,8 +423,9 @@ class Learner:
         it offline from recorded data, whose actions another policy chose.
         """
         vae_chunk = self.vae_batch(chunk)
+        replayed = self.replay_steps(chunk)
         steps, copies = vae_chunk.action.shape[:2]
-        noise = self.draw_noise(steps * copies)
+        noise = self.draw_noise(steps * copies + (0 if replayed is None else replayed.hidden.shape[0]))
         kept: list[A2CTargets] = []
 
         def targets(value: Array, next_value: Array) -> tuple[Array, Array]:
@@ -351,7 +440,7 @@ class Learner:
             metrics = self.hand_gradients.compute(chunk_arrays(chunk), record, noise, targets, vae)
         else:
             self.optimizer.zero_grad()
-            total, terms = self.loss(chunk, noise, targets, vae_chunk)
+            total, terms = self.loss(chunk, noise, targets, vae_chunk, replayed)
             total.backward()
             metrics = terms.numpy().astype(np.float64)
         if train_policy:
