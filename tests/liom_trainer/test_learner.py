@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -9,11 +10,12 @@ import pytest
 import torch
 
 from liom_agent_node.agent_model import AgentModel, AgentModelConfig
+from liom_agent_node.encoder import EncoderState
 from liom_agent_node.inference import NumpyActing
 from liom_env_node.environments import builtin_environment
 from liom_msgs_py.actions import sample_actions
 from liom_trainer.config import TrainConfig
-from liom_trainer.learner import METRICS, Chunk, Learner
+from liom_trainer.learner import METRICS, Chunk, Learner, ReplayedSteps
 from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor, RolloutCollector
 from liom_trainer.training import build_arena, build_learner
@@ -189,3 +191,79 @@ def test_the_actor_critic_learning_rate_warms_up_linearly_and_the_vae_rate_does_
     np.testing.assert_allclose(a2c, [0.2, 0.4, 0.6, 0.8, 1.0, 1.0])
     assert all(rate[1] == config.vae_learning_rate for rate in rates)
     assert learner.optimizer.steps_taken(0) == 6
+
+
+def test_each_stored_step_starts_from_the_state_the_encoder_had_before_it():
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=8)
+    encoder = learner.model.encoder
+    assert encoder is not None
+    assert chunk.initial_state is not None
+    generator = torch.Generator().manual_seed(1)
+    start = chunk.episode_start.clone()
+    start[2, 1] = True  # an episode starting inside the chunk: its state is the reset one
+    chunk = replace(
+        chunk,
+        episode_start=start,
+        initial_state=EncoderState(
+            torch.randn(chunk.initial_state.hidden.shape, generator=generator),
+            torch.randn(chunk.initial_state.cell.shape, generator=generator),
+        ),
+    )
+    assert learner.replay_steps(chunk) is None  # nothing earlier to draw from yet
+    stored = learner.step_history[-1]
+    stepped = encoder.gaussian_parameters(
+        encoder.recur(stored.encoder_input, EncoderState(stored.hidden, stored.cell)).hidden
+    )
+    embedding = learner.embed(chunk)
+    assert embedding is not None
+    steps, copies = chunk.action.shape[:2]
+    torch.testing.assert_close(stepped.mean, embedding.mean[:steps].reshape(steps * copies, -1))
+    torch.testing.assert_close(
+        stepped.log_variance, embedding.log_variance[:steps].reshape(steps * copies, -1)
+    )
+
+
+def test_replayed_steps_are_drawn_from_earlier_chunks_only():
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=16)
+    assert chunk.encoder_input is not None
+    learner.replay_steps(chunk)
+    drawn = learner.replay_steps(replace(chunk, encoder_input=chunk.encoder_input + 1.0))
+    assert drawn is not None
+    assert drawn.encoder_input.shape[0] == 16
+    assert len(learner.step_history) == 2
+    earlier = learner.step_history[0].encoder_input
+    assert (drawn.encoder_input[:, None, :] == earlier[None]).all(dim=-1).any(dim=-1).all()
+
+
+def test_the_hand_gradient_leaves_replayed_steps_to_autograd():
+    with pytest.raises(ValueError, match=r'does not cover this configuration \(vae_replay_steps'):
+        _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=4, gradients='hand')
+    learner, _ = _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=4)
+    assert learner.hand_gradients is None
+
+
+def test_the_replayed_steps_targets_reach_the_encoder_and_the_decoder():
+    learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=8)
+    encoder, decoder = learner.model.encoder, learner.decoder
+    assert encoder is not None
+    assert decoder is not None
+    learner.replay_steps(chunk)
+    replayed = learner.replay_steps(chunk)
+    assert replayed is not None
+    noise = learner.draw_noise(chunk.action.shape[0] * chunk.action.shape[1] + 8)
+
+    def gradients(steps: ReplayedSteps) -> list[torch.Tensor]:
+        learner.optimizer.zero_grad()
+        total, _ = learner.loss(chunk, noise, None, None, steps)
+        total.backward()
+        return [p.grad.clone() for p in [*encoder.parameters(), *decoder.parameters()] if p.grad is not None]
+
+    moved = replayed._replace(opponent_observation=replayed.opponent_observation + 1.0)
+    before, after = gradients(replayed), gradients(moved)
+    encoder_count = len(list(encoder.parameters()))
+    assert any(
+        not torch.equal(b, a) for b, a in zip(before[:encoder_count], after[:encoder_count], strict=True)
+    )
+    assert any(
+        not torch.equal(b, a) for b, a in zip(before[encoder_count:], after[encoder_count:], strict=True)
+    )
