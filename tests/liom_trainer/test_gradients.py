@@ -11,7 +11,7 @@ import torch
 from liom_env_node.environments import builtin_environment
 from liom_trainer.config import TrainConfig
 from liom_trainer.gradients import ActingRecord, AdvantageFn, Noise
-from liom_trainer.learner import Chunk, Learner, chunk_arrays
+from liom_trainer.learner import Chunk, Learner, chunk_arrays, step_arrays
 from liom_trainer.methods import method
 from liom_trainer.rollout import ArenaActor, RolloutCollector
 from liom_trainer.training import build_arena, build_learner
@@ -167,6 +167,7 @@ def test_a_record_from_other_weights_is_not_used():
         ('liom', _NORMALISED_TARGETS),
         ('nom', _NORMALISED_TARGETS),
         ('liom', {'vae_replay': 2, **_NORMALISED_TARGETS}),
+        ('liom', {'vae_replay': 0, 'vae_replay_steps': 12, **_NORMALISED_TARGETS}),
     ],
 )
 def test_an_autograd_update_takes_the_step_of_the_hand_gradient(method_name, options):
@@ -220,6 +221,39 @@ def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd(trai
     learner.optimizer.zero_grad()
     metrics = learner.hand_gradients.compute(
         chunk_arrays(chunk), None, noise, _plain_targets(learner, chunk), chunk_arrays(vae_chunk)
+    )
+    for want, got in zip(expected, _gradients(learner), strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))
+    np.testing.assert_allclose(metrics, expected_metrics.numpy(), rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize(('vae_replay', 'trains_encoder'), [(0, True), (2, True), (2, False)])
+def test_hand_gradient_with_replayed_steps_equals_autograd(vae_replay, trains_encoder):
+    learner, chunk = _learner_and_chunk(
+        'speaker_listener',
+        'liom',
+        vae_replay=vae_replay,
+        vae_replay_steps=12,
+        vae_replay_trains_encoder=trains_encoder,
+    )
+    hand = learner.hand_gradients
+    assert hand is not None
+    vae_chunk = learner.vae_batch(chunk)
+    replayed = learner.replay_steps(chunk)
+    assert replayed is not None
+    noise = learner.draw_noise(vae_chunk.action.shape[0] * vae_chunk.action.shape[1] + 12)
+    learner.optimizer.zero_grad()
+    total, expected_metrics = learner.loss(chunk, noise, None, vae_chunk, replayed)
+    total.backward()
+    expected = _gradients(learner)
+    learner.optimizer.zero_grad()
+    metrics = hand.compute(
+        chunk_arrays(chunk),
+        None,
+        noise,
+        _plain_targets(learner, chunk),
+        None if vae_chunk is chunk else chunk_arrays(vae_chunk),
+        step_arrays(replayed),
     )
     for want, got in zip(expected, _gradients(learner), strict=True):
         torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6 * float(want.abs().max()))

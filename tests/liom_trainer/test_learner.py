@@ -235,13 +235,6 @@ def test_replayed_steps_are_drawn_from_earlier_chunks_only():
     assert (drawn.encoder_input[:, None, :] == earlier[None]).all(dim=-1).any(dim=-1).all()
 
 
-def test_the_hand_gradient_leaves_replayed_steps_to_autograd():
-    with pytest.raises(ValueError, match=r'does not cover this configuration \(vae_replay_steps'):
-        _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=4, gradients='hand')
-    learner, _ = _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=4)
-    assert learner.hand_gradients is None
-
-
 def test_the_replayed_steps_targets_reach_the_encoder_and_the_decoder():
     learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=8)
     encoder, decoder = learner.model.encoder, learner.decoder

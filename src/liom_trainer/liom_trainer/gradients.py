@@ -35,6 +35,7 @@ __all__ = [
     'EncoderPass',
     'HandGradients',
     'Noise',
+    'StepArrays',
     'hand_gradient_gap',
     'record_acting',
 ]
@@ -57,6 +58,16 @@ class ChunkArrays(NamedTuple):
     initial_state: tuple[Array, Array] | None
 
 
+class StepArrays(NamedTuple):
+    """:class:`~liom_trainer.learner.ReplayedSteps` as NumPy arrays, (N, ...) each."""
+
+    encoder_input: Array
+    hidden: Array
+    cell: Array
+    opponent_observation: Array
+    opponent_action: NDArray[np.int64]
+
+
 class Noise(NamedTuple):
     """The random draws of one VAE loss evaluation, (T * E, latent_dim) each."""
 
@@ -70,8 +81,6 @@ def hand_gradient_gap(config: TrainConfig) -> str | None:
     """What in ``config`` this module's gradient does not compute (``None``: it covers it all)."""
     if config.sigma_max > 0:
         return 'sigma_max bounds log sigma^2 with a clamp'
-    if config.vae_replay_steps > 0:
-        return 'vae_replay_steps replays single steps from stored encoder states'
     return None
 
 
@@ -210,6 +219,7 @@ class HandGradients:
         noise: Noise | None,
         advantages: AdvantageFn,
         vae_chunk: ChunkArrays | None = None,
+        replayed: StepArrays | None = None,
     ) -> NDArray[np.float64]:
         """Write the loss's gradient into every parameter's gradient buffer; return the metrics.
 
@@ -223,6 +233,8 @@ class HandGradients:
             vae_chunk: The chunk the VAE loss is computed on, if not ``chunk``: ``chunk``'s copies
                 first, then earlier ones, whose encoder pass is recomputed (``noise`` is drawn
                 for all its rows).
+            replayed: Single steps of earlier chunks whose VAE loss is computed after
+                ``vae_chunk``'s rows, each one encoder step from its stored state.
 
         Returns:
             :data:`~liom_trainer.learner.METRICS` as float64.
@@ -280,8 +292,7 @@ class HandGradients:
                 # The batch's first copies are this chunk's, whose encoder pass is at hand: only
                 # the earlier chunks' encoder runs again, with the current weights.
                 encoded = _join_copies(encoded, self.replay_encoder(_copies_from(vae_chunk, copies)))
-            vae_rows = vae_chunk.action.shape[0] * vae_chunk.action.shape[1]
-            metrics[3:] = self._vae(vae_chunk, encoded, noise, vae_rows, copies)
+            metrics[3:] = self._vae(vae_chunk, encoded, noise, copies, replayed)
         return metrics
 
     def replay(self, chunk: ChunkArrays) -> ActingRecord:
@@ -300,6 +311,17 @@ class HandGradients:
             if out.hidden is not None and out.cell is not None:
                 state = (out.hidden, out.cell)
         return record_acting(outputs, self.model.revision)
+
+    def step_encoder(self, steps: StepArrays) -> EncoderPass:
+        """One encoder step of each replayed row from its stored state, as a pass of length 1."""
+        weights = self.acting.encoder_weights()
+        gates = steps.encoder_input @ weights['w_ih']
+        gates += steps.hidden @ weights['w_hh']
+        gates += weights['b_ih'] + weights['b_hh']
+        cell, hidden = self.acting.lstm_cell(gates, steps.cell)
+        features, gaussian = self.acting.encoder_heads(hidden)
+        parts = (steps.hidden, steps.cell, gates, cell, hidden, features, gaussian)
+        return EncoderPass(*(part[None] for part in parts))
 
     def replay_encoder(self, chunk: ChunkArrays) -> EncoderPass:
         """Recompute the encoder alone over a chunk's steps 0..T-1 from its initial state.
@@ -343,21 +365,39 @@ class HandGradients:
         return value
 
     def _vae(
-        self, chunk: ChunkArrays, record: EncoderPass, noise: Noise, rows: int, current_copies: int
+        self,
+        chunk: ChunkArrays,
+        record: EncoderPass,
+        noise: Noise,
+        current_copies: int,
+        replayed: StepArrays | None,
     ) -> Array:
         """VAE loss, eq. (9), and its gradient back through decoder and encoder.
 
         The first ``current_copies`` copies of ``chunk`` are the update's own; the others are
-        earlier chunks, which reach the encoder only with ``vae_replay_trains_encoder``.
+        earlier chunks, which reach the encoder only with ``vae_replay_trains_encoder``. The
+        ``replayed`` steps' rows follow the chunk's.
         """
         latent = self.latent_dim
-        gaussian = record.gaussian.reshape(rows, -1)
+        chunk_rows = chunk.action.shape[0] * chunk.action.shape[1]
+        gaussian = record.gaussian.reshape(chunk_rows, -1)
+        features = record.features.reshape(chunk_rows, -1)
+        hidden = record.hidden.reshape(chunk_rows, -1)
+        opponent_observation = chunk.opponent_observation.reshape(chunk_rows, -1)
+        opponent_action = chunk.opponent_action.reshape(chunk_rows, -1)
+        step_pass = None
+        if replayed is not None:
+            step_pass = self.step_encoder(replayed)
+            gaussian = np.concatenate([gaussian, step_pass.gaussian[0]])
+            features = np.concatenate([features, step_pass.features[0]])
+            hidden = np.concatenate([hidden, step_pass.hidden[0]])
+            opponent_observation = np.concatenate([opponent_observation, replayed.opponent_observation])
+            opponent_action = np.concatenate([opponent_action, replayed.opponent_action])
+        rows = gaussian.shape[0]
         mean = gaussian[:, :latent]
         log_variance = gaussian[:, latent:]
         sigma = np.exp(np.float32(0.5) * log_variance)
         z = mean + sigma * noise.epsilon
-        opponent_observation = chunk.opponent_observation.reshape(rows, -1)
-        opponent_action = chunk.opponent_action.reshape(rows, -1)
         inv_rows = np.float32(1.0 / rows)
 
         # Observation term: 1/2 ||o_hat - o-1||^2 summed over dimensions, averaged over rows.
@@ -385,18 +425,32 @@ class HandGradients:
         mmd, d_mmd = self._mmd(z, noise.prior)
         dz += np.float32(self.config.mmd_weight) * d_mmd
         if not self.config.vae_replay_trains_encoder:
-            dz.reshape(chunk.action.shape[0], -1, latent)[:, current_copies:] = 0.0
+            dz[:chunk_rows].reshape(chunk.action.shape[0], -1, latent)[:, current_copies:] = 0.0
 
         d_gaussian = np.empty((rows, 2 * latent), np.float32)
         d_gaussian[:, :latent] = dz
         d_gaussian[:, latent:] = dz * noise.epsilon * np.float32(0.5) * sigma
-        features = record.features.reshape(rows, -1)
         d_features = self.gaussian.backward(d_gaussian, features)
         assert d_features is not None
         d_features *= features > 0
-        d_hidden = self.hidden.backward(d_features, record.hidden.reshape(rows, -1))
+        d_hidden = self.hidden.backward(d_features, hidden)
         assert d_hidden is not None
-        self._lstm_backward(chunk, record, d_hidden.reshape(record.hidden.shape))
+        assert chunk.encoder_input is not None
+        self._lstm_backward(
+            chunk.encoder_input,
+            chunk.episode_start,
+            record,
+            d_hidden[:chunk_rows].reshape(record.hidden.shape),
+        )
+        if replayed is not None and step_pass is not None:
+            # No state was reset within a replayed step: its stored state is the one after any reset.
+            self._lstm_backward(
+                replayed.encoder_input[None],
+                np.zeros((1, rows - chunk_rows), np.bool_),
+                step_pass,
+                d_hidden[chunk_rows:][None],
+                accumulate=True,
+            )
         total = (
             observation_term
             + self.config.action_reconstruction_weight * action_term
@@ -431,12 +485,21 @@ class HandGradients:
         grad: Array = (z * kernel.sum(axis=1, keepdims=True) - kernel @ both) * np.float32(-2.0 / scale)
         return value, grad
 
-    def _lstm_backward(self, chunk: ChunkArrays, record: EncoderPass, d_hidden: Array) -> None:
-        """Backpropagation through time over steps 0..T-1; nothing flows into the initial state."""
-        assert chunk.encoder_input is not None
+    def _lstm_backward(
+        self,
+        encoder_input: Array,
+        episode_start: NDArray[np.bool_],
+        record: EncoderPass,
+        d_hidden: Array,
+        accumulate: bool = False,
+    ) -> None:
+        """Backpropagation through time over steps 0..T-1; nothing flows into the initial state.
+
+        Writes the LSTM's gradients, or adds to them with ``accumulate``.
+        """
         size = self.lstm_size
         steps, copies = d_hidden.shape[:2]
-        keep = ~chunk.episode_start[:steps, :, None]
+        keep = ~episode_start[:steps, :, None]
         one = np.float32(1.0)
         # The local derivatives need no recursion: all steps at once, before the loop.
         gates = record.gates.reshape(steps, copies, 4, size)
@@ -463,9 +526,17 @@ class HandGradients:
             np.multiply(local[t, :, :3], dc[:, None, :], out=d_gates[t, :, :3])
             np.multiply(local[t, :, 3], dh, out=d_gates[t, :, 3])
         flat = d_gates.reshape(steps * copies, 4 * size)
-        np.matmul(chunk.encoder_input[:steps].reshape(steps * copies, -1).T, flat, out=self.w_ih_grad.T)
-        np.matmul(record.previous_hidden.reshape(steps * copies, size).T, flat, out=self.w_hh_grad.T)
-        np.sum(flat, axis=0, out=self.b_ih_grad)
+        step_input = encoder_input[:steps].reshape(steps * copies, -1)
+        previous_hidden = record.previous_hidden.reshape(steps * copies, size)
+        if accumulate:
+            w_ih_grad, w_hh_grad = self.w_ih_grad.T, self.w_hh_grad.T  # views, (in, 4H) row-major
+            w_ih_grad += step_input.T @ flat
+            w_hh_grad += previous_hidden.T @ flat
+            self.b_ih_grad += flat.sum(axis=0)
+        else:
+            np.matmul(step_input.T, flat, out=self.w_ih_grad.T)
+            np.matmul(previous_hidden.T, flat, out=self.w_hh_grad.T)
+            np.sum(flat, axis=0, out=self.b_ih_grad)
         self.b_hh_grad[:] = self.b_ih_grad
 
 

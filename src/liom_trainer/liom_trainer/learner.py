@@ -33,13 +33,23 @@ from liom_trainer.gradients import (
     ChunkArrays,
     HandGradients,
     Noise,
+    StepArrays,
     hand_gradient_gap,
 )
 from liom_trainer.losses import a2c_loss, generalized_advantages, vae_loss
 from liom_trainer.normalization import ReturnStatistics, RewardScaler
 from liom_trainer.optimizer import FlatAdam, ParameterGroup
 
-__all__ = ['METRICS', 'A2CTargets', 'Chunk', 'Learner', 'ReplayedSteps', 'chunk_arrays', 'concatenate_copies']
+__all__ = [
+    'METRICS',
+    'A2CTargets',
+    'Chunk',
+    'Learner',
+    'ReplayedSteps',
+    'chunk_arrays',
+    'concatenate_copies',
+    'step_arrays',
+]
 
 Array = NDArray[np.float32]
 
@@ -437,7 +447,10 @@ class Learner:
             if record is not None and record.model_revision != self.model.revision:
                 record = None  # computed with other weights
             vae = None if vae_chunk is chunk else chunk_arrays(vae_chunk)
-            metrics = self.hand_gradients.compute(chunk_arrays(chunk), record, noise, targets, vae)
+            steps_replayed = None if replayed is None else step_arrays(replayed)
+            metrics = self.hand_gradients.compute(
+                chunk_arrays(chunk), record, noise, targets, vae, steps_replayed
+            )
         else:
             self.optimizer.zero_grad()
             total, terms = self.loss(chunk, noise, targets, vae_chunk, replayed)
@@ -477,6 +490,11 @@ def chunk_arrays(chunk: Chunk) -> ChunkArrays:
         if chunk.initial_state is None
         else (chunk.initial_state.hidden.numpy(), chunk.initial_state.cell.numpy()),
     )
+
+
+def step_arrays(steps: ReplayedSteps) -> StepArrays:
+    """The replayed steps' tensors as NumPy arrays sharing their memory."""
+    return StepArrays(*(part.numpy() for part in steps))
 
 
 def concatenate_copies(chunks: list[Chunk]) -> Chunk:
