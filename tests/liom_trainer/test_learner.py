@@ -193,24 +193,28 @@ def test_the_actor_critic_learning_rate_warms_up_linearly_and_the_vae_rate_does_
     assert learner.optimizer.steps_taken(0) == 6
 
 
-def test_each_stored_step_starts_from_the_state_the_encoder_had_before_it():
+@pytest.mark.parametrize('recorded', [True, False])
+def test_each_stored_step_starts_from_the_state_the_encoder_had_before_it(recorded):
     learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=8)
     encoder = learner.model.encoder
     assert encoder is not None
     assert chunk.initial_state is not None
-    generator = torch.Generator().manual_seed(1)
-    start = chunk.episode_start.clone()
-    start[2, 1] = True  # an episode starting inside the chunk: its state is the reset one
-    chunk = replace(
-        chunk,
-        episode_start=start,
-        initial_state=EncoderState(
-            torch.randn(chunk.initial_state.hidden.shape, generator=generator),
-            torch.randn(chunk.initial_state.cell.shape, generator=generator),
-        ),
-    )
+    assert chunk.acting is not None
+    if not recorded:  # recomputed, from any state and with an episode starting inside the chunk
+        generator = torch.Generator().manual_seed(1)
+        start = chunk.episode_start.clone()
+        start[2, 1] = True
+        chunk = replace(
+            chunk,
+            episode_start=start,
+            initial_state=EncoderState(
+                torch.randn(chunk.initial_state.hidden.shape, generator=generator),
+                torch.randn(chunk.initial_state.cell.shape, generator=generator),
+            ),
+            acting=None,
+        )
     assert learner.replay_steps(chunk) is None  # nothing earlier to draw from yet
-    stored = learner.step_history[-1]
+    stored = learner.step_history.stored()  # this chunk's steps alone
     stepped = encoder.gaussian_parameters(
         encoder.recur(stored.encoder_input, EncoderState(stored.hidden, stored.cell)).hidden
     )
@@ -227,11 +231,11 @@ def test_replayed_steps_are_drawn_from_earlier_chunks_only():
     learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=16)
     assert chunk.encoder_input is not None
     learner.replay_steps(chunk)
+    earlier = learner.step_history.stored().encoder_input.clone()
     drawn = learner.replay_steps(replace(chunk, encoder_input=chunk.encoder_input + 1.0))
     assert drawn is not None
     assert drawn.encoder_input.shape[0] == 16
     assert len(learner.step_history) == 2
-    earlier = learner.step_history[0].encoder_input
     assert (drawn.encoder_input[:, None, :] == earlier[None]).all(dim=-1).any(dim=-1).all()
 
 

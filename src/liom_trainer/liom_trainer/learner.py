@@ -116,6 +116,57 @@ class ReplayedSteps(NamedTuple):
     """a-1 of the step, (N, opponent_components) int64."""
 
 
+class StepReplay:
+    """The steps of the last ``capacity`` chunks, as rows, for drawing :class:`ReplayedSteps`.
+
+    Rows are held in one preallocated tensor per field, overwritten oldest first, so that a draw
+    is one gather per field whatever its size.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self._rows: ReplayedSteps | None = None
+        self._chunk_rows = 0
+        self._added = 0
+
+    def __len__(self) -> int:
+        """Chunks held."""
+        return min(self._added, self.capacity)
+
+    def add(self, steps: ReplayedSteps) -> None:
+        """Keep one chunk's steps, dropping the oldest chunk's when full."""
+        count = steps.encoder_input.shape[0]
+        if self._rows is None:
+            self._chunk_rows = count
+            self._rows = ReplayedSteps(
+                *(torch.empty((self.capacity * count, *part.shape[1:]), dtype=part.dtype) for part in steps)
+            )
+        elif count != self._chunk_rows:
+            msg = f'every chunk must hold {self._chunk_rows} steps for the step replay, got {count}'
+            raise ValueError(msg)
+        at = (self._added % self.capacity) * count
+        for store, part in zip(self._rows, steps, strict=True):
+            store[at : at + count] = part
+        self._added += 1
+
+    def stored(self) -> ReplayedSteps:
+        """Every row held (in storage order, not by age); empty before the first chunk."""
+        if self._rows is None:
+            msg = 'the step replay holds nothing yet'
+            raise ValueError(msg)
+        held = len(self) * self._chunk_rows
+        return ReplayedSteps(*(part[:held] for part in self._rows))
+
+    def draw(self, count: int, generator: torch.Generator) -> ReplayedSteps:
+        """``count`` rows drawn uniformly with replacement."""
+        index = torch.randint(len(self) * self._chunk_rows, (count,), generator=generator)
+        return ReplayedSteps(*(part.index_select(0, index) for part in self.stored()))
+
+    def clear(self) -> None:
+        """Forget every chunk."""
+        self._rows, self._chunk_rows, self._added = None, 0, 0
+
+
 class A2CTargets(NamedTuple):
     """What the A2C loss (8) regresses and weights, for one chunk."""
 
@@ -161,7 +212,7 @@ class Learner:
         self.optimizer = FlatAdam(groups, eps=config.adam_eps)
         self.vae_history: deque[Chunk] = deque(maxlen=config.vae_replay_capacity)
         """Recent chunks the VAE batches draw from (``vae_replay``); see :meth:`vae_batch`."""
-        self.step_history: deque[ReplayedSteps] = deque(maxlen=config.vae_replay_capacity)
+        self.step_history = StepReplay(config.vae_replay_capacity)
         """The steps of recent chunks (``vae_replay_steps``); see :meth:`replay_steps`."""
         self.return_statistics = ReturnStatistics() if config.return_normalization else None
         """Running statistics of the value targets (``None``: the critic predicts raw returns)."""
@@ -296,44 +347,48 @@ class Learner:
         count = self.config.vae_replay_steps
         if count == 0 or encoder is None:
             return None
-        earlier = list(self.step_history)
-        self.step_history.append(self._steps_of(chunk, encoder))
-        if not earlier:
-            return None
-        sizes = torch.tensor([part.encoder_input.shape[0] for part in earlier])
-        which = torch.randint(len(earlier), (count,), generator=self.generator)
-        rows = (torch.rand(count, generator=self.generator) * sizes[which]).long()
-        picked = [earlier[int(k)] for k in which]
+        empty = len(self.step_history) == 0
+        drawn = None if empty else self.step_history.draw(count, self.generator)
+        self.step_history.add(self._steps_of(chunk, encoder))
+        return drawn
 
-        def gathered(field: int) -> Tensor:
-            return torch.stack([part[field][int(row)] for part, row in zip(picked, rows, strict=True)])
+    def _steps_of(self, chunk: Chunk, encoder: OpponentEncoder) -> ReplayedSteps:
+        """Every step of ``chunk`` as a row, with the encoder state before it under today's weights.
 
-        return ReplayedSteps(*(gathered(field) for field in range(len(ReplayedSteps._fields))))
-
-    @staticmethod
-    def _steps_of(chunk: Chunk, encoder: OpponentEncoder) -> ReplayedSteps:
-        """Every step of ``chunk`` as a row, with the encoder state before it under today's weights."""
+        The states are the acting record's where it was computed with these weights.
+        """
         if chunk.encoder_input is None or chunk.initial_state is None:
             msg = 'the chunk has no encoder input or initial state for the opponent model'
             raise ValueError(msg)
         steps, copies = chunk.action.shape[:2]
-        keep = (~chunk.episode_start).to(chunk.encoder_input.dtype).unsqueeze(-1)
-        state = chunk.initial_state
-        hidden, cell = [], []
-        with torch.no_grad():
-            for t in range(steps):
-                state = reset_rows(state, keep[t])
-                hidden.append(state.hidden)
-                cell.append(state.cell)
-                state = encoder.recur(chunk.encoder_input[t], state)
+        record = chunk.acting
+        if (
+            record is not None
+            and record.model_revision == self.model.revision
+            and record.previous_hidden is not None
+            and record.previous_cell is not None
+        ):
+            hidden_before = torch.from_numpy(record.previous_hidden)
+            cell_before = torch.from_numpy(record.previous_cell)
+        else:
+            keep = (~chunk.episode_start).to(chunk.encoder_input.dtype).unsqueeze(-1)
+            state = chunk.initial_state
+            hidden, cell = [], []
+            with torch.no_grad():
+                for t in range(steps):
+                    state = reset_rows(state, keep[t])
+                    hidden.append(state.hidden)
+                    cell.append(state.cell)
+                    state = encoder.recur(chunk.encoder_input[t], state)
+            hidden_before, cell_before = torch.stack(hidden), torch.stack(cell)
 
         def rows(x: Tensor) -> Tensor:
             return x.reshape(steps * copies, *x.shape[2:])
 
         return ReplayedSteps(
             rows(chunk.encoder_input[:steps]),
-            rows(torch.stack(hidden)),
-            rows(torch.stack(cell)),
+            rows(hidden_before),
+            rows(cell_before),
             rows(chunk.opponent_observation),
             rows(chunk.opponent_action),
         )
