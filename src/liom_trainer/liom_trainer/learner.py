@@ -100,8 +100,8 @@ class Chunk:
 class ReplayedSteps(NamedTuple):
     """Single steps of earlier chunks for the VAE loss (9), each from the encoder state it had then.
 
-    Rows of one kind each, (N, ...): the encoder runs one step from the stored state, so a row
-    costs one step where a replayed chunk costs all of its steps (``vae_replay_steps``).
+    (N, ...) each (``vae_replay_steps``). The encoder runs one step from the stored state, so a
+    row costs one step where a replayed chunk's row costs a recurrence over the whole chunk.
     """
 
     encoder_input: Tensor
@@ -150,7 +150,7 @@ class StepReplay:
         self._added += 1
 
     def stored(self) -> ReplayedSteps:
-        """Every row held (in storage order, not by age); empty before the first chunk."""
+        """Every row held (in storage order, not by age); refused before the first chunk."""
         if self._rows is None:
             msg = 'the step replay holds nothing yet'
             raise ValueError(msg)
@@ -341,7 +341,7 @@ class Learner:
         the last ``vae_replay_capacity`` chunks. A replayed chunk (``vae_replay``) brings about
         one situation per copy in all of its steps; single steps from many chunks bring as many
         situations as rows. Each step starts from the encoder state it had when its chunk was
-        first used (the weights of that update), so the encoder's gradient reaches one step back.
+        first used (the weights of that update): the encoder's gradient goes through that step alone.
         """
         encoder = self.model.encoder
         count = self.config.vae_replay_steps
