@@ -125,15 +125,15 @@ def test_a_model_of_another_width_refuses_the_checkpoint(tmp_path):
         load_training_checkpoint(tmp_path / 'checkpoint.npz', narrower)
 
 
-def test_resuming_continues_exactly_like_an_uninterrupted_run(tmp_path):
+@pytest.mark.parametrize('replay', [{}, {'vae_replay': 0, 'vae_replay_steps': 20}])
+def test_resuming_continues_exactly_like_an_uninterrupted_run(tmp_path, replay):
     straight, resumed = tmp_path / 'straight', tmp_path / 'resumed'
     # Without the stagger the evaluation points fall on every 1,000 steps, so the shorter run
     # ends exactly where the longer one checkpoints (a killed run resumes exactly in any case).
-    train(_small(total_steps=4000, stagger_steps=0), straight, progress_stream=None, log=lambda _: None)
-    train(_small(total_steps=2000, stagger_steps=0), resumed, progress_stream=None, log=lambda _: None)
-    summary = train(
-        _small(total_steps=4000, stagger_steps=0), resumed, progress_stream=None, log=lambda _: None
-    )
+    options = {'stagger_steps': 0, **replay}
+    train(_small(total_steps=4000, **options), straight, progress_stream=None, log=lambda _: None)
+    train(_small(total_steps=2000, **options), resumed, progress_stream=None, log=lambda _: None)
+    summary = train(_small(total_steps=4000, **options), resumed, progress_stream=None, log=lambda _: None)
     assert summary.resumed
     assert _without_timing(_rows(resumed / 'evaluation.csv')) == _without_timing(
         _rows(straight / 'evaluation.csv')
