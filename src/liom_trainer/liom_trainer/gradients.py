@@ -314,14 +314,8 @@ class HandGradients:
 
     def step_encoder(self, steps: StepArrays) -> EncoderPass:
         """One encoder step of each replayed row from its stored state, as a pass of length 1."""
-        weights = self.acting.encoder_weights()
-        gates = steps.encoder_input @ weights['w_ih']
-        gates += steps.hidden @ weights['w_hh']
-        gates += weights['b_ih'] + weights['b_hh']
-        cell, hidden = self.acting.lstm_cell(gates, steps.cell)
-        features, gaussian = self.acting.encoder_heads(hidden)
-        parts = (steps.hidden, steps.cell, gates, cell, hidden, features, gaussian)
-        return EncoderPass(*(part[None] for part in parts))
+        step = self.acting.encoder_step(steps.encoder_input, (steps.hidden, steps.cell))
+        return EncoderPass(steps.hidden[None], steps.cell[None], *(part[None] for part in step))
 
     def replay_encoder(self, chunk: ChunkArrays) -> EncoderPass:
         """Recompute the encoder alone over a chunk's steps 0..T-1 from its initial state.
