@@ -254,7 +254,10 @@ def test_config_json_round_trip(config):
     assert restored.local_inputs == config.local_inputs
 
 
-@pytest.mark.parametrize('field', [field.name for field in dataclasses.fields(AgentModelConfig)])
+@pytest.mark.parametrize(
+    'field',
+    [field.name for field in dataclasses.fields(AgentModelConfig) if field.name != 'encoder_input_scale'],
+)
 def test_config_from_json_with_a_missing_field_is_refused(field):
     data = liom_config().to_json()
     del data[field]
@@ -264,13 +267,29 @@ def test_config_from_json_with_a_missing_field_is_refused(field):
 
 @pytest.mark.parametrize(
     ('field', 'value'),
-    [('observation_dim', 'thirteen'), ('action_sizes', 5), ('local_inputs', {'colour': True})],
+    [
+        ('observation_dim', 'thirteen'),
+        ('action_sizes', 5),
+        ('local_inputs', {'colour': True}),
+        ('encoder_input_scale', 'ten'),
+        ('encoder_input_scale', 0.0),
+    ],
 )
 def test_config_from_json_with_a_bad_field_is_refused(field, value):
     data = liom_config().to_json()
     data[field] = value
     with pytest.raises(ValueError, match='bad agent model configuration'):
         AgentModelConfig.from_json(data)
+
+
+def test_a_config_stored_before_the_input_scale_existed_reads_as_unscaled():
+    data = dataclasses.replace(liom_config(), encoder_input_scale=10.0).to_json()
+    assert AgentModelConfig.from_json(data).encoder_input_scale == 10.0
+    del data['encoder_input_scale']
+    restored = AgentModelConfig.from_json(data)
+    assert restored.encoder_input_scale == 1.0
+    assert AgentModel(restored).encoder is not None
+    assert AgentModel(restored).encoder.input_scale == 1.0  # type: ignore[union-attr]
 
 
 def test_config_knows_whether_it_has_an_encoder():

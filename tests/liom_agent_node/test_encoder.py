@@ -61,6 +61,24 @@ def test_initial_state_is_zero():
     assert state.hidden.data_ptr() != state.cell.data_ptr()
 
 
+@pytest.mark.parametrize('scale', [0.5, 10.0])
+def test_the_encoder_reads_its_input_times_the_input_scale(scale):
+    plain = make_encoder()
+    torch.manual_seed(0)
+    scaled = OpponentEncoder(INPUT, LATENT, lstm_size=16, hidden_size=12, input_scale=scale)
+    inputs, state = random_inputs(), random_state()
+    with torch.no_grad():
+        want, _ = plain.sequence(inputs * scale, STARTS, state)
+        got, _ = scaled.sequence(inputs, STARTS, state)
+        unscaled, _ = plain.sequence(inputs, STARTS, state)
+        step_want, _ = plain(inputs[0] * scale, state)
+        step_got, _ = scaled(inputs[0], state)
+    torch.testing.assert_close(got.mean, want.mean)
+    torch.testing.assert_close(got.log_variance, want.log_variance)
+    torch.testing.assert_close(step_got.mean, step_want.mean)
+    assert not torch.allclose(got.mean, unscaled.mean, atol=1e-4)
+
+
 def test_step_shapes():
     encoder = make_encoder()
     out, state = encoder(torch.randn(B, INPUT), encoder.initial_state(B))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -19,6 +21,7 @@ Array = NDArray[np.float32]
 CONFIGS = {
     'liom-discrete': liom_config(11, (5,)),
     'liom-multidiscrete': liom_config(13, (5, 5)),
+    'liom-input-scale': replace(liom_config(11, (5,)), encoder_input_scale=10.0),
     'nom': AgentModelConfig(
         environment='double_speaker_listener',
         method='nom',

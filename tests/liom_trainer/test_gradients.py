@@ -100,6 +100,7 @@ def test_hand_gradient_equals_autograd(env, method_name):
         {'latent_sampling': False},
         {'separate_vae_clipping': True, 'init': 'torch'},
         {'decoder_reads_observation': False},
+        {'encoder_input_scale': 10.0},
     ],
 )
 def test_hand_gradient_follows_the_loss_options(options):
@@ -202,10 +203,14 @@ def test_an_option_the_hand_gradient_lacks_is_refused_by_hand_and_taken_by_autog
     assert any(not torch.equal(b, p) for b, p in zip(before, encoder.parameters(), strict=True))
 
 
-@pytest.mark.parametrize('trains_encoder', [True, False])
-def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd(trains_encoder):
+@pytest.mark.parametrize(('trains_encoder', 'input_scale'), [(True, 1.0), (False, 1.0), (True, 10.0)])
+def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd(trains_encoder, input_scale):
     learner, chunk = _learner_and_chunk(
-        'speaker_listener', 'liom', vae_replay=3, vae_replay_trains_encoder=trains_encoder
+        'speaker_listener',
+        'liom',
+        vae_replay=3,
+        vae_replay_trains_encoder=trains_encoder,
+        encoder_input_scale=input_scale,
     )
     assert len(learner.vae_history) == 3  # the three warm-up updates' chunks
     vae_chunk = learner.vae_batch(chunk)
@@ -227,14 +232,18 @@ def test_hand_gradient_with_earlier_chunks_in_the_vae_batch_equals_autograd(trai
     np.testing.assert_allclose(metrics, expected_metrics.numpy(), rtol=1e-4, atol=1e-6)
 
 
-@pytest.mark.parametrize(('vae_replay', 'trains_encoder'), [(0, True), (2, True), (2, False)])
-def test_hand_gradient_with_replayed_steps_equals_autograd(vae_replay, trains_encoder):
+@pytest.mark.parametrize(
+    ('vae_replay', 'trains_encoder', 'input_scale'),
+    [(0, True, 1.0), (2, True, 1.0), (2, False, 1.0), (0, True, 10.0)],
+)
+def test_hand_gradient_with_replayed_steps_equals_autograd(vae_replay, trains_encoder, input_scale):
     learner, chunk = _learner_and_chunk(
         'speaker_listener',
         'liom',
         vae_replay=vae_replay,
         vae_replay_steps=12,
         vae_replay_trains_encoder=trains_encoder,
+        encoder_input_scale=input_scale,
     )
     hand = learner.hand_gradients
     assert hand is not None

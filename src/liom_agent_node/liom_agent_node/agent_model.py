@@ -61,6 +61,8 @@ class AgentModelConfig:
     """Width of the encoder's linear layer and of the policy's hidden layers."""
     local_inputs: LocalInputs | None = None
     """Which local history the encoder reads; ``None`` when the encoder is not an execution encoder."""
+    encoder_input_scale: float = 1.0
+    """The encoder multiplies its per-step input by this before the LSTM."""
 
     @property
     def has_encoder(self) -> bool:
@@ -90,10 +92,17 @@ class AgentModelConfig:
                 lstm_size=int(data['lstm_size']),
                 hidden_size=int(data['hidden_size']),
                 local_inputs=None if local is None else LocalInputs(**local),
+                # Checkpoints written before the field existed ran with an unscaled input.
+                encoder_input_scale=float(data.get('encoder_input_scale', 1.0)),
             )
         except (KeyError, TypeError, ValueError) as error:
             msg = f'bad agent model configuration: {error!r}'
             raise ValueError(msg) from error
+
+    def __post_init__(self) -> None:
+        if not self.encoder_input_scale > 0:
+            msg = f'encoder_input_scale must be positive, got {self.encoder_input_scale}'
+            raise ValueError(msg)
 
 
 class AgentStep(NamedTuple):
@@ -116,7 +125,13 @@ class AgentModel(nn.Module):
         super().__init__()
         self.config = config
         self.encoder = (
-            OpponentEncoder(config.encoder_input_dim, config.latent_dim, config.lstm_size, config.hidden_size)
+            OpponentEncoder(
+                config.encoder_input_dim,
+                config.latent_dim,
+                config.lstm_size,
+                config.hidden_size,
+                config.encoder_input_scale,
+            )
             if config.has_encoder
             else None
         )

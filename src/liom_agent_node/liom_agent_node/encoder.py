@@ -3,7 +3,8 @@
 Paper §4 and Appendix D: one LSTM (128) over the per-step input, a linear layer with ReLU (128),
 and the mean and log-variance of a diagonal Gaussian over the latent z. What the per-step input
 holds is the caller's choice (LIOM: the controlled agent's o1,t, onehot(a1,t-1), r1,t-1; see
-:mod:`liom_agent_node.local_inputs`); the encoder only sees a vector.
+:mod:`liom_agent_node.local_inputs`); the encoder only sees a vector, which it multiplies by
+its ``input_scale`` before the LSTM's first product.
 """
 
 from __future__ import annotations
@@ -36,11 +37,21 @@ class EncoderOutput(NamedTuple):
 class OpponentEncoder(nn.Module):
     """LSTM -> Linear+ReLU -> (mean, log-variance) of the latent opponent representation."""
 
-    def __init__(self, input_dim: int, latent_dim: int, lstm_size: int = 128, hidden_size: int = 128) -> None:
+    def __init__(
+        self,
+        input_dim: int,
+        latent_dim: int,
+        lstm_size: int = 128,
+        hidden_size: int = 128,
+        input_scale: float = 1.0,
+    ) -> None:
         super().__init__()
         self.input_dim = input_dim
         self.latent_dim = latent_dim
         self.lstm_size = lstm_size
+        # A fixed factor, not a weight: under Adam it raises the input weights' initial scale and
+        # their step in pre-activation units alike (results/README.md, "sl_input_scale").
+        self.input_scale = input_scale
         # One nn.LSTM serves both uses: whole chunks in training (its fused sequence kernel, about
         # twice as fast forward+backward as a loop of cells) and single steps while acting
         # (torch.lstm_cell on the same weights, a third of the cost of a length-1 sequence).
@@ -57,8 +68,12 @@ class OpponentEncoder(nn.Module):
     def recur(self, step_input: Tensor, state: EncoderState) -> EncoderState:
         """Advance the LSTM by one step; ``step_input`` is (batch, input_dim)."""
         weight_ih, weight_hh, bias_ih, bias_hh = self.lstm.all_weights[0]
-        hidden, cell = torch.lstm_cell(step_input, state, weight_ih, weight_hh, bias_ih, bias_hh)
+        hidden, cell = torch.lstm_cell(self.scaled(step_input), state, weight_ih, weight_hh, bias_ih, bias_hh)
         return EncoderState(hidden, cell)
+
+    def scaled(self, step_input: Tensor) -> Tensor:
+        """What the LSTM reads of a per-step input: the input times :attr:`input_scale`."""
+        return step_input if self.input_scale == 1.0 else step_input * self.input_scale
 
     def gaussian_parameters(self, hidden: Tensor) -> EncoderOutput:
         """Mean and log-variance from LSTM outputs of any leading shape (..., lstm_size)."""
@@ -85,6 +100,7 @@ class OpponentEncoder(nn.Module):
             Gradients flow through the whole chunk (truncated BPTT when ``state`` is detached).
         """
         keep = (~episode_start).to(step_inputs.dtype).unsqueeze(-1)
+        step_inputs = self.scaled(step_inputs)
         # The LSTM runs uninterrupted between the steps at which some row starts an episode.
         cuts = [
             0,

@@ -94,6 +94,8 @@ class NumpyActing:
         self.config = model.config
         self.lstm_size = model.config.lstm_size
         self.latent_dim = model.config.latent_dim
+        self.input_scale = np.float32(model.config.encoder_input_scale)
+        """The encoder reads its per-step input times this (:class:`OpponentEncoder`)."""
         self.encoder: dict[str, Array] | None = None
         if model.encoder is not None:
             weight_ih, weight_hh, bias_ih, bias_hh = model.encoder.lstm.all_weights[0]
@@ -178,13 +180,17 @@ class NumpyActing:
         ``state`` is only read.
         """
         e = self.encoder_weights()
-        gates = encoder_input @ e['w_ih']
+        gates = self.scaled(encoder_input) @ e['w_ih']
         gates += state[0] @ e['w_hh']
         gates += e['b_ih']
         gates += e['b_hh']
         cell, hidden = self.lstm_cell(gates, state[1])
         features, gaussian = self.encoder_heads(hidden)
         return EncoderStep(gates, cell, hidden, features, gaussian)
+
+    def scaled(self, encoder_input: Array) -> Array:
+        """What the LSTM reads of per-step inputs: the inputs times :attr:`input_scale`."""
+        return encoder_input if self.input_scale == 1.0 else encoder_input * self.input_scale
 
     def lstm_cell(self, gates: Array, previous_cell: Array) -> tuple[Array, Array]:
         """The LSTM cell from its gates' pre-activations: (cell, hidden); ``gates`` activated in place."""

@@ -227,6 +227,9 @@ class TrainConfig:
     sigma_max: float = _option(
         0.0, 'upper bound on the std of q(z) in the VAE loss; 0 = none (autograd only)'
     )
+    encoder_input_scale: float = _option(
+        1.0, 'the encoder reads its per-step input times this (1: as it comes)'
+    )
     vae_replay: int = _option(
         3, 'earlier chunks added to each VAE batch (0: the current chunk only, as Algorithm 1)'
     )
@@ -275,7 +278,14 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 msg = f'{name} must be at least 1, got {getattr(self, name)}'
                 raise ValueError(msg)
-        for name in ('a2c_learning_rate', 'vae_learning_rate', 'max_grad_norm', 'adam_eps', 'reward_scale'):
+        for name in (
+            'a2c_learning_rate',
+            'vae_learning_rate',
+            'max_grad_norm',
+            'adam_eps',
+            'reward_scale',
+            'encoder_input_scale',
+        ):
             if not getattr(self, name) > 0:
                 msg = f'{name} must be positive, got {getattr(self, name)}'
                 raise ValueError(msg)

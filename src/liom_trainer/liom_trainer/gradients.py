@@ -330,7 +330,7 @@ class HandGradients:
         weights = acting.encoder_weights()
         steps = chunk.action.shape[0]
         keep = ~chunk.episode_start[:steps, :, None]
-        gates = chunk.encoder_input[:steps] @ weights['w_ih']
+        gates = acting.scaled(chunk.encoder_input[:steps]) @ weights['w_ih']
         gates += weights['b_ih'] + weights['b_hh']
         previous_hidden = np.empty((steps, *chunk.initial_state[0].shape), np.float32)
         previous_cell = np.empty_like(previous_hidden)
@@ -520,7 +520,7 @@ class HandGradients:
             np.multiply(local[t, :, :3], dc[:, None, :], out=d_gates[t, :, :3])
             np.multiply(local[t, :, 3], dh, out=d_gates[t, :, 3])
         flat = d_gates.reshape(steps * copies, 4 * size)
-        step_input = encoder_input[:steps].reshape(steps * copies, -1)
+        step_input = self.acting.scaled(encoder_input[:steps].reshape(steps * copies, -1))
         previous_hidden = record.previous_hidden.reshape(steps * copies, size)
         if accumulate:
             w_ih_grad, w_hh_grad = self.w_ih_grad.T, self.w_hh_grad.T  # views, (in, 4H) row-major

@@ -147,6 +147,7 @@ def model_config(config: TrainConfig, spec: EnvironmentSpec, spaces: Environment
         lstm_size=config.lstm_size,
         hidden_size=config.hidden_size,
         local_inputs=chosen.local_inputs,
+        encoder_input_scale=config.encoder_input_scale,
     )
 
 
