@@ -25,6 +25,7 @@ from liom_trainer import (
     evaluate_runs,
     export,
     fault_campaign,
+    input_scale,
     launch,
     offline,
     opponent_training,
@@ -137,6 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary.add_parser(commands)
     goal_bound.add_parser(commands)
     evaluate_runs.add_parser(commands)
+    input_scale.add_parser(commands)
     arguments = parser.parse_args(argv)
     try:
         return int(arguments.run(arguments))
