@@ -1,19 +1,61 @@
 #!/usr/bin/env bash
-# Usage: bash results/ablations.sh GRID   (GRID: results/ablations/<name>.grid)
+# Usage: bash results/ablations.sh [--snapshot] GRID   (GRID: results/ablations/<name>.grid)
 # Train every variant of a grid file for SEEDS (default 0 1 2) at STEPS (default 1,000,000)
 # environment steps, JOBS (default 2) trainings at a time, then print `liom summary` of each
 # variant into results/ablations/<name>.md. A grid line is "variant env method [liom train flags]";
 # lines starting with # are comments. Resumable: rerun to continue unfinished runs. Runs live in
 # runs/ablations/<name>/<variant>/seed<k>/; their evaluation.csv and config.json are copied to
-# results/ablations/<name>/<variant>/seed<k>/.
+# results/ablations/<name>/<variant>/seed<k>/, with the checkpoint of a run short of its budget,
+# so that a fresh checkout continues it. --snapshot does only that copying and the summary, for
+# committing a grid whose runs are still training.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-grid=${1:?usage: ablations.sh results/ablations/NAME.grid}
+snapshot=false
+if [ "${1:-}" = --snapshot ]; then
+    snapshot=true
+    shift
+fi
+grid=${1:?usage: ablations.sh [--snapshot] results/ablations/NAME.grid}
 name=$(basename "$grid" .grid)
 export RUNS=$root/runs/ablations/$name
 export STEPS=${STEPS:-1000000}
 export LIOM=$root/.venv/bin/liom
+out=$root/results/ablations/$name
 mkdir -p "$RUNS"
+
+publish() {
+    local run copy budget groups=() variant
+    for run in "$RUNS"/*/seed*/; do
+        [ -e "$run/evaluation.csv" ] || continue
+        copy=$out/${run#"$RUNS"/}
+        mkdir -p "$copy"
+        cp "$run/evaluation.csv" "$run/config.json" "$copy/"
+        # The run's own budget (its config.json), not this invocation's STEPS.
+        budget=$(sed -n 's/.*"total_steps": \([0-9]*\).*/\1/p' "$run/config.json")
+        if [ "$(tail -n 1 "$run/evaluation.csv" | cut -d, -f1)" -lt "$budget" ] && [ -e "$run/checkpoint.npz" ]; then
+            cp "$run/checkpoint.npz" "$copy/"
+        else
+            rm -f "$copy/checkpoint.npz"
+        fi
+    done
+    for variant in "$out"/*/; do groups+=("${variant%/}"); done
+    (cd "$root" && "$LIOM" summary "${groups[@]#"$root"/}") | tee "$root/results/ablations/$name.md"
+}
+
+if $snapshot; then
+    publish
+    exit 0
+fi
+# A run this clone has not trained yet continues from its committed checkpoint, if any.
+for saved in "$out"/*/seed*/checkpoint.npz; do
+    [ -e "$saved" ] || continue
+    from=$(dirname "$saved")
+    run=$RUNS/${from#"$out"/}
+    if [ ! -e "$run/checkpoint.npz" ]; then
+        mkdir -p "$run"
+        cp "$from/checkpoint.npz" "$from/evaluation.csv" "$from/config.json" "$run/"
+    fi
+done
 start=$(date +%s)
 grep -v '^\s*#' "$grid" | grep -v '^\s*$' | while read -r variant env method flags; do
     for seed in ${SEEDS:-0 1 2}; do echo "$variant $env $method $seed${flags:+ $flags}"; done
@@ -21,14 +63,7 @@ done | xargs -P "${JOBS:-2}" -L 1 bash -c '
     variant=$0 env=$1 method=$2 seed=$3; shift 3
     mkdir -p "$RUNS/$variant"
     "$LIOM" train --env "$env" --method "$method" --seed "$seed" --steps "$STEPS" "$@" \
-        --run-dir "$RUNS/$variant/seed$seed" --no-progress >"$RUNS/$variant/seed$seed.log" 2>&1
+        --run-dir "$RUNS/$variant/seed$seed" --no-progress >>"$RUNS/$variant/seed$seed.log" 2>&1
     echo "$variant seed $seed: $(tail -n 1 "$RUNS/$variant/seed$seed.log")"'
 echo "grid $name done in $(($(date +%s) - start)) s (this invocation)"
-groups=()
-for run in "$RUNS"/*/seed*/; do
-    copy=$root/results/ablations/$name/${run#"$RUNS"/}
-    mkdir -p "$copy"
-    cp "$run/evaluation.csv" "$run/config.json" "$copy/"
-done
-for variant in "$root/results/ablations/$name"/*/; do groups+=("${variant%/}"); done
-(cd "$root" && "$LIOM" summary "${groups[@]#"$root"/}") | tee "$root/results/ablations/$name.md"
+publish
