@@ -1,0 +1,72 @@
+"""results/ablations.sh: a grid is published, and a fresh checkout resumes it from what was committed."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+GRID = 'results/ablations/tiny.grid'
+
+
+def _checkout(root: Path) -> Path:
+    """A project tree with the script, a one-line grid and the installed environment."""
+    (root / 'results' / 'ablations').mkdir(parents=True)
+    shutil.copy(ROOT / 'results' / 'ablations.sh', root / 'results')
+    (root / '.venv').symlink_to(ROOT / '.venv')
+    (root / GRID).write_text(
+        '# NOM, evaluated often\ntiny_nom speaker_listener nom --eval-every-episodes 10 --eval-episodes 2\n'
+    )
+    return root
+
+
+def _ablations(root: Path, steps: int, *flags: str) -> str:
+    environment = {**os.environ, 'STEPS': str(steps), 'SEEDS': '0', 'JOBS': '1'}
+    done = subprocess.run(
+        ['bash', 'results/ablations.sh', *flags, GRID],
+        cwd=root,
+        env=environment,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return done.stdout
+
+
+def _steps(path: Path) -> list[int]:
+    with path.open(newline='') as stream:
+        return [int(row['step']) for row in csv.DictReader(stream)]
+
+
+def test_a_grid_is_published_and_a_fresh_checkout_resumes_an_unfinished_run(tmp_path):
+    first = _checkout(tmp_path / 'first')
+    out = _ablations(first, 1000)
+    published = first / 'results' / 'ablations' / 'tiny' / 'tiny_nom' / 'seed0'
+    assert _steps(published / 'evaluation.csv')[-1] == 1000
+    assert not (published / 'checkpoint.npz').exists()  # finished: its checkpoint stays out
+    assert 'results/ablations/tiny/tiny_nom' in (first / 'results' / 'ablations' / 'tiny.md').read_text()
+    assert 'tiny_nom' in out
+
+    # The same run as if stopped at 1,000 of 2,000 steps: a snapshot publishes its checkpoint.
+    run = first / 'runs' / 'ablations' / 'tiny' / 'tiny_nom' / 'seed0'
+    config = json.loads((run / 'config.json').read_text())
+    (run / 'config.json').write_text(json.dumps({**config, 'total_steps': 2000}))
+    _ablations(first, 2000, '--snapshot')
+    assert (published / 'checkpoint.npz').exists()
+
+    # A checkout of what was committed (results only, no runs) continues it to 2,000 steps.
+    fresh = _checkout(tmp_path / 'fresh')
+    shutil.rmtree(fresh / 'results' / 'ablations')
+    shutil.copytree(first / 'results' / 'ablations', fresh / 'results' / 'ablations')
+    _ablations(fresh, 2000)
+    resumed = fresh / 'results' / 'ablations' / 'tiny' / 'tiny_nom' / 'seed0'
+    steps = _steps(resumed / 'evaluation.csv')
+    assert steps[-1] == 2000
+    assert steps[: len(_steps(published / 'evaluation.csv'))] == _steps(published / 'evaluation.csv')
+    log = (fresh / 'runs' / 'ablations' / 'tiny' / 'tiny_nom' / 'seed0.log').read_text()
+    assert 'resum' in log.lower(), log
+    assert not (resumed / 'checkpoint.npz').exists()
