@@ -7,7 +7,8 @@
 # runs/ablations/<name>/<variant>/seed<k>/; their evaluation.csv and config.json are copied to
 # results/ablations/<name>/<variant>/seed<k>/, with the checkpoint of a run short of its budget,
 # so that a fresh checkout continues it. --snapshot does only that copying and the summary, for
-# committing a grid whose runs are still training.
+# committing a grid whose runs are still training. With WINDOW=N the summary is given again with
+# each seed's return the mean of its last N evaluations (up to the step all seeds reached).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 snapshot=false
@@ -39,7 +40,14 @@ publish() {
         fi
     done
     for variant in "$out"/*/; do groups+=("${variant%/}"); done
-    (cd "$root" && "$LIOM" summary "${groups[@]#"$root"/}") | tee "$root/results/ablations/$name.md"
+    (
+        cd "$root"
+        "$LIOM" summary "${groups[@]#"$root"/}"
+        if [ -n "${WINDOW:-}" ]; then
+            echo
+            "$LIOM" summary --window "$WINDOW" "${groups[@]#"$root"/}"
+        fi
+    ) | tee "$root/results/ablations/$name.md"
 }
 
 if $snapshot; then

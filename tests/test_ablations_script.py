@@ -24,8 +24,10 @@ def _checkout(root: Path) -> Path:
     return root
 
 
-def _ablations(root: Path, steps: int, *flags: str) -> str:
+def _ablations(root: Path, steps: int, *flags: str, window: int | None = None) -> str:
     environment = {**os.environ, 'STEPS': str(steps), 'SEEDS': '0', 'JOBS': '1'}
+    if window is not None:
+        environment['WINDOW'] = str(window)
     done = subprocess.run(
         ['bash', 'results/ablations.sh', *flags, GRID],
         cwd=root,
@@ -55,8 +57,10 @@ def test_a_grid_is_published_and_a_fresh_checkout_resumes_an_unfinished_run(tmp_
     run = first / 'runs' / 'ablations' / 'tiny' / 'tiny_nom' / 'seed0'
     config = json.loads((run / 'config.json').read_text())
     (run / 'config.json').write_text(json.dumps({**config, 'total_steps': 2000}))
-    _ablations(first, 2000, '--snapshot')
+    _ablations(first, 2000, '--snapshot', window=2)
     assert (published / 'checkpoint.npz').exists()
+    tables = (first / 'results' / 'ablations' / 'tiny.md').read_text()
+    assert tables.count('results/ablations/tiny/tiny_nom') == 2  # the last evaluation, then the last two
 
     # A checkout of what was committed (results only, no runs) continues it to 2,000 steps.
     fresh = _checkout(tmp_path / 'fresh')
