@@ -54,7 +54,8 @@ if $snapshot; then
     publish
     exit 0
 fi
-# A run this clone has not trained yet continues from its committed checkpoint, if any.
+# A run this clone has not trained yet continues from its committed checkpoint, if any; one
+# committed without a checkpoint (finished) is not trained again.
 for saved in "$out"/*/seed*/checkpoint.npz; do
     [ -e "$saved" ] || continue
     from=$(dirname "$saved")
@@ -64,12 +65,18 @@ for saved in "$out"/*/seed*/checkpoint.npz; do
         cp "$from/checkpoint.npz" "$from/evaluation.csv" "$from/config.json" "$run/"
     fi
 done
+export out
 start=$(date +%s)
 grep -v '^\s*#' "$grid" | grep -v '^\s*$' | while read -r variant env method flags; do
     for seed in ${SEEDS:-0 1 2}; do echo "$variant $env $method $seed${flags:+ $flags}"; done
 done | xargs -P "${JOBS:-2}" -L 1 bash -c '
     variant=$0 env=$1 method=$2 seed=$3; shift 3
     mkdir -p "$RUNS/$variant"
+    published=$out/$variant/seed$seed
+    if [ ! -e "$RUNS/$variant/seed$seed/checkpoint.npz" ] && [ -e "$published/evaluation.csv" ]; then
+        echo "$variant seed $seed: published without a checkpoint (finished), not trained again"
+        exit 0
+    fi
     "$LIOM" train --env "$env" --method "$method" --seed "$seed" --steps "$STEPS" "$@" \
         --run-dir "$RUNS/$variant/seed$seed" --no-progress >>"$RUNS/$variant/seed$seed.log" 2>&1
     echo "$variant seed $seed: $(tail -n 1 "$RUNS/$variant/seed$seed.log")"'

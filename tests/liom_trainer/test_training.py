@@ -148,6 +148,15 @@ def test_another_configuration_in_the_same_directory_is_refused(tmp_path):
         train(_small(total_steps=2000, entropy_coef=0.001), tmp_path, progress_stream=None)
 
 
+def test_evaluations_without_a_checkpoint_are_refused_and_kept(tmp_path):
+    train(_small(total_steps=1000), tmp_path, progress_stream=None, log=lambda _: None)
+    (tmp_path / 'checkpoint.npz').unlink()
+    before = (tmp_path / 'evaluation.csv').read_bytes()
+    with pytest.raises(ValueError, match=r'evaluation\.csv but no checkpoint\.npz'):
+        train(_small(total_steps=2000), tmp_path, progress_stream=None)
+    assert (tmp_path / 'evaluation.csv').read_bytes() == before
+
+
 def test_a_run_directory_another_training_holds_is_refused_and_left_as_it_was(tmp_path, capsys):
     arguments = ['--steps', '1000', '--num-envs', '4', '--eval-every-episodes', '40', '--eval-episodes', '8']
     command = ['train', *arguments, '--no-progress', '--run-dir', str(tmp_path)]

@@ -225,6 +225,13 @@ def build_arena(config: TrainConfig, spec: EnvironmentSpec, copies: int, seed: i
 def _prepare_directory(config: TrainConfig, files: RunFiles) -> TrainConfig | None:
     """Check a run directory against ``config``; return the stored config when resuming."""
     if not files.checkpoint.exists():
+        if files.evaluation.exists():
+            # Starting over would overwrite evaluations no checkpoint can bring back.
+            msg = (
+                f'{files.root} holds an evaluation.csv but no checkpoint.npz to resume it from; '
+                'choose another run directory, or move the CSV away to train this one again'
+            )
+            raise ValueError(msg)
         return None
     stored = read_checkpoint_config(files.checkpoint)
     differences = stored.differences(config)
