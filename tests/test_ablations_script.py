@@ -82,7 +82,6 @@ def test_a_grid_is_published_and_a_fresh_checkout_resumes_an_unfinished_run(tmp_
     out = _ablations(again, 2000)
     assert 'tiny_nom seed 0: published without a checkpoint (finished), not trained again' in out
     assert not (again / 'runs' / 'ablations' / 'tiny' / 'tiny_nom' / 'seed0').exists()
-    assert (again / 'results' / 'ablations' / 'tiny' / 'tiny_nom' / 'seed0' / 'evaluation.csv').read_bytes() == (
-        resumed / 'evaluation.csv'
-    ).read_bytes()
+    kept = again / 'results' / 'ablations' / 'tiny' / 'tiny_nom' / 'seed0' / 'evaluation.csv'
+    assert kept.read_bytes() == (resumed / 'evaluation.csv').read_bytes()
     assert 'results/ablations/tiny/tiny_nom' in (again / 'results' / 'ablations' / 'tiny.md').read_text()
