@@ -34,7 +34,7 @@ def test_at_the_default_preset_liom_models_the_speaker_and_beats_nom(tmp_path):
     Asserted: a term below 0.2 (the issue's bar) and LIOM above NOM, for seed 0.
     """
     for method in ('liom', 'nom'):
-        config = TrainConfig(method=method, seed=0, total_steps=ENCODER_BUDGET)
+        config = TrainConfig.from_preset('default', method=method, seed=0, total_steps=ENCODER_BUDGET)
         train(config, tmp_path / method, progress_stream=None, log=lambda _: None)
     with (tmp_path / 'liom' / 'evaluation.csv').open(newline='') as stream:
         rows = list(csv.DictReader(stream))

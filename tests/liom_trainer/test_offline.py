@@ -150,6 +150,15 @@ def test_offline_training_moves_only_the_opponent_model_and_predicts_better(reco
     assert decoder_accuracy(learner, bags[2]).overall == pytest.approx(history[-1].overall)
 
 
+def test_offline_training_keeps_the_recorded_agents_encoder_input_scale(tmp_path, recorded):
+    _, bags = recorded
+    spec = builtin_environment('speaker_listener')
+    scaled = build_learner(TrainConfig(encoder_input_scale=10.0), spec, spec.spaces()).model
+    save_execution_checkpoint(tmp_path / 'scaled.npz', scaled)
+    learner, _ = train_opponent_model(tmp_path / 'scaled.npz', bags[:1], bags[2], epochs=1)
+    assert learner.model.config.encoder_input_scale == 10.0
+
+
 def test_offline_training_needs_an_opponent_model(tmp_path, recorded):
     _, bags = recorded
     spec = builtin_environment('speaker_listener')

@@ -22,7 +22,13 @@ from liom_env_node.environments import builtin_environment
 from liom_msgs_py.archive import ArchiveError
 from liom_trainer.checkpoint import load_training_checkpoint, save_training_checkpoint
 from liom_trainer.cli import config_from_arguments, main, train_parser
-from liom_trainer.config import PRESETS, TrainConfig, command_line_options, preset_values
+from liom_trainer.config import (
+    OPPONENT_MODEL_FIELDS,
+    PRESETS,
+    TrainConfig,
+    command_line_options,
+    preset_values,
+)
 from liom_trainer.run_lock import RunDirectoryLock
 from liom_trainer.training import CSV_COLUMNS, build_learner, train
 
@@ -259,9 +265,39 @@ def test_the_presets_differ_where_the_docs_say():
         assert (authors_foraging.entropy_coef, authors_foraging.decoder_reads_observation) == (1e-3, False)
     assert authors.decoder_reads_observation
     assert paper.decoder_reads_observation
-    assert TrainConfig.from_preset('default') == TrainConfig()
+    for env in ('double_speaker_listener_mpe', 'level_based_foraging_full_sight', 'my.package:task'):
+        assert TrainConfig.from_preset('default', env=env) == TrainConfig(env=env)
     with pytest.raises(ValueError, match="unknown preset 'mine': use one of default, paper, authors"):
         TrainConfig.from_preset('mine')
+
+
+@pytest.mark.parametrize('env', ['speaker_listener', 'speaker_listener_mpe'])
+def test_the_default_preset_scales_the_speaker_listener_encoder_input_instead_of_replaying(env):
+    default = TrainConfig.from_preset('default', env=env)
+    assert (default.encoder_input_scale, default.vae_replay) == (10.0, 0)
+    assert dataclasses.replace(default, encoder_input_scale=1.0, vae_replay=3) == TrainConfig(env=env)
+    for preset in ('paper', 'authors'):  # neither the text nor the authors' code scales the input
+        assert TrainConfig.from_preset(preset, env=env).encoder_input_scale == 1.0
+    assert default.preset_overrides() == {}
+    # A run of the earlier default reads as what it differs in.
+    assert TrainConfig(env=env).preset_overrides() == {'encoder_input_scale': 1.0, 'vae_replay': 3}
+
+
+def test_a_method_without_an_opponent_model_lists_no_opponent_model_field_over_its_preset():
+    assert set(OPPONENT_MODEL_FIELDS) <= {f.name for f in dataclasses.fields(TrainConfig)}
+    earlier: dict[str, Any] = {
+        'env': 'speaker_listener_mpe',
+        'encoder_input_scale': 1.0,
+        'vae_replay': 3,
+        'mmd_weight': 3.0,
+    }
+    assert TrainConfig(method='nom', **earlier).preset_overrides() == {}
+    assert TrainConfig(method='nom', entropy_coef=0.1, **earlier).preset_overrides() == {'entropy_coef': 0.1}
+    assert TrainConfig(method='fiom', **earlier).preset_overrides() == {
+        'encoder_input_scale': 1.0,
+        'vae_replay': 3,
+        'mmd_weight': 3.0,
+    }
 
 
 def test_a_run_trained_past_the_steps_asked_for_says_so_instead_of_passing_for_them(tmp_path):

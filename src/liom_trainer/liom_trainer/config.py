@@ -1,9 +1,11 @@
 """Training configuration, one line per field, and the named presets it can start from.
 
 The field defaults are the ``default`` preset: the paper's hyperparameters (Appendix D) with the
-changes our runs justify (``results/README.md``). ``paper`` is the paper's text as written and
-``authors`` the paper plus each choice of the authors' public code (GitHub ``uoe-agents/LIAM``);
-every value a preset sets is listed, with its source, in the trainer README ("Presets").
+changes our runs justify (``results/README.md``), and, for the environments listed in
+:data:`DEFAULT_BY_ENVIRONMENT`, the encoder settings measured best there. ``paper`` is the paper's
+text as written and ``authors`` the paper plus each choice of the authors' public code (GitHub
+``uoe-agents/LIAM``); every value a preset sets is listed, with its source, in the trainer README
+("Presets").
 """
 
 from __future__ import annotations
@@ -18,10 +20,12 @@ from liom_trainer.methods import method
 
 __all__ = [
     'BEFORE_THE_FIELD',
+    'DEFAULT_BY_ENVIRONMENT',
     'GRADIENTS',
     'INITIALISATIONS',
     'LATENT_DIMS',
     'MMD_KERNELS',
+    'OPPONENT_MODEL_FIELDS',
     'PER_RUN_FIELDS',
     'PRESETS',
     'StepCountError',
@@ -102,6 +106,41 @@ _PAPER: dict[str, Any] = {
 }
 """Appendix D as written (where the paper is silent: the field's default)."""
 
+_SPEAKER_LISTENER_ENCODER: dict[str, Any] = {'encoder_input_scale': 10.0, 'vae_replay': 0}
+
+DEFAULT_BY_ENVIRONMENT: dict[str, dict[str, Any]] = {
+    # input_scale_10m: at scale 10 without the replay LIOM made -6.80 +- 0.11 at 10M steps (three
+    # replayed chunks unscaled: -6.795 +- 0.091) at twice the speed; sl_input_scale: the observation
+    # term 0.105 at 1M (unscaled without the replay 0.326).
+    'speaker_listener': _SPEAKER_LISTENER_ENCODER,
+    'speaker_listener_mpe': _SPEAKER_LISTENER_ENCODER,
+}
+"""What the ``default`` preset sets over the field defaults for an environment. Elsewhere the
+encoder reads its input unscaled with three replayed chunks per VAE batch, the setting that
+learned on all three tasks: on double speaker-listener the scale did not replace the replay
+(``dsl_input_scale``); ``liom input-scale`` measures what a new environment's input gives."""
+
+OPPONENT_MODEL_FIELDS = (
+    'vae_learning_rate',
+    'separate_vae_clipping',
+    'lstm_size',
+    'latent_dim',
+    'mmd_weight',
+    'mmd_scale',
+    'mmd_kernel',
+    'mmd_prior_samples',
+    'action_reconstruction_weight',
+    'decoder_reads_observation',
+    'latent_sampling',
+    'sigma_max',
+    'encoder_input_scale',
+    'vae_replay',
+    'vae_replay_capacity',
+    'vae_replay_steps',
+    'vae_replay_trains_encoder',
+)
+"""Fields that change only the encoder and the decoder: a method without them ignores them."""
+
 BEFORE_THE_FIELD: dict[str, Any] = {'mmd_kernel': 'gaussian'}
 """What a configuration stored before a field existed ran with, where that is not the field's
 default today: :meth:`TrainConfig.from_json` reads a missing field as this, so that a run
@@ -118,7 +157,7 @@ def preset_values(preset: str, env: str) -> dict[str, Any]:
         ValueError: ``preset`` is not one of :data:`PRESETS`.
     """
     if preset == 'default':
-        return {}
+        return dict(DEFAULT_BY_ENVIRONMENT.get(env, {}))
     if preset == 'paper':
         return dict(_PAPER)
     if preset == 'authors':
@@ -358,12 +397,21 @@ class TrainConfig:
         ]
 
     def preset_overrides(self) -> dict[str, Any]:
-        """The fields (apart from :data:`PER_RUN_FIELDS`) on which this differs from its preset today."""
+        """The fields on which this differs from its preset today.
+
+        :data:`PER_RUN_FIELDS` are left out, and so are :data:`OPPONENT_MODEL_FIELDS` for a method
+        without an opponent model, which they do not change.
+        """
         preset = TrainConfig.from_preset(self.preset, env=self.env)  # a preset's values depend on env only
+        ignored = (
+            PER_RUN_FIELDS
+            if method(self.method).has_opponent_model
+            else PER_RUN_FIELDS + OPPONENT_MODEL_FIELDS
+        )
         return {
             f.name: getattr(self, f.name)
             for f in dataclasses.fields(self)
-            if f.name not in PER_RUN_FIELDS and getattr(self, f.name) != getattr(preset, f.name)
+            if f.name not in ignored and getattr(self, f.name) != getattr(preset, f.name)
         }
 
     def dumps(self) -> str:

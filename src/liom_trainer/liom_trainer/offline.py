@@ -147,6 +147,7 @@ def train_opponent_model(
         hidden_size=shapes.hidden_size,
         lstm_size=shapes.lstm_size,
         latent_dim=shapes.latent_dim,
+        encoder_input_scale=shapes.encoder_input_scale,
         **settings,
     )
     configure_compute(config)
