@@ -555,7 +555,8 @@ def test_one_trainer_learns_from_two_arenas_and_resumes_after_a_restart(nodes, p
 
     spec = builtin_environment('speaker_listener')
     path = tmp_path / 'initial.npz'  # the model the trainer starts from (its own seed's)
-    save_execution_checkpoint(path, build_learner(TrainConfig(), spec, spec.spaces()).model)
+    trainers = TrainConfig.from_preset('default')  # the trainer node's configuration
+    save_execution_checkpoint(path, build_learner(trainers, spec, spec.spaces()).model)
     run_dir = tmp_path / 'run'
     trainer_args = [
         '-p', "arenas:=['/arena_0', '/arena_1']",

@@ -85,7 +85,8 @@ def test_a_trainer_with_the_embedding_view_on_publishes_it_and_logs_for_tensorbo
 
     spec = builtin_environment('speaker_listener')
     initial = tmp_path / 'initial.npz'  # the model the trainer starts from (its own seed's)
-    save_execution_checkpoint(initial, build_learner(TrainConfig(), spec, spec.spaces()).model)
+    trainers = TrainConfig.from_preset('default')  # the trainer node's configuration
+    save_execution_checkpoint(initial, build_learner(trainers, spec, spec.spaces()).model)
     board = tmp_path / 'board'
     received: list[MarkerArray] = []
     subscription = probe.node.create_subscription(

@@ -27,10 +27,10 @@ def test_at_the_default_preset_liom_models_the_speaker_and_beats_nom(tmp_path):
 
     The decoder reconstructs the speaker's private colour from LIOM's local history alone.
 
-    With the IMQ kernel (the default), seed 0 reached an observation term of 0.070 by 1M steps
-    and LIOM led NOM by 3.7 (mean of the last three evaluations; results/ablations/sl_imq); with
-    the Gaussian kernel seeds 0-2 reached 0.069-0.131 and led by 0.4-3.2; with Algorithm 1's
-    single-chunk VAE batch the term stayed at 0.325 and LIOM was level with NOM.
+    On speaker-listener the default encoder reads its input times 10 without replay: seed 0
+    reached an observation term of 0.101 by 1M steps and LIOM -10.15 (results/ablations/
+    sl_input_scale); unscaled, Algorithm 1's single-chunk VAE batch left the term at 0.325 and
+    LIOM level with NOM, and three replayed chunks (the earlier default) reached 0.070.
     Asserted: a term below 0.2 (the issue's bar) and LIOM above NOM, for seed 0.
     """
     for method in ('liom', 'nom'):

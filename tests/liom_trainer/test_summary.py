@@ -99,9 +99,12 @@ def test_the_opponents_return_has_a_column_only_where_it_is_not_the_agents(tmp_p
         (TrainConfig.from_preset('paper', entropy_coef=0.02).to_json(), 'paper + entropy_coef=0.02'),
         # Written before mmd_kernel existed: the kernel it ran with was the Gaussian.
         (
-            {k: v for k, v in TrainConfig().to_json().items() if k != 'mmd_kernel'},
+            {k: v for k, v in TrainConfig.from_preset('default').to_json().items() if k != 'mmd_kernel'},
             'default + mmd_kernel=gaussian',
         ),
+        # Speaker-listener's earlier default: three replayed chunks, the input unscaled.
+        (TrainConfig().to_json(), 'default + encoder_input_scale=1.0, vae_replay=3'),
+        (TrainConfig(method='nom').to_json(), 'default'),  # the encoder fields do not change NOM
         ({'preset': 'default', 'colour': 'red'}, 'default (configuration unreadable here)'),
     ],
 )
