@@ -12,7 +12,7 @@ import pytest
 from liom_trainer.benchmark import TARGETS, Throughput, measure_training, missed_targets, training_parts
 from liom_trainer.cli import main
 from liom_trainer.config import TrainConfig
-from liom_trainer.curves import format_steps, load_curves
+from liom_trainer.curves import format_steps, load_curves, method_directories
 from liom_trainer.statistics import t_quantile_975
 from liom_trainer.training import CSV_COLUMNS
 
@@ -53,7 +53,7 @@ def test_curves_average_seeds_with_a_student_t_interval(tmp_path, capsys):
 def test_a_seed_ahead_of_the_others_is_drawn_to_its_end_and_the_mean_to_the_shortest(tmp_path):
     _fake_run(tmp_path / 'runs', 'liom', 0, [-30.0, -20.0, -10.0, -5.0])  # steps 0 to 3000
     _fake_run(tmp_path / 'runs', 'liom', 1, [-28.0, -16.0])  # still training: to 1000
-    (curve,) = load_curves(tmp_path / 'runs', ['liom'])
+    (curve,) = load_curves({'liom': tmp_path / 'runs' / 'liom'})
     np.testing.assert_array_equal(curve.step, [0, 1000])
     (first_step, first_returns), (second_step, _) = curve.seed_runs
     np.testing.assert_array_equal(first_step, [0, 1000, 2000, 3000])
@@ -67,7 +67,7 @@ def test_a_seed_ahead_of_the_others_is_drawn_to_its_end_and_the_mean_to_the_shor
 def test_curves_refuse_missing_methods(tmp_path):
     _fake_run(tmp_path, 'liom', 0, [-1.0, -2.0])
     with pytest.raises(ValueError, match="no runs of 'fiom'"):
-        load_curves(tmp_path, ['fiom'])
+        load_curves({'fiom': tmp_path / 'fiom'})
 
 
 def test_curves_without_methods_draw_those_with_runs_as_png_and_svg(tmp_path, capsys):
@@ -100,6 +100,39 @@ def test_curves_of_a_folder_without_runs_say_so(tmp_path, capsys):
     assert f'no runs under {tmp_path}' in capsys.readouterr().err
 
 
+def test_a_method_read_from_its_own_directory_is_drawn_under_its_name(tmp_path, capsys):
+    _fake_run(tmp_path / 'grid', 'liom_scaled', 0, [-3.0, -1.0])
+    _fake_run(tmp_path / 'grid', 'liom_scaled', 1, [-3.0, -2.0])
+    _fake_run(tmp_path / 'earlier', 'nom', 0, [-4.0, -4.0])
+    out = tmp_path / 'sl'
+    given = [f'liom={tmp_path / "grid" / "liom_scaled"}', 'nom']
+    assert main(['curves', '--runs', str(tmp_path / 'earlier'), '--method', *given, '--out', str(out)]) == 0
+    with out.with_suffix('.csv').open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    assert [(r['method'], r['seeds']) for r in rows] == [
+        ('liom', '2'),
+        ('liom', '2'),
+        ('nom', '1'),
+        ('nom', '1'),
+    ]
+    assert float(rows[1]['mean_return']) == pytest.approx(-1.5)
+    assert '| nom | 1 | 1,000 | -4.00' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ('methods', 'error'),
+    [
+        (['liom'], "method 'liom' has no directory: give --runs or liom=DIR"),
+        (['liom=a', 'liom=b'], "method 'liom' is given twice"),
+        (['=a'], "bad method '=a'"),
+        (['liom='], "bad method 'liom='"),
+    ],
+)
+def test_a_method_without_a_directory_is_refused_by_name(methods, error):
+    with pytest.raises(ValueError, match=re.escape(error)):
+        method_directories(None, methods)
+
+
 @pytest.mark.parametrize(
     ('steps', 'label'),
     [(10_000_000, '10M'), (2_500_000, '2.5M'), (250_000, '250k'), (800, '800'), (0, '0')],
@@ -115,7 +148,7 @@ def test_seeds_evaluated_at_other_steps_are_interpolated_onto_one_grid(tmp_path)
     (directory / 'evaluation.csv').write_text(
         (tmp_path / 'liom' / 'seed0' / 'evaluation.csv').read_text().replace('\n1000,', '\n1500,')
     )  # seed 1 evaluated at 0, 1500, 2000 with the same returns
-    (curve,) = load_curves(tmp_path, ['liom'])
+    (curve,) = load_curves({'liom': tmp_path / 'liom'})
     np.testing.assert_array_equal(curve.step, [0, 1000, 2000])
     np.testing.assert_allclose(curve.returns[0], [-10.0, -20.0, -30.0])
     np.testing.assert_allclose(curve.returns[1], [-10.0, -10.0 - 10.0 * 1000 / 1500, -30.0])

@@ -1,10 +1,11 @@
 """``liom curves``: evaluation-return curves over seeds (mean and 95% CI) as CSV, PNG and SVG.
 
-Reads ``<runs>/<method>/seed*/evaluation.csv`` as written by ``liom train`` and, per method,
-averages the seeds' evaluation returns at each evaluation step. The confidence interval is
-Student's t over the seed means (5 seeds: t = 2.776), the paper's "average over five runs with a
-95% confidence interval". The figure draws each seed as a thin line under its method's mean and
-band, so that one diverging seed shows as itself rather than as a wide band.
+Reads ``<runs>/<method>/seed*/evaluation.csv`` as written by ``liom train`` (or a method's seeds
+from a directory of their own, ``--method NAME=DIR``) and, per method, averages the seeds'
+evaluation returns at each evaluation step. The confidence interval is Student's t over the seed
+means (5 seeds: t = 2.776), the paper's "average over five runs with a 95% confidence interval".
+The figure draws each seed as a thin line under its method's mean and band, so that one diverging
+seed shows as itself rather than as a wide band.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ __all__ = [
     'add_parser',
     'format_steps',
     'load_curves',
+    'method_directories',
     'present_methods',
     'write_curves',
 ]
@@ -86,8 +88,30 @@ def _read(path: Path) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
     return step, returns, float(rows[-1]['wall_time_s'])
 
 
-def load_curves(runs: Path, methods: list[str]) -> list[MethodCurve]:
-    """Read every seed of every method under ``runs``; the mean is over their common length.
+def method_directories(runs: Path | None, methods: list[str]) -> dict[str, Path]:
+    """Where each method's ``seed*/`` runs are: ``NAME=DIR`` names DIR, a bare name ``runs/NAME``.
+
+    Raises:
+        ValueError: A method is named twice, has an empty name, or is bare without ``runs``.
+    """
+    directories: dict[str, Path] = {}
+    for entry in methods:
+        name, separator, directory = entry.partition('=')
+        if not name or (separator and not directory):
+            msg = f'bad method {entry!r}: give NAME or NAME=DIR'
+            raise ValueError(msg)
+        if name in directories:
+            msg = f'method {name!r} is given twice'
+            raise ValueError(msg)
+        if not separator and runs is None:
+            msg = f'method {name!r} has no directory: give --runs or {name}=DIR'
+            raise ValueError(msg)
+        directories[name] = Path(directory) if separator else Path(str(runs)) / name
+    return directories
+
+
+def load_curves(methods: dict[str, Path]) -> list[MethodCurve]:
+    """Read every seed of every method (name -> its ``seed*/`` runs); the mean is over their common length.
 
     Seeds evaluate every so many *episodes*; where episodes end early (LBF) the seeds' evaluation
     steps differ. Their returns are then interpolated linearly onto one grid: as many evenly
@@ -99,10 +123,10 @@ def load_curves(runs: Path, methods: list[str]) -> list[MethodCurve]:
         ValueError: A method has no runs.
     """
     curves = []
-    for name in methods:
-        paths = sorted((runs / name).glob('seed*/evaluation.csv'))
+    for name, directory in methods.items():
+        paths = sorted(directory.glob('seed*/evaluation.csv'))
         if not paths:
-            msg = f'no runs of {name!r} under {runs} (expected {runs / name}/seed*/evaluation.csv)'
+            msg = f'no runs of {name!r} (expected {directory}/seed*/evaluation.csv)'
             raise ValueError(msg)
         read = [_read(p) for p in paths]
         length = min(len(step) for step, _, _ in read)
@@ -192,15 +216,21 @@ def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, titl
 
 
 def _run(arguments: argparse.Namespace) -> int:
-    methods = arguments.method or present_methods(arguments.runs)
+    runs: Path | None = arguments.runs
+    if runs is None:
+        if arguments.method is None:
+            msg = 'give --runs, --method NAME=DIR ..., or both'
+            raise ValueError(msg)
+        methods = arguments.method
+    else:
+        methods = arguments.method or present_methods(runs)
     if not methods:
-        msg = f'no runs under {arguments.runs} (expected <method>/seed*/evaluation.csv)'
+        msg = f'no runs under {runs} (expected <method>/seed*/evaluation.csv)'
         raise ValueError(msg)
-    curves = load_curves(arguments.runs, methods)
+    curves = load_curves(method_directories(runs, methods))
     out: Path = arguments.out
-    write_curves(
-        curves, out.with_suffix('.csv'), out.with_suffix('.png'), arguments.title or arguments.runs.name
-    )
+    title = arguments.title or (runs or out).name
+    write_curves(curves, out.with_suffix('.csv'), out.with_suffix('.png'), title)
     print(f'wrote {out.with_suffix(".csv")}, {out.with_suffix(".png")} and {out.with_suffix(".svg")}')
     print('| method | seeds | final step | final return (mean +- 95% CI) | wall time per seed (s) |')
     print('|---|---:|---:|---:|---:|')
@@ -218,11 +248,17 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     """Register ``liom curves``."""
     parser = commands.add_parser('curves', help='curves of evaluation return over seeds (CSV + PNG)')
     parser.add_argument(
-        '--runs', type=Path, required=True, help='directory holding <method>/seed*/ run directories'
+        '--runs', type=Path, default=None, help='directory holding <method>/seed*/ run directories'
     )
     parser.add_argument(
-        '--method', nargs='+', default=None, help='methods to plot (default: every method with runs)'
+        '--method',
+        nargs='+',
+        default=None,
+        help='methods to plot, each NAME (its runs under --runs) or NAME=DIR (DIR/seed*/); '
+        'default: every method under --runs',
     )
     parser.add_argument('--out', type=Path, required=True, help='output path without suffix (.csv and .png)')
-    parser.add_argument('--title', default='', help='plot title (default: the runs directory name)')
+    parser.add_argument(
+        '--title', default='', help='plot title (default: the runs directory name, else the output name)'
+    )
     parser.set_defaults(run=_run)
