@@ -265,8 +265,10 @@ def test_the_presets_differ_where_the_docs_say():
         assert (authors_foraging.entropy_coef, authors_foraging.decoder_reads_observation) == (1e-3, False)
     assert authors.decoder_reads_observation
     assert paper.decoder_reads_observation
-    for env in ('double_speaker_listener_mpe', 'level_based_foraging_full_sight', 'my.package:task'):
+    for env in ('double_speaker_listener_mpe', 'level_based_foraging', 'my.package:task'):
         assert TrainConfig.from_preset('default', env=env) == TrainConfig(env=env)
+    full_sight = TrainConfig.from_preset('default', env='level_based_foraging_full_sight')
+    assert dataclasses.replace(full_sight, vae_replay=3) == TrainConfig(env='level_based_foraging_full_sight')
     with pytest.raises(ValueError, match="unknown preset 'mine': use one of default, paper, authors"):
         TrainConfig.from_preset('mine')
 

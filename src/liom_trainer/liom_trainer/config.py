@@ -114,11 +114,16 @@ DEFAULT_BY_ENVIRONMENT: dict[str, dict[str, Any]] = {
     # term 0.105 at 1M (unscaled without the replay 0.326).
     'speaker_listener': _SPEAKER_LISTENER_ENCODER,
     'speaker_listener_mpe': _SPEAKER_LISTENER_ENCODER,
+    # input_scale_10m: without the replay LIOM made 0.2349 +- 0.0073 at 10M steps (three replayed
+    # chunks: 0.2355 +- 0.0045) at 0.9 times the paper preset's speed, not 0.57; foraging's input
+    # needs no scale (pre-activations of std 1.4; times 10 saturated the gates).
+    'level_based_foraging_full_sight': {'vae_replay': 0},
 }
 """What the ``default`` preset sets over the field defaults for an environment. Elsewhere the
 encoder reads its input unscaled with three replayed chunks per VAE batch, the setting that
-learned on all three tasks: on double speaker-listener the scale did not replace the replay
-(``dsl_input_scale``); ``liom input-scale`` measures what a new environment's input gives."""
+learned on all three tasks: on double speaker-listener neither the scale nor fewer chunks did as
+well (``dsl_input_scale``, ``dsl_vae_replay_10m``), and foraging in partial sight was not measured
+without it; ``liom input-scale`` measures what a new environment's input gives."""
 
 OPPONENT_MODEL_FIELDS = (
     'vae_learning_rate',
