@@ -103,10 +103,13 @@ def method_directories(runs: Path | None, methods: list[str]) -> dict[str, Path]
         if name in directories:
             msg = f'method {name!r} is given twice'
             raise ValueError(msg)
-        if not separator and runs is None:
+        if separator:
+            directories[name] = Path(directory)
+        elif runs is None:
             msg = f'method {name!r} has no directory: give --runs or {name}=DIR'
             raise ValueError(msg)
-        directories[name] = Path(directory) if separator else Path(str(runs)) / name
+        else:
+            directories[name] = runs / name
     return directories
 
 
