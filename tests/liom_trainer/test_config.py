@@ -1,11 +1,11 @@
-"""Tests of liom_trainer.config: step counts as users write them."""
+"""Tests of liom_trainer.config: step counts as users write them, and values it refuses."""
 
 from __future__ import annotations
 
 import pytest
 
 from liom_trainer.cli import main
-from liom_trainer.config import StepCountError, step_count
+from liom_trainer.config import StepCountError, TrainConfig, step_count
 
 
 @pytest.mark.parametrize(
@@ -36,3 +36,23 @@ def test_the_command_line_names_a_bad_step_count(capsys):
         main(['train', '--steps', '5x'])
     assert stopped.value.code == 2
     assert "argument --steps: '5x' is not a whole number of steps" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ('values', 'message'),
+    [
+        ({'vae_adam_beta1': 1.0}, r'vae_adam_beta1 must lie in \[0, 1\), got 1\.0'),
+        ({'vae_adam_beta1': -0.1}, r'vae_adam_beta1 must lie in \[0, 1\), got -0\.1'),
+        ({'vae_learning_rate': 0.0}, 'vae_learning_rate must be positive, got 0.0'),
+        ({'gamma': 1.5}, r'gamma must lie in \[0, 1\], got 1\.5'),
+    ],
+)
+def test_a_bad_optimiser_value_is_refused_by_name(values, message):
+    with pytest.raises(ValueError, match=message):
+        TrainConfig(**values)
+
+
+def test_a_configuration_stored_before_vae_adam_beta1_reads_as_torchs_default():
+    stored = TrainConfig().to_json()
+    del stored['vae_adam_beta1']
+    assert TrainConfig.from_json(stored).vae_adam_beta1 == 0.9

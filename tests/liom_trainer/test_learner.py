@@ -193,6 +193,26 @@ def test_the_actor_critic_learning_rate_warms_up_linearly_and_the_vae_rate_does_
     assert learner.optimizer.steps_taken(0) == 6
 
 
+@pytest.mark.parametrize('separate', [False, True])
+def test_the_vae_groups_take_their_own_beta1_and_the_actor_critic_keeps_torchs(separate):
+    config = TrainConfig(
+        env='speaker_listener', method='liom', seed=0, vae_adam_beta1=0.5, separate_vae_clipping=separate
+    )
+    spec = builtin_environment('speaker_listener')
+    learner = build_learner(config, spec, spec.spaces())
+    actor = ArenaActor(build_arena(config, spec, 4, 0), learner.model, method('liom'))
+    actor.reset(0)
+    learner.update(RolloutCollector(actor, config.rollout_length).collect())
+    optimizer = learner.optimizer
+    assert [group.beta1 for group in optimizer.groups] == [0.9, *([0.5] * (2 if separate else 1))]
+    for index, flat in enumerate(optimizer.flat):
+        state = optimizer.state[index]
+        assert state is not None
+        assert flat.grad is not None
+        # After Adam's first step the running mean is (1 - beta1) times the (clipped) gradient.
+        torch.testing.assert_close(state.exp_avg, (1.0 - optimizer.groups[index].beta1) * flat.grad)
+
+
 @pytest.mark.parametrize('recorded', [True, False])
 def test_each_stored_step_starts_from_the_state_the_encoder_had_before_it(recorded):
     learner, chunk = _learner_and_chunk('speaker_listener', 'liom', vae_replay_steps=8)

@@ -18,18 +18,19 @@ def _modules(seed: int) -> tuple[nn.Module, nn.Module]:
 
 
 @pytest.mark.parametrize('gradient_scale', [1e-3, 10.0])  # below and above the clip
-def test_flat_adam_matches_torch_adam_with_clipping(gradient_scale):
+@pytest.mark.parametrize('beta1', [0.9, 0.99])  # the second group's; the first keeps torch's
+def test_flat_adam_matches_torch_adam_with_clipping(gradient_scale, beta1):
     flat_modules, reference_modules = _modules(0), _modules(0)
     flat = FlatAdam(
         [
             ParameterGroup(list(flat_modules[0].parameters()), 1e-2, 0.5),
-            ParameterGroup(list(flat_modules[1].parameters()), 3e-2, None),
+            ParameterGroup(list(flat_modules[1].parameters()), 3e-2, None, beta1),
         ]
     )
     reference = torch.optim.Adam(
         [
             {'params': list(reference_modules[0].parameters()), 'lr': 1e-2},
-            {'params': list(reference_modules[1].parameters()), 'lr': 3e-2},
+            {'params': list(reference_modules[1].parameters()), 'lr': 3e-2, 'betas': (beta1, 0.999)},
         ]
     )
     generator = torch.Generator().manual_seed(1)

@@ -127,6 +127,7 @@ without it; ``liom input-scale`` measures what a new environment's input gives."
 
 OPPONENT_MODEL_FIELDS = (
     'vae_learning_rate',
+    'vae_adam_beta1',
     'separate_vae_clipping',
     'lstm_size',
     'latent_dim',
@@ -241,6 +242,9 @@ class TrainConfig:
         200_000, "environment steps over which the actor-critic's learning rate rises linearly from 0"
     )
     vae_learning_rate: float = _option(7e-4, 'Adam learning rate of encoder and decoder (VAE loss 9)')
+    vae_adam_beta1: float = _option(
+        0.9, "Adam's beta1 of encoder and decoder: the decay of their gradient's running mean"
+    )
     max_grad_norm: float = _option(0.5, 'gradient-norm clip, applied to actor-critic and VAE separately')
     separate_vae_clipping: bool = _option(False, 'clip the encoder and the decoder each on its own')
     adam_eps: float = _option(1e-8, "Adam's epsilon (torch's default; the paper does not give one)")
@@ -337,6 +341,9 @@ class TrainConfig:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 msg = f'{name} must lie in [0, 1], got {getattr(self, name)}'
                 raise ValueError(msg)
+        if not 0.0 <= self.vae_adam_beta1 < 1.0:
+            msg = f'vae_adam_beta1 must lie in [0, 1), got {self.vae_adam_beta1}'
+            raise ValueError(msg)
         for name in (
             'entropy_coef',
             'mmd_weight',

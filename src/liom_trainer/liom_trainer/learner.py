@@ -207,7 +207,8 @@ class Learner:
                 else [[*model.encoder.parameters(), *decoder.parameters()]]
             )
             groups += [
-                ParameterGroup(part, config.vae_learning_rate, config.max_grad_norm) for part in vae_parts
+                ParameterGroup(part, config.vae_learning_rate, config.max_grad_norm, config.vae_adam_beta1)
+                for part in vae_parts
             ]
         self.optimizer = FlatAdam(groups, eps=config.adam_eps)
         self.vae_history: deque[Chunk] = deque(maxlen=config.vae_replay_capacity)

@@ -29,12 +29,14 @@ __all__ = ['AdamState', 'FlatAdam', 'ParameterGroup']
 
 @dataclass(frozen=True)
 class ParameterGroup:
-    """Parameters that share a learning rate and a gradient-norm clip."""
+    """Parameters that share a learning rate, a gradient-norm clip and a first-moment decay."""
 
     parameters: Sequence[nn.Parameter]
     learning_rate: float
     max_grad_norm: float | None = None
     """Clip the group's gradient to this L2 norm before the step; ``None`` leaves it."""
+    beta1: float = 0.9
+    """Adam's decay of the gradient's running mean (torch's default); beta2 is torch's 0.999."""
 
 
 def _stored(tensor: Tensor) -> Tensor:
@@ -62,12 +64,12 @@ class AdamState:
     """Second-moment estimate, the group's flat shape."""
 
 
-BETAS = (0.9, 0.999)
-"""torch's Adam defaults, which the paper's Appendix D leaves as they are."""
+BETA2 = 0.999
+"""torch's Adam default, which the paper's Appendix D leaves as it is (beta1: per group)."""
 
 
 class FlatAdam:
-    """Adam with per-group learning rate and gradient clip, one flat tensor per group."""
+    """Adam with per-group learning rate, gradient clip and beta1, one flat tensor per group."""
 
     def __init__(self, groups: Sequence[ParameterGroup], eps: float = 1e-8) -> None:
         parameters = [p for group in groups for p in group.parameters]
@@ -161,8 +163,8 @@ class FlatAdam:
                     [state.step],
                     amsgrad=False,
                     lr=0.0 if index in skip else self.learning_rates[index],
-                    beta1=BETAS[0],
-                    beta2=BETAS[1],
+                    beta1=self.groups[index].beta1,
+                    beta2=BETA2,
                     weight_decay=0.0,
                     eps=self.eps,
                     maximize=False,
