@@ -11,6 +11,8 @@
 # each seed's return the mean of its last N evaluations (up to the step all seeds reached).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+# shellcheck source=results/grid_runs.sh
+. "$root/results/grid_runs.sh"
 snapshot=false
 if [ "${1:-}" = --snapshot ]; then
     snapshot=true
@@ -25,20 +27,8 @@ out=$root/results/ablations/$name
 mkdir -p "$RUNS"
 
 publish() {
-    local run copy budget groups=() variant
-    for run in "$RUNS"/*/seed*/; do
-        [ -e "$run/evaluation.csv" ] || continue
-        copy=$out/${run#"$RUNS"/}
-        mkdir -p "$copy"
-        cp "$run/evaluation.csv" "$run/config.json" "$copy/"
-        # The run's own budget (its config.json), not this invocation's STEPS.
-        budget=$(sed -n 's/.*"total_steps": \([0-9]*\).*/\1/p' "$run/config.json")
-        if [ "$(tail -n 1 "$run/evaluation.csv" | cut -d, -f1)" -lt "$budget" ] && [ -e "$run/checkpoint.npz" ]; then
-            cp "$run/checkpoint.npz" "$copy/"
-        else
-            rm -f "$copy/checkpoint.npz"
-        fi
-    done
+    local groups=() variant
+    publish_runs "$RUNS" "$out"
     for variant in "$out"/*/; do groups+=("${variant%/}"); done
     (
         cd "$root"
@@ -54,26 +44,17 @@ if $snapshot; then
     publish
     exit 0
 fi
-# A run this clone has not trained yet continues from its committed checkpoint, if any; one
-# committed without a checkpoint (finished) is not trained again.
-for saved in "$out"/*/seed*/checkpoint.npz; do
-    [ -e "$saved" ] || continue
-    from=$(dirname "$saved")
-    run=$RUNS/${from#"$out"/}
-    if [ ! -e "$run/checkpoint.npz" ]; then
-        mkdir -p "$run"
-        cp "$from/checkpoint.npz" "$from/evaluation.csv" "$from/config.json" "$run/"
-    fi
-done
+# A run this clone has not trained yet continues from its committed checkpoint, if any.
+restore_runs "$out" "$RUNS"
 export out
+export -f last_step budget finished_elsewhere
 start=$(date +%s)
 grep -v '^\s*#' "$grid" | grep -v '^\s*$' | while read -r variant env method flags; do
     for seed in ${SEEDS:-0 1 2}; do echo "$variant $env $method $seed${flags:+ $flags}"; done
 done | xargs -P "${JOBS:-2}" -L 1 bash -c '
     variant=$0 env=$1 method=$2 seed=$3; shift 3
     mkdir -p "$RUNS/$variant"
-    published=$out/$variant/seed$seed
-    if [ ! -e "$RUNS/$variant/seed$seed/checkpoint.npz" ] && [ -e "$published/evaluation.csv" ]; then
+    if finished_elsewhere "$RUNS/$variant/seed$seed" "$out/$variant/seed$seed"; then
         echo "$variant seed $seed: published without a checkpoint (finished), not trained again"
         exit 0
     fi

@@ -25,9 +25,9 @@ methods=${METHODS:-liom fiom nom}
 export LIOM=$root/.venv/bin/liom
 out=$root/results/paper_budget
 export out  # read by each run's shell below
-# The step of a run's last evaluation (the first column of the last row of its evaluation.csv).
-last_step() { tail -n 1 "$1" | cut -d, -f1; }
-export -f last_step
+# shellcheck source=results/grid_runs.sh
+. "$root/results/grid_runs.sh"
+export -f last_step budget finished_elsewhere
 snapshot=false
 if [ "${1:-}" = --snapshot ]; then
     snapshot=true
@@ -37,18 +37,8 @@ fi
 # Copy every run of ENV (evaluation, config; the checkpoint of an unfinished one) into
 # results/, and draw its curves and summary table.
 publish() {
-    local env=$1 run copy
-    for run in "$RUNS"/*/seed*; do
-        [ -e "$run/evaluation.csv" ] || continue
-        copy=$out/$env/${run#"$RUNS"/}
-        mkdir -p "$copy"
-        cp "$run/evaluation.csv" "$run/config.json" "$copy/"
-        if [ "$(last_step "$run/evaluation.csv")" -lt "$STEPS" ]; then
-            cp "$run/checkpoint.npz" "$copy/"
-        else
-            rm -f "$copy/checkpoint.npz"
-        fi
-    done
+    local env=$1
+    publish_runs "$RUNS" "$out/$env"
     "$LIOM" curves --runs "$out/$env" --out "$out/$env" \
         --title "${env//_/-}, preset $PRESET, budget 5 seeds x $("$root/.venv/bin/python" -c "from liom_trainer.curves import format_steps; print(format_steps($STEPS))") steps"
     local groups=() method
@@ -70,22 +60,12 @@ for env in ${@:-speaker_listener_mpe double_speaker_listener_mpe level_based_for
     fi
     # A run this clone has not trained yet continues from its committed checkpoint, if any
     # (unfinished runs are committed with theirs, so a fresh checkout resumes the grid).
-    for saved in "$out/$env"/*/seed*/checkpoint.npz; do
-        [ -e "$saved" ] || continue
-        from=$(dirname "$saved")
-        run=$RUNS/${from#"$out/$env"/}
-        if [ ! -e "$run/checkpoint.npz" ]; then
-            mkdir -p "$run"
-            cp "$from/checkpoint.npz" "$from/evaluation.csv" "$from/config.json" "$run/"
-        fi
-    done
+    restore_runs "$out/$env" "$RUNS"
     start=$(date +%s)
     for seed in 0 1 2 3 4; do for method in $methods; do echo "$method $seed"; done; done |
         xargs -P "${JOBS:-2}" -L 1 bash -c '
             # A run finished and published by another clone is not trained again here.
-            published=$out/$ENV/$0/seed$1/evaluation.csv
-            if [ ! -e "$RUNS/$0/seed$1" ] && [ -e "$published" ] &&
-                [ "$(last_step "$published")" -ge "$STEPS" ]; then
+            if finished_elsewhere "$RUNS/$0/seed$1" "$out/$ENV/$0/seed$1"; then
                 echo "$ENV $0 seed $1: finished (published)"
                 exit 0
             fi

@@ -16,7 +16,8 @@ GRID = 'results/ablations/tiny.grid'
 def _checkout(root: Path) -> Path:
     """A project tree with the script, a one-line grid and the installed environment."""
     (root / 'results' / 'ablations').mkdir(parents=True)
-    shutil.copy(ROOT / 'results' / 'ablations.sh', root / 'results')
+    for script in ('ablations.sh', 'grid_runs.sh'):
+        shutil.copy(ROOT / 'results' / script, root / 'results')
     (root / '.venv').symlink_to(ROOT / '.venv')
     (root / GRID).write_text(
         '# NOM, evaluated often\ntiny_nom speaker_listener nom --eval-every-episodes 10 --eval-episodes 2\n'
