@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from liom_trainer.fault_campaign import FAULTS, Outcome, format_table, node_statuses
+import pytest
+
+from liom_trainer.fault_campaign import FAULTS, Outcome, _failure, format_table, node_statuses
 
 
 def test_the_statuses_of_each_incarnation_are_read_from_a_restarted_nodes_log(tmp_path: Path):
@@ -26,3 +28,25 @@ def test_the_table_has_a_row_per_fault_and_marks_what_did_not_recover():
     assert len(lines) == 2 + len(outcomes)
     assert lines[2] == '| execute | kill -9 env0 | yes | 2 episodes | 2 | 3.9 s | 0 |'
     assert lines[3] == '| train | kill -9 trainer | **no** | 1,200 steps | 5,000 | n/a | 0 |'
+
+
+@pytest.mark.parametrize(
+    ('code', 'not_back', 'finished', 'detail', 'expected'),
+    [
+        (0, '', False, '', 'the run ended short of its episodes; last launch line: done'),
+        (
+            0,
+            'the launch ended (exit 0) while waiting for progress of the restarted agent0',
+            True,
+            '',
+            'the launch ended (exit 0) while waiting for progress of the restarted agent0; '
+            'last launch line: done',
+        ),
+        (1, '', True, '3 episodes lost', 'launch exit 1; 3 episodes lost'),
+    ],
+)
+def test_a_kill_that_did_not_recover_names_each_condition_that_failed(
+    code, not_back, finished, detail, expected
+):
+    execute_kill = next(f for f in FAULTS if f.profile == 'execute' and f.target == 'agent0')
+    assert _failure(execute_kill, code, not_back, finished, detail, 'starting\ndone\n') == expected

@@ -292,11 +292,12 @@ def _kill_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
             return _progress(kind, incarnations[-1]) > floor
 
         recover_s: float | None = None
+        not_back = ''
         try:
             _wait(back, f'progress of the restarted {fault.target}', _launch_ended(launch), 600)
             recover_s = time.monotonic() - killed
-        except RuntimeError:
-            pass
+        except RuntimeError as error:
+            not_back = str(error)
         code = launch.wait(timeout=900)  # a fault path: the run ends on its episodes or steps
     finally:
         if launch.poll() is None:
@@ -307,8 +308,8 @@ def _kill_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
     lost, bound, unit, unreadable, detail = _cost(fault, summaries, work, logs, trainer_at_kill, recover_s)
     finished = _finished(fault, summaries)
     recovered = code == 0 and recover_s is not None and finished and unreadable == 0
-    if not recovered and not detail:
-        detail = f'launch exit {code}; ' + (text.strip().splitlines() or ['(no output)'])[-1]
+    if not recovered:
+        detail = _failure(fault, code, not_back, finished, detail, text)
     agent = summaries.get('agent0', {}).get('summary', {})
     figures = {'agent_saw_env_restarts': float(agent.get('env_restarts', 0))}
     trainer = summaries.get('trainer', {}).get('summary', {})
@@ -316,6 +317,20 @@ def _kill_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
         figures['trainer_saw_env_restarts'] = float(trainer.get('env_restarts', {}).get('/arena_0', 0))
         figures['agent_released_by_new_trainer'] = float(agent.get('released_by_new_trainer', 0))
     return Outcome(fault, recovered, lost, bound, unit, recover_s, unreadable, detail, figures)
+
+
+def _failure(fault: Fault, code: int, not_back: str, finished: bool, detail: str, output: str) -> str:
+    """Each condition of a kill's recovery that failed, then ``detail`` or the launch's last line.
+
+    A rare failure must be readable from the report alone.
+    """
+    failed = [f'launch exit {code}'] if code != 0 else []
+    if not_back:
+        failed.append(not_back)
+    if not finished:
+        failed.append(f'the run ended short of its {"steps" if fault.profile == "train" else "episodes"}')
+    last = (output.strip().splitlines() or ['(no output)'])[-1]
+    return '; '.join([*failed, detail or f'last launch line: {last}'])
 
 
 def _flushed_messages(bag_dir: Path) -> int:
