@@ -265,10 +265,11 @@ def test_the_presets_differ_where_the_docs_say():
         assert (authors_foraging.entropy_coef, authors_foraging.decoder_reads_observation) == (1e-3, False)
     assert authors.decoder_reads_observation
     assert paper.decoder_reads_observation
-    for env in ('double_speaker_listener_mpe', 'level_based_foraging', 'my.package:task'):
+    for env in ('double_speaker_listener', 'double_speaker_listener_mpe', 'my.package:task'):
         assert TrainConfig.from_preset('default', env=env) == TrainConfig(env=env)
-    full_sight = TrainConfig.from_preset('default', env='level_based_foraging_full_sight')
-    assert dataclasses.replace(full_sight, vae_replay=3) == TrainConfig(env='level_based_foraging_full_sight')
+    for foraging in ('level_based_foraging', 'level_based_foraging_full_sight'):
+        default = TrainConfig.from_preset('default', env=foraging)
+        assert dataclasses.replace(default, vae_replay=3) == TrainConfig(env=foraging)
     with pytest.raises(ValueError, match="unknown preset 'mine': use one of default, paper, authors"):
         TrainConfig.from_preset('mine')
 

@@ -118,12 +118,15 @@ DEFAULT_BY_ENVIRONMENT: dict[str, dict[str, Any]] = {
     # chunks: 0.2355 +- 0.0045) at 0.9 times the paper preset's speed, not 0.57; foraging's input
     # needs no scale (pre-activations of std 1.4; times 10 saturated the gates).
     'level_based_foraging_full_sight': {'vae_replay': 0},
+    # lbf_sight4_replay_10m: at sight 4 too LIOM made as much without the replay, 0.1675 +- 0.0044
+    # against 0.1683 +- 0.0064 with three chunks (seeds 0-2) at 10M steps, at 0.5 of the speed.
+    'level_based_foraging': {'vae_replay': 0},
 }
 """What the ``default`` preset sets over the field defaults for an environment. Elsewhere the
 encoder reads its input unscaled with three replayed chunks per VAE batch, the setting that
 learned on all three tasks: on double speaker-listener neither the scale nor fewer chunks did as
-well (``dsl_input_scale``, ``dsl_vae_replay_10m``), and foraging in partial sight was not measured
-without it; ``liom input-scale`` measures what a new environment's input gives."""
+well (``dsl_input_scale``, ``dsl_vae_replay_10m``, ``dsl_no_replay``, ``dsl_vae_beta1``);
+``liom input-scale`` measures what a new environment's input gives."""
 
 OPPONENT_MODEL_FIELDS = (
     'vae_learning_rate',
