@@ -119,7 +119,7 @@ DEFAULT_BY_ENVIRONMENT: dict[str, dict[str, Any]] = {
     # needs no scale (pre-activations of std 1.4; times 10 saturated the gates).
     'level_based_foraging_full_sight': {'vae_replay': 0},
     # lbf_sight4_replay_10m: at sight 4 too LIOM made as much without the replay, 0.1675 +- 0.0044
-    # against 0.1664 +- 0.0069 with three chunks (seeds 0-3) at 10M steps, which halve the speed.
+    # against 0.1654 +- 0.0055 with three chunks at 10M steps (5 seeds each); the chunks halve the speed.
     'level_based_foraging': {'vae_replay': 0},
 }
 """What the ``default`` preset sets over the field defaults for an environment. Elsewhere the
