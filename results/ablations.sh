@@ -47,7 +47,6 @@ fi
 # A run this clone has not trained yet continues from its committed checkpoint, if any.
 restore_runs "$out" "$RUNS"
 export out
-export -f last_step budget finished_elsewhere
 start=$(date +%s)
 grep -v '^\s*#' "$grid" | grep -v '^\s*$' | while read -r variant env method flags; do
     for seed in ${SEEDS:-0 1 2}; do echo "$variant $env $method $seed${flags:+ $flags}"; done

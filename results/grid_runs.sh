@@ -49,3 +49,6 @@ finished_elsewhere() {
     [ ! -e "$run/checkpoint.npz" ] && [ -e "$published/evaluation.csv" ] && [ -e "$published/config.json" ] &&
         [ "$(last_step "$published")" -ge "$(budget "$published")" ]
 }
+
+# The runs' own shells (xargs bash -c) call these too.
+export -f last_step budget finished_elsewhere

@@ -27,7 +27,6 @@ out=$root/results/paper_budget
 export out  # read by each run's shell below
 # shellcheck source=results/grid_runs.sh
 . "$root/results/grid_runs.sh"
-export -f last_step budget finished_elsewhere
 snapshot=false
 if [ "${1:-}" = --snapshot ]; then
     snapshot=true

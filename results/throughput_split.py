@@ -17,9 +17,11 @@ from typing import Any
 from liom_trainer.benchmark import measure_training
 
 SECONDS = 4.0
+REPLAYS = range(4)
+"""Replayed chunks per VAE batch measured at the default preset."""
 VARIANTS: dict[str, tuple[str, str, dict[str, Any]]] = {
     'LIOM, paper preset': ('liom', 'paper', {}),
-    **{f'LIOM, vae_replay {n}': ('liom', 'default', {'vae_replay': n}) for n in range(4)},
+    **{f'LIOM, vae_replay {n}': ('liom', 'default', {'vae_replay': n}) for n in REPLAYS},
     'NOM': ('nom', 'default', {}),
 }
 
@@ -27,7 +29,7 @@ VARIANTS: dict[str, tuple[str, str, dict[str, Any]]] = {
 def main() -> None:
     """Print one line per measurement: steps/s, and collect and update ms per 50 steps."""
     env = sys.argv[1] if len(sys.argv) > 1 else 'speaker_listener_mpe'
-    update_us: dict[int, list[float]] = {n: [] for n in range(4)}
+    update_us: dict[int, list[float]] = {n: [] for n in REPLAYS}
     for _ in range(2):
         for name, (method, preset, overrides) in VARIANTS.items():
             t = measure_training(env, method, True, SECONDS, overrides=overrides, preset=preset)
@@ -40,11 +42,11 @@ def main() -> None:
             )
             if 'vae_replay' in overrides:
                 update_us[overrides['vae_replay']].append(1e6 * t.update_seconds / steps)
-    means = [sum(update_us[n]) / len(update_us[n]) for n in range(4)]
-    per_chunk = (means[3] - means[0]) / 3
+    means = [sum(update_us[n]) / len(update_us[n]) for n in REPLAYS]
+    per_chunk = (means[-1] - means[0]) / REPLAYS[-1]
     print(
-        f'update per environment step: {", ".join(f"{m:.1f}" for m in means)} us with 0-3 replayed '
-        f'chunks; each chunk adds {per_chunk:.1f} us '
+        f'update per environment step: {", ".join(f"{m:.1f}" for m in means)} us with '
+        f'0-{REPLAYS[-1]} replayed chunks; each chunk adds {per_chunk:.1f} us '
         f'({per_chunk / means[0]:.2f} of the update without replay)'
     )
 

@@ -4,21 +4,18 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import shutil
-import subprocess
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.grid_scripts import checkout, run_script
+
 GRID = 'results/ablations/tiny.grid'
 
 
 def _checkout(root: Path) -> Path:
     """A project tree with the script, a one-line grid and the installed environment."""
-    (root / 'results' / 'ablations').mkdir(parents=True)
-    for script in ('ablations.sh', 'grid_runs.sh'):
-        shutil.copy(ROOT / 'results' / script, root / 'results')
-    (root / '.venv').symlink_to(ROOT / '.venv')
+    checkout(root, 'ablations.sh')
+    (root / 'results' / 'ablations').mkdir()
     (root / GRID).write_text(
         '# NOM, evaluated often\ntiny_nom speaker_listener nom --eval-every-episodes 10 --eval-episodes 2\n'
     )
@@ -26,18 +23,10 @@ def _checkout(root: Path) -> Path:
 
 
 def _ablations(root: Path, steps: int, *flags: str, window: int | None = None) -> str:
-    environment = {**os.environ, 'STEPS': str(steps), 'SEEDS': '0', 'JOBS': '1'}
+    environment = {'STEPS': str(steps), 'SEEDS': '0', 'JOBS': '1'}
     if window is not None:
         environment['WINDOW'] = str(window)
-    done = subprocess.run(
-        ['bash', 'results/ablations.sh', *flags, GRID],
-        cwd=root,
-        env=environment,
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return done.stdout
+    return run_script(root, 'ablations.sh', *flags, GRID, **environment)
 
 
 def _steps(path: Path) -> list[int]:

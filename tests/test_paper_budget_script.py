@@ -2,45 +2,28 @@
 
 from __future__ import annotations
 
-import os
 import shutil
-import subprocess
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.grid_scripts import checkout, run_script
+
 SEEDS = range(5)
 
 
-def _checkout(root: Path) -> Path:
-    """A project tree with the scripts and the installed environment."""
-    (root / 'results').mkdir(parents=True)
-    for script in ('paper_budget.sh', 'grid_runs.sh'):
-        shutil.copy(ROOT / 'results' / script, root / 'results')
-    (root / '.venv').symlink_to(ROOT / '.venv')
-    return root
-
-
 def _paper_budget(root: Path) -> str:
-    environment = {
-        **os.environ,
-        'STEPS': '1000',
-        'METHODS': 'nom',
-        'JOBS': '2',
-        'OPTIONS': '--eval-every-episodes 10 --eval-episodes 2',
-    }
-    done = subprocess.run(
-        ['bash', 'results/paper_budget.sh', 'speaker_listener'],
-        cwd=root,
-        env=environment,
-        capture_output=True,
-        text=True,
-        check=True,
+    return run_script(
+        root,
+        'paper_budget.sh',
+        'speaker_listener',
+        STEPS='1000',
+        METHODS='nom',
+        JOBS='2',
+        OPTIONS='--eval-every-episodes 10 --eval-episodes 2',
     )
-    return done.stdout
 
 
 def test_the_grid_is_published_and_a_checkout_of_it_finished_trains_nothing(tmp_path):
-    first = _checkout(tmp_path / 'first')
+    first = checkout(tmp_path / 'first', 'paper_budget.sh')
     _paper_budget(first)
     published = first / 'results' / 'paper_budget' / 'speaker_listener'
     for seed in SEEDS:
@@ -53,7 +36,7 @@ def test_the_grid_is_published_and_a_checkout_of_it_finished_trains_nothing(tmp_
     for drawn in ('speaker_listener.csv', 'speaker_listener.png'):
         assert (published.parent / drawn).stat().st_size > 0
 
-    fresh = _checkout(tmp_path / 'fresh')
+    fresh = checkout(tmp_path / 'fresh', 'paper_budget.sh')
     shutil.copytree(first / 'results' / 'paper_budget', fresh / 'results' / 'paper_budget')
     out = _paper_budget(fresh)
     for seed in SEEDS:
