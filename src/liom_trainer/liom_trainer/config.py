@@ -124,9 +124,10 @@ DEFAULT_BY_ENVIRONMENT: dict[str, dict[str, Any]] = {
 }
 """What the ``default`` preset sets over the field defaults for an environment. Elsewhere the
 encoder reads its input unscaled with three replayed chunks per VAE batch, the setting that
-learned on all three tasks: on double speaker-listener neither the scale nor fewer chunks did as
-well (``dsl_input_scale``, ``dsl_vae_replay_10m``, ``dsl_no_replay``, ``dsl_vae_beta1``);
-``liom input-scale`` measures what a new environment's input gives."""
+learned on all three tasks: on double speaker-listener neither the scale, fewer chunks nor more
+copies did as well (``dsl_input_scale``, ``dsl_vae_replay_10m``, ``dsl_no_replay``,
+``dsl_vae_beta1``, ``dsl_copies``); ``liom input-scale`` measures what a new environment's input
+gives."""
 
 OPPONENT_MODEL_FIELDS = (
     'vae_learning_rate',
