@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from liom_trainer.launch import last_line, parse_launch, profile_commands, start_order
+from liom_trainer.launch import last_line, parse_launch, profile_commands, start_order, stop_order
 
 
 def _parameters(argv: list[str]) -> dict[str, str]:
@@ -22,6 +22,14 @@ def test_each_profile_starts_the_recorder_then_the_trainer_then_agents_then_env_
     assert env['wait_for_readers'] == '3'  # agent, trainer, recorder
     assert env['wait_for_privileged_readers'] == '2'  # LIOM's trainer, recorder
     assert env['seed'] == '1'
+
+
+def test_each_profile_stops_env_nodes_then_agents_then_the_trainer_then_the_recorder(tmp_path: Path) -> None:
+    arguments = parse_launch(['record', '--train', '--arenas', '2', '--checkpoint', str(tmp_path / 'a.npz')])
+    stages = stop_order(profile_commands(arguments))
+    assert stages == [['env0', 'env1'], ['agent0', 'agent1'], ['trainer'], ['recorder']]
+    execute = stop_order(profile_commands(parse_launch(['execute', '--checkpoint', str(tmp_path / 'a.npz')])))
+    assert execute == [['env0'], ['agent0']]
 
 
 def test_execute_publishes_no_privileged_topic_and_paces_nothing(tmp_path: Path) -> None:

@@ -3,6 +3,7 @@ import signal
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
@@ -65,6 +66,42 @@ def test_stop_escalates_until_the_process_exits(tmp_path, ignored, expected):
         _wait_ready(process)
         codes = group.stop()
     assert codes == {'sleeper': expected}
+
+
+def _stopping(marker: Path, waits_for_marker: bool) -> list[str]:
+    """A process that on SIGINT writes ``marker``, or waits (2 s at most) to see it written."""
+    if waits_for_marker:
+        body = f"""
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline and not os.path.exists({str(marker)!r}):
+                time.sleep(0.01)
+            print('saw the next stage stop:', os.path.exists({str(marker)!r}), flush=True)"""
+    else:
+        body = f"""
+            open({str(marker)!r}, 'w').close()"""
+    code = f"""
+        import os, signal, sys, time
+        def on_signal(signum, frame):{body}
+            sys.exit(0)
+        signal.signal(signal.SIGINT, on_signal)
+        print('ready', flush=True)
+        time.sleep(600)
+    """
+    return [sys.executable, '-c', textwrap.dedent(code)]
+
+
+def test_a_stage_is_stopped_only_once_the_one_before_has_exited(tmp_path):
+    # Stopped together, the later process would write its marker within the earlier one's wait.
+    marker = tmp_path / 'later-stopped'
+    with ProcessGroup(log_dir=tmp_path, grace_s=GRACE_S) as group:
+        earlier = group.start('earlier', _stopping(marker, waits_for_marker=True))
+        later = group.start('later', _stopping(marker, waits_for_marker=False))
+        for process in (earlier, later):
+            _wait_ready(process)
+        codes = group.stop_in_stages([['earlier'], ['later']])
+    assert codes == {'earlier': 0, 'later': 0}
+    assert 'saw the next stage stop: False' in earlier.output()
+    assert marker.exists()
 
 
 def _fail_inside_group(tmp_path, started: list[NodeProcess]) -> None:

@@ -52,11 +52,13 @@ from liom_trainer.bag_recovery import RecoveryError, recover_bag, scan_mcap
 from liom_trainer.bags import liom_typestore
 from liom_trainer.config import TrainConfig
 from liom_trainer.launch import (
+    STOP_GRACE_S,
     initial_checkpoint,
     parse_launch,
     profile_commands,
     read_summaries,
     start_order,
+    stop_order,
 )
 from liom_trainer.link_impairment import Impairment
 from liom_trainer.processes import ProcessGroup, summary_line
@@ -473,7 +475,7 @@ def _hosts_graph(
         # The profile names its own UDP transport; Fast DDS's built-in one (the variable) would
         # take its place, with 64 KB datagrams.
         del environment['FASTDDS_BUILTIN_TRANSPORTS']
-    with ProcessGroup(log_dir=work / 'logs', env=environment, grace_s=10.0) as group:
+    with ProcessGroup(log_dir=work / 'logs', env=environment, grace_s=STOP_GRACE_S) as group:
         for name in start_order(commands):
             group.start(name, hosts.command(host_of[name], commands[name]))
         yield group
@@ -537,7 +539,7 @@ def _partition_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome
             'arena 1 trained from after the heal',
         )
         recover_s = time.monotonic() - healed
-        codes = group.stop()
+        codes = group.stop_in_stages(stop_order(group.processes))
         summary = summary_line(group.processes['trainer'].output(), 'LIOM_TRAINER') or {}
     through = _received(before_heal, '/arena_1') - _received(during, '/arena_1')
     dropped = sum(int(n) for n in summary.get('dropped', {}).values())
@@ -571,7 +573,7 @@ def _lossy_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
     ):
         codes = group.wait(['env0'], timeout_s=900)  # a fault path: the env ends on its episodes
         env_summary = summary_line(group.processes['env0'].output(), 'LIOM_ENV') or {}
-        group.stop()
+        group.stop_in_stages(stop_order(group.processes))
     link = json.loads(hosts.link_report.removeprefix('LIOM_LINK ')) if hosts.link_report else {}
     ticks = int(env_summary.get('ticks', 0))
     timeouts = int(env_summary.get('timeouts', 0))
@@ -602,7 +604,7 @@ def _lossy_training_fault(fault: Fault, work: Path, env: str, domain: int) -> Ou
         _hosts_graph(hosts, domain, work, argv, host_of, extra) as group,
     ):
         codes = group.wait(['trainer'], timeout_s=LOSSY_TRAIN_LIMIT_S)
-        group.stop()
+        group.stop_in_stages(stop_order(group.processes))
         outputs = {name: process.output() for name, process in group.processes.items()}
     trainer = summary_line(outputs['trainer'], 'LIOM_TRAINER') or {}
     envs = [summary_line(outputs[f'env{k}'], 'LIOM_ENV') or {} for k in range(2)]

@@ -25,6 +25,7 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -40,6 +41,7 @@ from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, ro
 from liom_trainer.training import build_learner
 
 __all__ = [
+    'STOP_GRACE_S',
     'add_parser',
     'check_arguments',
     'initial_checkpoint',
@@ -49,7 +51,12 @@ __all__ = [
     'read_summaries',
     'start_order',
     'status_text',
+    'stop_order',
 ]
+
+STOP_GRACE_S = 10.0
+"""How long a stopped node has to exit before the next signal: above the env node's 4 s bound on
+its final flush (``flush_timeout_s``), with room left for a loaded machine's teardown."""
 
 SUMMARY_TAGS = {
     'env': 'LIOM_ENV',
@@ -138,6 +145,19 @@ def start_order(commands: dict[str, list[str]]) -> list[str]:
     """
     order = ('recorder', 'trainer', 'agent', 'env')
     return sorted(commands, key=lambda name: order.index(name.rstrip('0123456789')))
+
+
+def stop_order(names: Iterable[str]) -> list[list[str]]:
+    """The profile's processes in the stages they are stopped in, each after the one before.
+
+    The reverse of :func:`start_order`: the env nodes first, since at exit each waits for every
+    reader to acknowledge its last messages, which a reader stopped at the same moment may never
+    do; then the agents, the trainer, and the recorder last, so that it keeps everything sent.
+    """
+    order = ('env', 'agent', 'trainer', 'recorder')
+    chosen = list(names)
+    stages = [[n for n in chosen if n.rstrip('0123456789') == kind] for kind in order]
+    return [stage for stage in stages if stage]
 
 
 def initial_checkpoint(arguments: argparse.Namespace) -> Path:
@@ -240,7 +260,7 @@ def _run(arguments: argparse.Namespace) -> int:
         with (
             ros_domain(arguments.domain) as (domain, chosen),
             ProcessGroup(
-                log_dir=log_dir, env={**os.environ, 'ROS_DOMAIN_ID': str(domain)}, grace_s=5.0
+                log_dir=log_dir, env={**os.environ, 'ROS_DOMAIN_ID': str(domain)}, grace_s=STOP_GRACE_S
             ) as group,
         ):
             for name in start_order(commands):
@@ -251,7 +271,7 @@ def _run(arguments: argparse.Namespace) -> int:
                 flush=True,
             )
             error, restarts = _supervise(group, arguments, stop)
-            codes = group.stop()
+            codes = group.stop_in_stages(stop_order(group.processes))
             for name, process in group.processes.items():
                 summary = summary_line(process.output(), SUMMARY_TAGS[name.rstrip('0123456789')])
                 restarted = f' after {restarts[name]} restart(s)' if restarts[name] else ''

@@ -256,6 +256,16 @@ class ProcessGroup:
                 os.killpg(self.processes[name].popen.pid, signal.SIGKILL)
         return {name: self.processes[name].returncode() for name in chosen}
 
+    def stop_in_stages(self, stages: Sequence[Sequence[str]]) -> dict[str, int | None]:
+        """Stop each stage of processes as :meth:`stop` does, the next only once it has exited.
+
+        Returns the exit codes of all of them.
+        """
+        codes: dict[str, int | None] = {}
+        for stage in stages:
+            codes.update(self.stop(stage))
+        return codes
+
 
 def _die_with_parent() -> None:
     """In the child before exec: be killed when the supervisor dies, however it dies.

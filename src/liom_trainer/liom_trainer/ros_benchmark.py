@@ -26,7 +26,14 @@ from liom_agent_node.agent_model import save_execution_checkpoint
 from liom_env_node.environments import load_environment
 from liom_trainer.benchmark import measure_training
 from liom_trainer.config import TrainConfig
-from liom_trainer.launch import SUMMARY_TAGS, initial_checkpoint, parse_launch, profile_commands, start_order
+from liom_trainer.launch import (
+    SUMMARY_TAGS,
+    initial_checkpoint,
+    parse_launch,
+    profile_commands,
+    start_order,
+    stop_order,
+)
 from liom_trainer.processes import ProcessGroup, summary_line
 from liom_trainer.training import build_learner
 
@@ -52,7 +59,7 @@ def _profile(
         for process in start_order(commands):
             group.start(process, commands[process])
         group.wait([ends], timeout_s=900)
-        group.stop()
+        group.stop_in_stages(stop_order(group.processes))
         summaries = {}
         for process, started in group.processes.items():
             tag = SUMMARY_TAGS[process.rstrip('0123456789')]
