@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from liom_trainer.bags import message_counts
-from liom_trainer.launch import SUMMARY_TAGS
+from liom_trainer.launch import read_summaries
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCUMENTS = (
@@ -138,17 +138,6 @@ def workspaces(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str], Work
     return workspace
 
 
-def launch_summaries(stdout: str) -> dict[str, dict[str, object]]:
-    """The ``<node>: exit <code>, <summary>`` lines ``liom launch`` prints at its end, by node."""
-    summaries = {}
-    for line in stdout.splitlines():
-        name, separator, rest = line.partition(': exit ')
-        if separator and name.rstrip('0123456789') in SUMMARY_TAGS:
-            code, _, summary = rest.partition(', ')
-            summaries[name] = {'exit': int(code), 'summary': json.loads(summary)}
-    return summaries
-
-
 def last_step(run_dir: Path) -> int:
     """The training step of a run directory's last evaluation."""
     with (run_dir / 'evaluation.csv').open() as file:
@@ -192,16 +181,16 @@ def agent_and_env_with_ros2_run(ws: Workspace, commands: tuple[str, ...]) -> Non
 
 def launch_profiles(ws: Workspace, commands: tuple[str, ...]) -> None:
     execute, record, train = commands
-    nodes = launch_summaries(ws.succeed(with_budget(execute, episodes='10'), timeout_s=300))
-    assert nodes['env0']['summary']['episodes'] >= 10  # type: ignore[index]
+    nodes = read_summaries(ws.succeed(with_budget(execute, episodes='10'), timeout_s=300))
+    assert nodes['env0']['summary']['episodes'] >= 10
     stdout = ws.succeed(with_budget(record, episodes='10'), timeout_s=300)
     (bag,) = (ws.path / 'bags').iterdir()
     assert f'liom launch record: outputs: bag bags/{bag.name}; logs ' in stdout
     counts = message_counts(bag)
     assert counts['/arena_0/agent/action'] == counts['/arena_0/opponent/observation'] > 0, stdout
     stdout = ws.succeed(with_budget(train, steps='2000'), timeout_s=600)
-    trainer = launch_summaries(stdout)['trainer']['summary']
-    assert trainer['steps'] >= 2000, stdout  # type: ignore[index]
+    trainer = read_summaries(stdout)['trainer']['summary']
+    assert trainer['steps'] >= 2000, stdout
     assert (ws.path / 'runs/ros/checkpoint.npz').exists()
     assert 'liom launch train: outputs: model runs/ros/agent.npz (resumable checkpoint' in stdout
 

@@ -104,6 +104,29 @@ def test_a_stage_is_stopped_only_once_the_one_before_has_exited(tmp_path):
     assert marker.exists()
 
 
+def _fail_inside_staged_group(tmp_path, marker: Path, started: dict[str, NodeProcess]) -> None:
+    stages = [['earlier'], ['later']]  # 'unstaged' is in none
+    with ProcessGroup(log_dir=tmp_path, grace_s=GRACE_S, stop_stages=lambda names: stages) as group:
+        started['earlier'] = group.start('earlier', _stopping(marker, waits_for_marker=True))
+        started['later'] = group.start('later', _stopping(marker, waits_for_marker=False))
+        started['unstaged'] = group.start('unstaged', _sleeper(''))
+        for process in started.values():
+            _wait_ready(process)
+        raise RuntimeError('test failure')
+
+
+def test_leaving_the_block_on_error_stops_in_the_groups_stages_and_spares_none(tmp_path):
+    started: dict[str, NodeProcess] = {}
+    with pytest.raises(RuntimeError, match='test failure'):
+        _fail_inside_staged_group(tmp_path, tmp_path / 'later-stopped', started)
+    assert 'saw the next stage stop: False' in started['earlier'].output()
+    assert {name: p.returncode() for name, p in started.items()} == {
+        'earlier': 0,
+        'later': 0,
+        'unstaged': -signal.SIGINT,
+    }
+
+
 def _fail_inside_group(tmp_path, started: list[NodeProcess]) -> None:
     with ProcessGroup(log_dir=tmp_path, grace_s=GRACE_S) as group:
         started.append(group.start('a', _sleeper('')))

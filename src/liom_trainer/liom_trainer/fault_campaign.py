@@ -54,6 +54,7 @@ from liom_trainer.config import TrainConfig
 from liom_trainer.launch import (
     STOP_GRACE_S,
     initial_checkpoint,
+    node_kind,
     parse_launch,
     profile_commands,
     read_summaries,
@@ -243,7 +244,7 @@ def _launch_argv(fault: Fault, work: Path, env: str, domain: int) -> list[str]:
 
 def _kill_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
     """Kill ``fault.target`` mid-run under ``liom launch --respawn 1``; what it cost."""
-    kind = fault.target.rstrip('0123456789')
+    kind = node_kind(fault.target)
     output = work / 'launch.out'
     with output.open('wb') as out:
         launch = subprocess.Popen(
@@ -265,7 +266,7 @@ def _kill_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
         if fault.profile == 'train' and fault.target != 'trainer':
             enough = 1_000
         _wait(
-            lambda: _progress(watched.rstrip('0'), status(watched)[-1]) >= enough,
+            lambda: _progress(node_kind(watched), status(watched)[-1]) >= enough,
             f'{enough} {watched} progress',
             _launch_ended(launch),
             600,
@@ -368,7 +369,7 @@ def _cost(
         return dict(summaries.get(name, {}).get('summary', {}))
 
     unreadable, recorded, detail = _bags(work / 'bags') if fault.profile == 'record' else (0, {}, '')
-    kind = fault.target.rstrip('0123456789')
+    kind = node_kind(fault.target)
     if fault.profile == 'record':
         # Everything the surviving publisher sent should be in the bags.
         if kind == 'env':
@@ -475,7 +476,9 @@ def _hosts_graph(
         # The profile names its own UDP transport; Fast DDS's built-in one (the variable) would
         # take its place, with 64 KB datagrams.
         del environment['FASTDDS_BUILTIN_TRANSPORTS']
-    with ProcessGroup(log_dir=work / 'logs', env=environment, grace_s=STOP_GRACE_S) as group:
+    with ProcessGroup(
+        log_dir=work / 'logs', env=environment, grace_s=STOP_GRACE_S, stop_stages=stop_order
+    ) as group:
         for name in start_order(commands):
             group.start(name, hosts.command(host_of[name], commands[name]))
         yield group
@@ -539,7 +542,7 @@ def _partition_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome
             'arena 1 trained from after the heal',
         )
         recover_s = time.monotonic() - healed
-        codes = group.stop_in_stages(stop_order(group.processes))
+        codes = group.stop_all()
         summary = summary_line(group.processes['trainer'].output(), 'LIOM_TRAINER') or {}
     through = _received(before_heal, '/arena_1') - _received(during, '/arena_1')
     dropped = sum(int(n) for n in summary.get('dropped', {}).values())
@@ -573,7 +576,7 @@ def _lossy_fault(fault: Fault, work: Path, env: str, domain: int) -> Outcome:
     ):
         codes = group.wait(['env0'], timeout_s=900)  # a fault path: the env ends on its episodes
         env_summary = summary_line(group.processes['env0'].output(), 'LIOM_ENV') or {}
-        group.stop_in_stages(stop_order(group.processes))
+        group.stop_all()
     link = json.loads(hosts.link_report.removeprefix('LIOM_LINK ')) if hosts.link_report else {}
     ticks = int(env_summary.get('ticks', 0))
     timeouts = int(env_summary.get('timeouts', 0))
@@ -604,7 +607,7 @@ def _lossy_training_fault(fault: Fault, work: Path, env: str, domain: int) -> Ou
         _hosts_graph(hosts, domain, work, argv, host_of, extra) as group,
     ):
         codes = group.wait(['trainer'], timeout_s=LOSSY_TRAIN_LIMIT_S)
-        group.stop_in_stages(stop_order(group.processes))
+        group.stop_all()
         outputs = {name: process.output() for name, process in group.processes.items()}
     trainer = summary_line(outputs['trainer'], 'LIOM_TRAINER') or {}
     envs = [summary_line(outputs[f'env{k}'], 'LIOM_ENV') or {} for k in range(2)]

@@ -46,6 +46,7 @@ __all__ = [
     'check_arguments',
     'initial_checkpoint',
     'last_line',
+    'node_kind',
     'parse_launch',
     'profile_commands',
     'read_summaries',
@@ -57,6 +58,9 @@ __all__ = [
 STOP_GRACE_S = 10.0
 """How long a stopped node has to exit before the next signal: above the env node's 4 s bound on
 its final flush (``flush_timeout_s``), with room left for a loaded machine's teardown."""
+
+START_ORDER = ('recorder', 'trainer', 'agent', 'env')
+"""The node kinds in the order a profile starts them; it stops them in the reverse order."""
 
 SUMMARY_TAGS = {
     'env': 'LIOM_ENV',
@@ -137,14 +141,18 @@ def profile_commands(arguments: argparse.Namespace) -> dict[str, list[str]]:
     return commands
 
 
+def node_kind(name: str) -> str:
+    """The kind of a profile's process (``'env'`` for ``'env1'``), as :data:`SUMMARY_TAGS` keys it."""
+    return name.rstrip('0123456789')
+
+
 def start_order(commands: dict[str, list[str]]) -> list[str]:
     """The profile's process names in start order.
 
     The recorder first, so that it hears the first messages; the trainer before the agents; the
     env nodes last.
     """
-    order = ('recorder', 'trainer', 'agent', 'env')
-    return sorted(commands, key=lambda name: order.index(name.rstrip('0123456789')))
+    return sorted(commands, key=lambda name: START_ORDER.index(node_kind(name)))
 
 
 def stop_order(names: Iterable[str]) -> list[list[str]]:
@@ -154,9 +162,8 @@ def stop_order(names: Iterable[str]) -> list[list[str]]:
     reader to acknowledge its last messages, which a reader stopped at the same moment may never
     do; then the agents, the trainer, and the recorder last, so that it keeps everything sent.
     """
-    order = ('env', 'agent', 'trainer', 'recorder')
     chosen = list(names)
-    stages = [[n for n in chosen if n.rstrip('0123456789') == kind] for kind in order]
+    stages = [[n for n in chosen if node_kind(n) == kind] for kind in reversed(START_ORDER)]
     return [stage for stage in stages if stage]
 
 
@@ -260,7 +267,10 @@ def _run(arguments: argparse.Namespace) -> int:
         with (
             ros_domain(arguments.domain) as (domain, chosen),
             ProcessGroup(
-                log_dir=log_dir, env={**os.environ, 'ROS_DOMAIN_ID': str(domain)}, grace_s=STOP_GRACE_S
+                log_dir=log_dir,
+                env={**os.environ, 'ROS_DOMAIN_ID': str(domain)},
+                grace_s=STOP_GRACE_S,
+                stop_stages=stop_order,
             ) as group,
         ):
             for name in start_order(commands):
@@ -271,9 +281,9 @@ def _run(arguments: argparse.Namespace) -> int:
                 flush=True,
             )
             error, restarts = _supervise(group, arguments, stop)
-            codes = group.stop_in_stages(stop_order(group.processes))
+            codes = group.stop_all()
             for name, process in group.processes.items():
-                summary = summary_line(process.output(), SUMMARY_TAGS[name.rstrip('0123456789')])
+                summary = summary_line(process.output(), SUMMARY_TAGS[node_kind(name)])
                 restarted = f' after {restarts[name]} restart(s)' if restarts[name] else ''
                 if summary is not None:
                     print(f'{name}: exit {codes[name]}{restarted}, {json.dumps(summary)}')
@@ -342,7 +352,7 @@ def _supervise(
 
 def status_text(name: str, status: dict[str, Any]) -> str:
     """One line saying how far node ``name`` is, from its latest ``LIOM_STATUS`` fields."""
-    kind = name.rstrip('0123456789')
+    kind = node_kind(name)
     if kind == 'env':
         return (
             f'{status["episodes"]:,} episodes (mean return {_mean(status["return_mean"])}), '
@@ -494,7 +504,7 @@ def read_summaries(output: str) -> dict[str, dict[str, Any]]:
     found: dict[str, dict[str, Any]] = {}
     for line in output.splitlines():
         name, separator, rest = line.partition(': exit ')
-        if not separator or name.rstrip('0123456789') not in SUMMARY_TAGS:
+        if not separator or node_kind(name) not in SUMMARY_TAGS:
             continue
         code, _, summary = rest.partition(', ')
         found[name] = {

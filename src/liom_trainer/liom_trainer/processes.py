@@ -14,7 +14,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -144,6 +144,9 @@ class ProcessGroup:
     log_dir: Path
     env: Mapping[str, str] | None = None
     grace_s: float = 5.0
+    stop_stages: Callable[[list[str]], list[list[str]]] | None = None
+    """Given the group's process names, the stages :meth:`stop_all` stops them in, each after
+    the one before; ``None`` stops them all at once."""
     processes: dict[str, NodeProcess] = field(default_factory=dict)
 
     def __enter__(self) -> ProcessGroup:
@@ -156,8 +159,8 @@ class ProcessGroup:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        """Stop every process that still runs."""
-        self.stop()
+        """Stop every process that still runs, in the group's stages."""
+        self.stop_all()
 
     def start(self, name: str, argv: Sequence[str], env: Mapping[str, str] | None = None) -> NodeProcess:
         """Start ``argv`` as process ``name``, logging its output to ``<log_dir>/<name>.log``.
@@ -255,6 +258,17 @@ class ProcessGroup:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(self.processes[name].popen.pid, signal.SIGKILL)
         return {name: self.processes[name].returncode() for name in chosen}
+
+    def stop_all(self) -> dict[str, int | None]:
+        """Stop every process in the stages :attr:`stop_stages` gives; return the exit codes.
+
+        A process no stage names is stopped last, so that none outlives the group.
+        """
+        if self.stop_stages is None:
+            return self.stop()
+        codes = self.stop_in_stages(self.stop_stages(list(self.processes)))
+        codes.update(self.stop([name for name in self.processes if name not in codes]))
+        return codes
 
     def stop_in_stages(self, stages: Sequence[Sequence[str]]) -> dict[str, int | None]:
         """Stop each stage of processes as :meth:`stop` does, the next only once it has exited.

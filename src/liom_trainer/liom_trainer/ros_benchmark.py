@@ -29,6 +29,7 @@ from liom_trainer.config import TrainConfig
 from liom_trainer.launch import (
     SUMMARY_TAGS,
     initial_checkpoint,
+    node_kind,
     parse_launch,
     profile_commands,
     start_order,
@@ -55,14 +56,14 @@ def _profile(
             initial_checkpoint(arguments) if arguments.profile == 'train' else work / 'agent.npz'
         )
     commands = profile_commands(arguments)
-    with ProcessGroup(log_dir=work / name, env=env) as group:
+    with ProcessGroup(log_dir=work / name, env=env, stop_stages=stop_order) as group:
         for process in start_order(commands):
             group.start(process, commands[process])
         group.wait([ends], timeout_s=900)
-        group.stop_in_stages(stop_order(group.processes))
+        group.stop_all()
         summaries = {}
         for process, started in group.processes.items():
-            tag = SUMMARY_TAGS[process.rstrip('0123456789')]
+            tag = SUMMARY_TAGS[node_kind(process)]
             summary = summary_line(started.output(), tag)
             if summary is None:
                 msg = f'{process} printed no {tag} line:\n{started.output()[-3000:]}'
