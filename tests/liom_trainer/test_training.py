@@ -265,8 +265,7 @@ def test_the_presets_differ_where_the_docs_say():
         assert (authors_foraging.entropy_coef, authors_foraging.decoder_reads_observation) == (1e-3, False)
     assert authors.decoder_reads_observation
     assert paper.decoder_reads_observation
-    for env in ('double_speaker_listener', 'double_speaker_listener_mpe', 'my.package:task'):
-        assert TrainConfig.from_preset('default', env=env) == TrainConfig(env=env)
+    assert TrainConfig.from_preset('default', env='my.package:task') == TrainConfig(env='my.package:task')
     for foraging in ('level_based_foraging', 'level_based_foraging_full_sight'):
         default = TrainConfig.from_preset('default', env=foraging)
         assert dataclasses.replace(default, vae_replay=3) == TrainConfig(env=foraging)
@@ -283,6 +282,17 @@ def test_the_default_preset_scales_the_speaker_listener_encoder_input_instead_of
         assert TrainConfig.from_preset(preset, env=env).encoder_input_scale == 1.0
     assert default.preset_overrides() == {}
     # A run of the earlier default reads as what it differs in.
+    assert TrainConfig(env=env).preset_overrides() == {'encoder_input_scale': 1.0, 'vae_replay': 3}
+
+
+@pytest.mark.parametrize('env', ['double_speaker_listener', 'double_speaker_listener_mpe'])
+def test_the_default_preset_replays_one_chunk_with_the_input_times_3_on_double_speaker_listener(env):
+    default = TrainConfig.from_preset('default', env=env)
+    assert (default.encoder_input_scale, default.vae_replay) == (3.0, 1)
+    assert dataclasses.replace(default, encoder_input_scale=1.0, vae_replay=3) == TrainConfig(env=env)
+    for preset in ('paper', 'authors'):
+        assert TrainConfig.from_preset(preset, env=env).encoder_input_scale == 1.0
+    # A run of the earlier default (three chunks, unscaled) reads as what it differs in.
     assert TrainConfig(env=env).preset_overrides() == {'encoder_input_scale': 1.0, 'vae_replay': 3}
 
 

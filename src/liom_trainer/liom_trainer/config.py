@@ -108,6 +108,8 @@ _PAPER: dict[str, Any] = {
 
 _SPEAKER_LISTENER_ENCODER: dict[str, Any] = {'encoder_input_scale': 10.0, 'vae_replay': 0}
 
+_DOUBLE_SPEAKER_LISTENER_ENCODER: dict[str, Any] = {'encoder_input_scale': 3.0, 'vae_replay': 1}
+
 DEFAULT_BY_ENVIRONMENT: dict[str, dict[str, Any]] = {
     # input_scale_10m: at scale 10 without the replay LIOM made -6.80 +- 0.11 at 10M steps (three
     # replayed chunks unscaled: -6.795 +- 0.091) at twice the speed; sl_input_scale: the observation
@@ -121,13 +123,16 @@ DEFAULT_BY_ENVIRONMENT: dict[str, dict[str, Any]] = {
     # lbf_sight4_replay_10m: at sight 4 too LIOM made as much without the replay, 0.1675 +- 0.0044
     # against 0.1654 +- 0.0055 with three chunks at 10M steps (5 seeds each); the chunks halve the speed.
     'level_based_foraging': {'vae_replay': 0},
+    # dsl_replay_1_scale_3_10m: one replayed chunk with the input times 3 made -12.64 +- 0.41 at
+    # 10M steps (three chunks unscaled -13.34 +- 0.11, none -15.39 +- 0.17, NOM -15.45 +- 0.12) at
+    # 1.2-1.35 times three chunks' speed; FIOM there dsl_fiom_replay_1_scale_3_10m.
+    'double_speaker_listener': _DOUBLE_SPEAKER_LISTENER_ENCODER,
+    'double_speaker_listener_mpe': _DOUBLE_SPEAKER_LISTENER_ENCODER,
 }
-"""What the ``default`` preset sets over the field defaults for an environment. Elsewhere the
-encoder reads its input unscaled with three replayed chunks per VAE batch, the setting that
-learned on all three tasks: on double speaker-listener neither the scale, fewer chunks nor more
-copies did as well (``dsl_input_scale``, ``dsl_vae_replay_10m``, ``dsl_no_replay``,
-``dsl_vae_beta1``, ``dsl_copies``); ``liom input-scale`` measures what a new environment's input
-gives."""
+"""What the ``default`` preset sets over the field defaults for an environment. Elsewhere (a
+user's own environment) the encoder reads its input unscaled with three replayed chunks per VAE
+batch, the setting that learned on all three tasks; ``liom input-scale`` measures what a new
+environment's input gives."""
 
 OPPONENT_MODEL_FIELDS = (
     'vae_learning_rate',
