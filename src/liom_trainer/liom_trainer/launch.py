@@ -41,6 +41,7 @@ from liom_trainer.processes import ProcessGroup, node_command, ros_arguments, ro
 from liom_trainer.training import build_learner
 
 __all__ = [
+    'START_ORDER',
     'STOP_GRACE_S',
     'add_parser',
     'check_arguments',
