@@ -273,25 +273,22 @@ def test_the_presets_differ_where_the_docs_say():
         TrainConfig.from_preset('mine')
 
 
-@pytest.mark.parametrize('env', ['speaker_listener', 'speaker_listener_mpe'])
-def test_the_default_preset_scales_the_speaker_listener_encoder_input_instead_of_replaying(env):
+@pytest.mark.parametrize(
+    ('env', 'scale', 'replay'),
+    [
+        ('speaker_listener', 10.0, 0),
+        ('speaker_listener_mpe', 10.0, 0),
+        ('double_speaker_listener', 3.0, 1),
+        ('double_speaker_listener_mpe', 3.0, 1),
+    ],
+)
+def test_the_default_preset_scales_the_particle_encoder_input_and_replays_less(env, scale, replay):
     default = TrainConfig.from_preset('default', env=env)
-    assert (default.encoder_input_scale, default.vae_replay) == (10.0, 0)
+    assert (default.encoder_input_scale, default.vae_replay) == (scale, replay)
     assert dataclasses.replace(default, encoder_input_scale=1.0, vae_replay=3) == TrainConfig(env=env)
     for preset in ('paper', 'authors'):  # neither the text nor the authors' code scales the input
         assert TrainConfig.from_preset(preset, env=env).encoder_input_scale == 1.0
     assert default.preset_overrides() == {}
-    # A run of the earlier default reads as what it differs in.
-    assert TrainConfig(env=env).preset_overrides() == {'encoder_input_scale': 1.0, 'vae_replay': 3}
-
-
-@pytest.mark.parametrize('env', ['double_speaker_listener', 'double_speaker_listener_mpe'])
-def test_the_default_preset_replays_one_chunk_with_the_input_times_3_on_double_speaker_listener(env):
-    default = TrainConfig.from_preset('default', env=env)
-    assert (default.encoder_input_scale, default.vae_replay) == (3.0, 1)
-    assert dataclasses.replace(default, encoder_input_scale=1.0, vae_replay=3) == TrainConfig(env=env)
-    for preset in ('paper', 'authors'):
-        assert TrainConfig.from_preset(preset, env=env).encoder_input_scale == 1.0
     # A run of the earlier default (three chunks, unscaled) reads as what it differs in.
     assert TrainConfig(env=env).preset_overrides() == {'encoder_input_scale': 1.0, 'vae_replay': 3}
 
