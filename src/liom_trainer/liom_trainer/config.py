@@ -125,7 +125,7 @@ DEFAULT_BY_ENVIRONMENT: dict[str, dict[str, Any]] = {
     'level_based_foraging': {'vae_replay': 0},
     # dsl_replay_1_scale_3_10m: one replayed chunk with the input times 3 made -12.64 +- 0.41 at
     # 10M steps (three chunks unscaled -13.34 +- 0.11, none -15.39 +- 0.17, NOM -15.45 +- 0.12) at
-    # 1.2-1.35 times three chunks' speed; FIOM there dsl_fiom_replay_1_scale_3_10m.
+    # 1.2-2.0 times three chunks' speed; FIOM there dsl_fiom_replay_1_scale_3_10m.
     'double_speaker_listener': _DOUBLE_SPEAKER_LISTENER_ENCODER,
     'double_speaker_listener_mpe': _DOUBLE_SPEAKER_LISTENER_ENCODER,
 }
