@@ -36,6 +36,10 @@ from liom_trainer.run_lock import RunDirectoryLock
 pytestmark = pytest.mark.ros
 
 ARENA = '/arena_0'
+# The env node that must be in the graph before a second starts runs under this name: an env node
+# that an earlier test SIGKILLed stays listed as 'env_node' until its DDS lease ends, and waiting
+# on that stale entry let the second node join first.
+FIRST_ENV = 'first_env_node'
 
 
 def ros_args(**parameters: object) -> list[str]:
@@ -751,8 +755,11 @@ def test_a_recorder_without_a_positive_flush_period_stops_naming_it(nodes, tmp_p
 
 
 def test_a_second_env_in_an_occupied_arena_stops_naming_the_first(nodes, probe):
-    first = nodes.start('env-first', node_command('liom_env_node', 'env_node', ros_args(copies=2)))
-    probe.spin_until(lambda: probe.has_node('env_node', ARENA), 30, 'the first env node')
+    first = nodes.start(
+        'env-first',
+        node_command('liom_env_node', 'env_node', [*ros_args(copies=2), '-r', f'__node:={FIRST_ENV}']),
+    )
+    probe.spin_until(lambda: probe.has_node(FIRST_ENV, ARENA), 30, 'the first env node')
     second = nodes.start(
         'env-second',
         node_command('liom_env_node', 'env_node', ros_args(environment='double_speaker_listener')),
@@ -796,10 +803,14 @@ def test_the_env_node_seen_first_keeps_the_arena_however_long_its_environment_lo
     held = {'PYTHONPATH': f'{tmp_path}:{os.environ.get("PYTHONPATH", "")}', 'LIOM_TEST_RELEASE': str(release)}
     first = nodes.start(
         'env-first',
-        node_command('liom_env_node', 'env_node', ros_args(environment='held_environment:spec', copies=2)),
+        node_command(
+            'liom_env_node',
+            'env_node',
+            [*ros_args(environment='held_environment:spec', copies=2), '-r', f'__node:={FIRST_ENV}'],
+        ),
         env=held,
     )
-    probe.spin_until(lambda: probe.has_node('env_node', ARENA), 30, 'the first env node in the graph')
+    probe.spin_until(lambda: probe.has_node(FIRST_ENV, ARENA), 30, 'the first env node in the graph')
     second = nodes.start(
         'env-second',
         node_command('liom_env_node', 'env_node', ros_args(environment='double_speaker_listener', copies=3)),
