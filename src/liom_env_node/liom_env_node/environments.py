@@ -93,6 +93,10 @@ class EnvironmentSpec:
     """Columns of the controlled agent's observation that form an observation in the opponent's
     layout, when the two agents are alike (then a policy for either seat can be trained in
     self-play and deployed as an opponent); ``None`` when they are not."""
+    opponent_private: tuple[int, ...] | None = None
+    """Columns of the opponent's observation that one-hot encode what only the opponent sees (the
+    goal colour in the speaker-listener tasks); analyses label embeddings by it. ``None``: no such
+    part."""
 
     def spaces(self) -> EnvironmentSpaces:
         """Read and check the two agents' spaces from a fresh reference environment.
@@ -152,6 +156,7 @@ def _speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -> Envir
             f'we are the listener; ten speakers with fixed colour->message maps; {cost} distance'
             f'{_physics_note(integration)}'
         ),
+        opponent_private=(0, 1, 2),  # the speaker sees the goal's colour one-hot
     )
 
 
@@ -181,6 +186,8 @@ def _double_speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -
         ),
         # agent_0's observation without the other agent's offset (indices 8, 9) is agent_1's.
         opponent_layout=(*range(8), *range(10, 18)),
+        # agent_1 sees the colour of agent_0's goal after its velocity and the landmark offsets.
+        opponent_private=(8, 9, 10),
     )
 
 

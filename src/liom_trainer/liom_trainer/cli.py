@@ -19,6 +19,7 @@ from typing import Any
 from liom_env_node import goal_bound
 from liom_msgs_py.archive import ArchiveError
 from liom_trainer import (
+    analyse_runs,
     bag_recovery,
     benchmark,
     curves,
@@ -126,6 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     train_parser(train_command)
     train_command.set_defaults(run=_train)
     benchmark.add_parser(commands)
+    analyse_runs.add_parser(commands)
     curves.add_parser(commands)
     opponent_training.add_parser(commands)
     launch.add_parser(commands)

@@ -20,14 +20,25 @@ from pathlib import Path
 
 import numpy as np
 
-from liom_env_node.environments import load_environment
+from liom_env_node.arena import Arena
+from liom_env_node.environments import EnvironmentSpec, load_environment
 from liom_trainer.checkpoint import load_training_checkpoint, read_checkpoint_config
+from liom_trainer.config import TrainConfig
 from liom_trainer.evaluation import Evaluation, evaluate
+from liom_trainer.learner import Learner
 from liom_trainer.methods import method
 from liom_trainer.statistics import confidence_interval, format_estimate
 from liom_trainer.training import build_arena, build_learner
 
-__all__ = ['RunEvaluation', 'add_parser', 'evaluate_run', 'format_evaluations', 'format_per_opponent']
+__all__ = [
+    'LoadedRun',
+    'RunEvaluation',
+    'add_parser',
+    'evaluate_run',
+    'format_evaluations',
+    'format_per_opponent',
+    'load_run',
+]
 
 
 @dataclass(frozen=True)
@@ -75,19 +86,46 @@ def evaluate_run(
     if episodes < 2:
         msg = f'episodes must be at least 2 (a confidence interval needs two), got {episodes}'
         raise ValueError(msg)
+    loaded = load_run(run)
+    config = loaded.config
+    evaluations = []
+    for mode in (False, True) if also_greedy else (greedy,):
+        arena = loaded.arena(episodes, seed)
+        result = evaluate(
+            arena, loaded.learner.model, method(config.method), seed, keep_embeddings=True, greedy=mode
+        )
+        evaluations.append(RunEvaluation(run, config.env, config.method, loaded.step, mode, result))
+    return evaluations
+
+
+@dataclass(frozen=True)
+class LoadedRun:
+    """A run's networks as its ``checkpoint.npz`` left them, with what it trained on."""
+
+    run: Path
+    config: TrainConfig
+    spec: EnvironmentSpec
+    learner: Learner
+    step: int
+    """Environment steps the checkpoint was trained for."""
+
+    def arena(self, copies: int, seed: int) -> Arena:
+        """``copies`` copies of the run's environment against its opponents, seeded with ``seed``."""
+        return build_arena(self.config, self.spec, copies, seed)
+
+
+def load_run(run: Path) -> LoadedRun:
+    """Load ``run/checkpoint.npz`` into fresh networks of the run's configuration.
+
+    Raises:
+        ArchiveError: ``run`` has no readable ``checkpoint.npz``.
+    """
     path = run / 'checkpoint.npz'
     config = read_checkpoint_config(path)
     spec = load_environment(config.env)
     learner = build_learner(config, spec, spec.spaces())
     progress = load_training_checkpoint(path, learner)
-    evaluations = []
-    for mode in (False, True) if also_greedy else (greedy,):
-        arena = build_arena(config, spec, episodes, seed)
-        result = evaluate(
-            arena, learner.model, method(config.method), seed, keep_embeddings=True, greedy=mode
-        )
-        evaluations.append(RunEvaluation(run, config.env, config.method, progress.step, mode, result))
-    return evaluations
+    return LoadedRun(run, config, spec, learner, progress.step)
 
 
 def format_evaluations(evaluations: list[RunEvaluation]) -> str:

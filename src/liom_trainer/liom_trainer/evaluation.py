@@ -6,7 +6,7 @@ actions sampled from the stochastic policy, no learning.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +22,7 @@ __all__ = [
     'Evaluation',
     'EvaluationEmbeddings',
     'evaluate',
+    'evaluate_actor',
     'policy_entropy_and_determinism',
 ]
 
@@ -63,6 +64,12 @@ class EvaluationEmbeddings:
     """Its step t within the episode, from 0."""
     opponent_id: NDArray[np.int64]
     """The opponent that played the episode."""
+    log_variance: NDArray[np.float32]
+    """log sigma^2(z_t), (states, latent_dim): with :attr:`mean`, the posterior q(z_t | tau)."""
+    opponent_observation: NDArray[np.float32]
+    """o-1 the opponent acted on at that state, (states, opponent_observation_dim)."""
+    opponent_action: NDArray[np.int64]
+    """a-1 the opponent took there, (states, components)."""
 
 
 @dataclass(frozen=True)
@@ -106,23 +113,39 @@ def evaluate(
     state visited (:attr:`Evaluation.embeddings`; ``None`` for a model without an encoder).
     ``greedy`` plays each state's most probable action instead of sampling (the paper samples).
     """
-    actor = ArenaActor(arena, model, method, greedy=greedy)
+    return evaluate_actor(ArenaActor(arena, model, method, greedy=greedy), seed, keep_embeddings)
+
+
+def evaluate_actor(actor: ArenaActor, seed: int, keep_embeddings: bool = False) -> Evaluation:
+    """:func:`evaluate` with the actor given: one episode in every copy of ``actor.arena``.
+
+    For callers that change how the actor or its arena act (the decoder playing the opponent).
+    """
     actor.reset(seed)
-    copies = arena.copies
+    copies = actor.arena.copies
     returns = np.zeros(copies)
     opponent_ids = np.zeros(copies, np.int64)
     opponent_returns = np.zeros(copies)
     finished = np.zeros(copies, np.bool_)
     entropy_sum, deterministic_sum, states = 0.0, 0.0, 0
-    kept: list[tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64]]] = []
+    kept: list[EvaluationEmbeddings] = []
     while not finished.all():
         acted = actor.step()
         live = ~finished
-        if keep_embeddings and acted.acting.mean is not None:
-            kept.append((acted.acting.mean[live], np.flatnonzero(live), acted.arena.opponent_id[live]))
-        entropy, deterministic = policy_entropy_and_determinism(
-            acted.acting.logits[live], model.config.action_sizes
-        )
+        out = acted.acting
+        if keep_embeddings and out.mean is not None and out.log_variance is not None:
+            kept.append(
+                EvaluationEmbeddings(
+                    mean=out.mean[live],
+                    episode=np.flatnonzero(live),
+                    step=np.full(int(live.sum()), len(kept)),
+                    opponent_id=acted.arena.opponent_id[live],
+                    log_variance=out.log_variance[live],
+                    opponent_observation=acted.opponent_observation[live],
+                    opponent_action=acted.arena.opponent_action[live],
+                )
+            )
+        entropy, deterministic = policy_entropy_and_determinism(acted.acting.logits[live], actor.action_sizes)
         count = int(live.sum())
         entropy_sum += entropy * count
         deterministic_sum += deterministic * count
@@ -136,10 +159,10 @@ def evaluate(
     embeddings = None
     if kept:  # one entry per step, the same step in every copy (all episodes start together)
         embeddings = EvaluationEmbeddings(
-            mean=np.concatenate([mean for mean, _, _ in kept]),
-            episode=np.concatenate([episode for _, episode, _ in kept]),
-            step=np.concatenate([np.full(len(episode), t) for t, (_, episode, _) in enumerate(kept)]),
-            opponent_id=np.concatenate([opponent for _, _, opponent in kept]),
+            **{
+                f.name: np.concatenate([getattr(k, f.name) for k in kept])
+                for f in fields(EvaluationEmbeddings)
+            }
         )
     return Evaluation(
         returns,

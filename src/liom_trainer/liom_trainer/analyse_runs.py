@@ -1,0 +1,292 @@
+"""``liom analyse``: the paper's Fig. 3, 4, 5 and Table 1 from trained runs' checkpoints.
+
+Each analysis plays every run's checkpoint afresh by the evaluation protocol (opponents drawn
+uniformly, the embedding mean fed to the policy, sampled actions), groups the runs by
+environment and method, and writes a CSV and a PNG per group under ``--out``:
+
+* ``embeddings``: ``<env>_<method>_embeddings.csv`` (mu(z_20) of every episode on its run's first
+  two principal components) and ``..._probe.csv`` (linear-probe accuracy of the opponent's id and
+  private colour per seed), the PNG of the first seed;
+* ``convergence``: ``<env>_<method>_convergence.csv``, ||mu(z_t) - mu(z_25)|| against t, mean and
+  95% CI over seeds;
+* ``decoder``: ``<env>_decoder.csv``, per run the decoder's action accuracy at the 20th step and
+  the opponent's return with the decoder acting for it and with its own policy, on the same
+  episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from liom_trainer import analysis_figures
+from liom_trainer.analyses import (
+    LAST_STEP,
+    PAPER_STEP,
+    convergence_distances,
+    decoder_accuracy,
+    embedding_probes,
+    private_labels,
+    states_at,
+)
+from liom_trainer.decoder_opponent import evaluate_decoder_as_opponent
+from liom_trainer.evaluate_runs import LoadedRun, load_run
+from liom_trainer.evaluation import Evaluation, EvaluationEmbeddings, evaluate
+from liom_trainer.methods import method
+from liom_trainer.projection import principal_components
+from liom_trainer.statistics import confidence_interval, format_estimate
+
+__all__ = ['add_parser', 'analyse_convergence', 'analyse_decoder', 'analyse_embeddings', 'group_runs']
+
+Group = tuple[str, str, list[LoadedRun]]
+"""(environment, method, its runs by seed)."""
+
+
+def group_runs(runs: Sequence[Path]) -> list[Group]:
+    """Load each run's checkpoint; group them by (environment, method), each group by seed.
+
+    Raises:
+        ArchiveError: A run has no readable ``checkpoint.npz``.
+    """
+    groups: dict[tuple[str, str], list[LoadedRun]] = {}
+    for run in runs:
+        loaded = load_run(run)
+        groups.setdefault((loaded.config.env, loaded.config.method), []).append(loaded)
+    return [(env, name, sorted(found, key=lambda r: r.config.seed)) for (env, name), found in groups.items()]
+
+
+def _played(loaded: LoadedRun, episodes: int, seed: int) -> tuple[Evaluation, EvaluationEmbeddings]:
+    arena = loaded.arena(episodes, seed)
+    result = evaluate(arena, loaded.learner.model, method(loaded.config.method), seed, keep_embeddings=True)
+    if result.embeddings is None:
+        msg = f'{loaded.run}: a {loaded.config.method!r} model has no encoder, so no embeddings to analyse'
+        raise ValueError(msg)
+    return result, result.embeddings
+
+
+def _write(path: Path, header: list[str], rows: list[list[object]]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open('w', newline='') as stream:
+        writer = csv.writer(stream)
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def _estimate(values: Sequence[float]) -> str:
+    array = np.asarray(values, np.float64)
+    if len(array) < 2:
+        return f'{array.mean():.3f} (one seed)'
+    return format_estimate(float(array.mean()), float(confidence_interval(array)))
+
+
+def analyse_embeddings(groups: list[Group], episodes: int, seed: int, out: Path) -> list[Path]:
+    """Fig. 3 and its probes for every group; returns the files written."""
+    written = []
+    for env, name, runs in groups:
+        points: list[list[object]] = []
+        probes: list[list[object]] = []
+        figure: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64] | None, list[str]] | None = (
+            None
+        )
+        for loaded in runs:
+            _, kept = _played(loaded, episodes, seed)
+            rows = states_at(kept, PAPER_STEP)
+            columns = loaded.spec.opponent_private
+            private = None if columns is None else private_labels(kept, columns)[rows]
+            projection = principal_components(kept.mean[rows])
+            coordinates = projection.apply(kept.mean[rows])
+            for i, row in enumerate(rows):
+                label = '' if private is None else int(private[i])
+                episode, opponent = int(kept.episode[row]), int(kept.opponent_id[row])
+                points.append(
+                    [loaded.config.seed, episode, opponent, label, *(f'{c:.5f}' for c in coordinates[i])]
+                )
+            scores = embedding_probes(kept, PAPER_STEP, columns, seed)
+            for label_name, score in (('opponent_id', scores.opponent_id), ('private', scores.private)):
+                if score is not None:
+                    probes.append(
+                        [
+                            loaded.config.seed,
+                            label_name,
+                            f'{score.accuracy:.4f}',
+                            f'{score.chance:.4f}',
+                            score.classes,
+                            score.held_out,
+                        ]
+                    )
+            if figure is None:
+                labels = [projection.axis_label(i) for i in range(coordinates.shape[1])]
+                figure = (coordinates, kept.opponent_id[rows], private, labels)
+        stem = out / f'{env}_{name}_embeddings'
+        _write(
+            stem.with_suffix('.csv'),
+            ['seed', 'episode', 'opponent_id', 'private', 'pc1', 'pc2'],
+            points,
+        )
+        _write(
+            out / f'{env}_{name}_embeddings_probe.csv',
+            ['seed', 'label', 'held_out_accuracy', 'chance', 'classes', 'held_out_rows'],
+            probes,
+        )
+        assert figure is not None
+        title = f'{env}, {name.upper()} seed {runs[0].config.seed}: mu(z) at step {PAPER_STEP}'
+        analysis_figures.draw_embeddings(stem.with_suffix('.png'), *figure, title)
+        written += [
+            stem.with_suffix('.csv'),
+            out / f'{env}_{name}_embeddings_probe.csv',
+            stem.with_suffix('.png'),
+        ]
+        for label_name in ('opponent_id', 'private'):
+            accuracy = [float(str(p[2])) for p in probes if p[1] == label_name]
+            chance = [float(str(p[3])) for p in probes if p[1] == label_name]
+            if accuracy:
+                print(
+                    f'{env} {name}: probe of {label_name} from mu(z_{PAPER_STEP}), held-out accuracy '
+                    f'{_estimate(accuracy)} over {len(accuracy)} seeds (chance {np.mean(chance):.3f})'
+                )
+    return written
+
+
+def analyse_convergence(groups: list[Group], episodes: int, seed: int, out: Path) -> list[Path]:
+    """Fig. 4 for every group: the distance to mu(z_25) against t, per seed and over seeds."""
+    written = []
+    for env, name, runs in groups:
+        per_seed = []
+        kept_episodes = []
+        for loaded in runs:
+            distances = convergence_distances(_played(loaded, episodes, seed)[1], LAST_STEP)
+            per_seed.append(distances.mean(axis=0))
+            kept_episodes.append(len(distances))
+        curves = np.stack(per_seed)
+        mean, half = curves.mean(axis=0), confidence_interval(curves)
+        rows: list[list[object]] = []
+        for t in range(LAST_STEP):
+            low, high = mean[t] - half[t], mean[t] + half[t]
+            seeds = (f'{c:.5f}' for c in curves[:, t])
+            rows.append([t + 1, len(runs), f'{mean[t]:.5f}', f'{low:.5f}', f'{high:.5f}', *seeds])
+        stem = out / f'{env}_{name}_convergence'
+        seed_columns = [f'seed{r.config.seed}' for r in runs]
+        _write(
+            stem.with_suffix('.csv'), ['step', 'seeds', 'mean', 'ci95_low', 'ci95_high', *seed_columns], rows
+        )
+        analysis_figures.draw_convergence(
+            stem.with_suffix('.png'),
+            curves,
+            f'{env}, {name.upper()}: {len(runs)} seeds, {min(kept_episodes):,}+ episodes each',
+        )
+        written += [stem.with_suffix('.csv'), stem.with_suffix('.png')]
+        print(
+            f'{env} {name}: ||mu(z_t) - mu(z_{LAST_STEP})|| at t=1 {mean[0]:.3f}, t=10 {mean[9]:.3f}, '
+            f't=20 {mean[19]:.3f} (mean of {len(runs)} seeds)'
+        )
+    return written
+
+
+def analyse_decoder(groups: list[Group], episodes: int, seed: int, out: Path) -> list[Path]:
+    """Fig. 5 at the checkpoint and Table 1 for every group with a decoder, one CSV per environment."""
+    by_env: dict[str, list[list[object]]] = {}
+    summary: dict[str, list[tuple[str, list[float], list[float], list[float]]]] = {}
+    for env, name, runs in groups:
+        accuracy, with_decoder, with_policy = [], [], []
+        for loaded in runs:
+            decoder = loaded.learner.decoder
+            if decoder is None:
+                msg = f'{loaded.run}: a {name!r} model has no decoder'
+                raise ValueError(msg)
+            real, kept = _played(loaded, episodes, seed)
+            share, per_component = decoder_accuracy(kept, decoder, PAPER_STEP, seed)
+            played = evaluate_decoder_as_opponent(
+                loaded.arena(episodes, seed), loaded.learner.model, decoder, method(name), seed
+            )
+            accuracy.append(share)
+            with_decoder.append(float(played.opponent_returns.mean()))
+            with_policy.append(float(real.opponent_returns.mean()))
+            by_env.setdefault(env, []).append(
+                [
+                    name,
+                    loaded.config.seed,
+                    loaded.step,
+                    f'{share:.4f}',
+                    ' '.join(f'{c:.4f}' for c in per_component),
+                    len(states_at(kept, PAPER_STEP)),
+                    episodes,
+                    f'{with_decoder[-1]:.4f}',
+                    f'{with_policy[-1]:.4f}',
+                ]
+            )
+        summary.setdefault(env, []).append((name, accuracy, with_decoder, with_policy))
+        print(
+            f'{env} {name}: decoder action accuracy at step {PAPER_STEP} {_estimate(accuracy)}; '
+            f"opponent's return with the decoder {_estimate(with_decoder)}, "
+            f'with its policy {_estimate(with_policy)} ({len(runs)} seeds x {episodes:,} episodes)'
+        )
+    written = []
+    for env, rows in by_env.items():
+        stem = out / f'{env}_decoder'
+        _write(
+            stem.with_suffix('.csv'),
+            [
+                'method',
+                'seed',
+                'trained_steps',
+                'action_accuracy',
+                'accuracy_per_component',
+                'states_scored',
+                'episodes',
+                'opponent_return_decoder',
+                'opponent_return_policy',
+            ],
+            rows,
+        )
+        analysis_figures.draw_decoder(stem.with_suffix('.png'), summary[env], env)
+        written += [stem.with_suffix('.csv'), stem.with_suffix('.png')]
+    return written
+
+
+_ANALYSES: dict[str, tuple[Callable[[list[Group], int, int, Path], list[Path]], int, str]] = {
+    'embeddings': (
+        analyse_embeddings,
+        1000,
+        'Fig. 3: mu(z) at step 20 on two principal components, linear probes',
+    ),
+    'convergence': (analyse_convergence, 1000, 'Fig. 4: distance of mu(z_t) to mu(z_25) against t'),
+    'decoder': (analyse_decoder, 5000, 'Fig. 5 and Table 1: decoder accuracy, the decoder as the opponent'),
+}
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    analyse, default_episodes, _ = _ANALYSES[arguments.analysis]
+    episodes = arguments.episodes or default_episodes
+    if episodes < 10:
+        msg = f'--episodes must be at least 10 (a probe needs held-out rows), got {episodes}'
+        raise ValueError(msg)
+    for path in analyse(group_runs(arguments.runs), episodes, arguments.seed, arguments.out):
+        print(f'wrote {path}')
+    return 0
+
+
+def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``liom analyse``."""
+    parser = commands.add_parser('analyse', help="the paper's analyses of trained runs (Fig. 3-5, Table 1)")
+    parser.add_argument(
+        'analysis',
+        choices=sorted(_ANALYSES),
+        help='; '.join(f'{name}: {help_text}' for name, (_, _, help_text) in sorted(_ANALYSES.items())),
+    )
+    parser.add_argument('runs', type=Path, nargs='+', help='run directories holding checkpoint.npz')
+    parser.add_argument(
+        '--episodes',
+        type=int,
+        default=0,
+        help='episodes per run (default: 1000, and 5000 for decoder as the paper used)',
+    )
+    parser.add_argument('--seed', type=int, default=0, help='seed of the evaluation episodes (default 0)')
+    parser.add_argument(
+        '--out', type=Path, default=Path('results/analyses'), help='directory of the CSVs and PNGs'
+    )
+    parser.set_defaults(run=_run)
