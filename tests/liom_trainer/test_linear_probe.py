@@ -55,3 +55,12 @@ def test_an_untrained_encoder_does_not_tell_the_colour_only_the_opponent_sees(en
 def test_a_probe_that_cannot_be_fitted_says_why(features, labels, held_out, match):
     with pytest.raises(ValueError, match=match):
         linear_probe(features, labels, held_out=held_out)
+
+
+def test_chance_is_what_the_most_common_held_out_label_scores():
+    rng = np.random.default_rng(5)
+    labels = (rng.random(2000) < 0.2).astype(np.int64)  # 80% zeros
+    score = linear_probe(rng.normal(size=(2000, 4)), labels, seed=2)
+    held_out = labels[np.random.default_rng(2).permutation(2000)[:600]]
+    assert score.chance == pytest.approx(max(np.mean(held_out == 0), np.mean(held_out == 1)))
+    assert abs(score.accuracy - score.chance) < 0.03

@@ -20,6 +20,7 @@ import torch
 from liom_agent_node.agent_model import load_execution_checkpoint
 from liom_env_node.environments import builtin_environment
 from liom_msgs_py.archive import ArchiveError
+from liom_trainer.analyses import decoder_accuracy
 from liom_trainer.checkpoint import load_training_checkpoint, save_training_checkpoint
 from liom_trainer.cli import config_from_arguments, main, train_parser
 from liom_trainer.config import (
@@ -29,8 +30,10 @@ from liom_trainer.config import (
     command_line_options,
     preset_values,
 )
+from liom_trainer.evaluation import evaluate
+from liom_trainer.methods import method
 from liom_trainer.run_lock import RunDirectoryLock
-from liom_trainer.training import CSV_COLUMNS, build_learner, train
+from liom_trainer.training import CSV_COLUMNS, build_arena, build_learner, segment_seeds, train
 
 
 # Speaker-listener with 4 copies: 4 episodes per 100 steps, an evaluation every 1,000 steps.
@@ -332,3 +335,50 @@ def test_the_main_job_refuses_agents_trained_past_its_steps_before_doing_anythin
     assert f'{tmp_path / "nom"} holds a nom agent trained to ' in error
     assert 'more than the --steps 200 asked for; pass --runs DIR for new runs' in error
     assert not (tmp_path / 'liom').exists()  # nothing was trained
+
+
+@pytest.mark.parametrize(('method_name', 'logged'), [('liom', True), ('fiom', True), ('nom', False)])
+def test_each_evaluation_logs_the_decoders_accuracy_at_the_20th_step(tmp_path, method_name, logged):
+    config = _small(method=method_name, total_steps=2000)
+    train(config, tmp_path, progress_stream=None, log=lambda _: None)
+    rows = _rows(tmp_path / 'evaluation.csv')
+    accuracy = [float(r['eval_decoder_accuracy']) for r in rows]
+    if not logged:
+        assert all(np.isnan(accuracy))
+        return
+    assert all(0 <= a <= 1 for a in accuracy)
+    # The last row is the evaluation of the checkpoint's weights: the same episodes again.
+    spec = builtin_environment(config.env)
+    learner = build_learner(config, spec, spec.spaces())
+    progress = load_training_checkpoint(tmp_path / 'checkpoint.npz', learner)
+    assert learner.decoder is not None
+    seed = segment_seeds(config.seed, progress.segment)[2]
+    replayed = evaluate(
+        build_arena(config, spec, config.eval_episodes, config.seed),
+        learner.model,
+        method(method_name),
+        seed,
+        keep_embeddings=True,
+    )
+    assert replayed.embeddings is not None
+    share, _ = decoder_accuracy(replayed.embeddings, learner.decoder, 20, config.seed)
+    assert accuracy[-1] == pytest.approx(share, abs=1e-6)
+
+
+def test_a_run_from_before_the_decoders_accuracy_resumes_with_the_column_added(tmp_path):
+    config = _small(total_steps=1000)
+    train(config, tmp_path, progress_stream=None, log=lambda _: None)
+    path = tmp_path / 'evaluation.csv'
+    at = CSV_COLUMNS.index('eval_decoder_accuracy')
+    with path.open(newline='') as stream:
+        old = [line[:at] + line[at + 1 :] for line in csv.reader(stream)]
+    with path.open('w', newline='') as stream:
+        csv.writer(stream).writerows(old)
+    train(dataclasses.replace(config, total_steps=2000), tmp_path, progress_stream=None, log=lambda _: None)
+    rows = _rows(path)
+    assert tuple(rows[0]) == CSV_COLUMNS
+    assert [int(r['step']) for r in rows] == [0, 1000, 2000]
+    assert [np.isnan(float(r['eval_decoder_accuracy'])) for r in rows] == [True, True, False]
+    assert [r['eval_return_mean'] for r in rows[:2]] == [
+        line[CSV_COLUMNS.index('eval_return_mean')] for line in old[1:]
+    ]

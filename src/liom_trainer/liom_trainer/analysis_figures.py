@@ -64,12 +64,13 @@ def draw_embeddings(
         for label in np.unique(private):
             chosen = private == label
             colour = PRIVATE_COLOURS[int(label)] if label < len(PRIVATE_COLOURS) else None
+            name = str(label) if colour is None else colour.removeprefix('tab:')
             by_colour.scatter(
                 coordinates[chosen, 0],
                 y[chosen],
                 s=6,
                 color=colour,
-                label=f'colour the opponent sees: {label}',
+                label=name,
             )
         by_colour.set_title('by the colour only the opponent sees', fontsize='medium')
         by_colour.legend(fontsize='x-small', markerscale=2)

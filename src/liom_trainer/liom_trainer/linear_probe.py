@@ -24,7 +24,7 @@ class ProbeScore:
     accuracy: float
     """Share of held-out rows whose label the probe predicts."""
     chance: float
-    """Share of held-out rows in the most common label of the fitted rows (the best constant guess)."""
+    """Share of held-out rows in their most common label: the most any constant guess scores there."""
     classes: int
     """Distinct labels among all rows."""
     held_out: int
@@ -81,10 +81,9 @@ def linear_probe(
     optimiser.step(objective)  # type: ignore[no-untyped-call]
     with torch.no_grad():
         predicted = (standard[torch.from_numpy(test)] @ weight + bias).argmax(dim=1).numpy()
-    most_common = np.bincount(y[train], minlength=len(values)).argmax()
     return ProbeScore(
         accuracy=float((predicted == y[test]).mean()),
-        chance=float((y[test] == most_common).mean()),
+        chance=float(np.bincount(y[test]).max() / scored),
         classes=len(values),
         held_out=scored,
     )

@@ -37,6 +37,7 @@ from liom_env_node.arena import Arena
 from liom_env_node.environments import EnvironmentSpec, load_environment
 from liom_env_node.pettingzoo_vector import make_vector_env
 from liom_env_node.vector import EnvironmentSpaces
+from liom_trainer.analyses import PAPER_STEP, decoder_accuracy
 from liom_trainer.checkpoint import (
     TrainingProgress,
     load_training_checkpoint,
@@ -77,11 +78,19 @@ CSV_COLUMNS = (
     'eval_opponent_return_mean',
     'eval_entropy',
     'eval_deterministic_share',
+    'eval_decoder_accuracy',
     'train_return_mean',
     *METRICS,
     'steps_per_second',
 )
-"""Columns of ``evaluation.csv``; the metric columns average the updates since the previous row."""
+"""Columns of ``evaluation.csv``; the metric columns average the updates since the previous row.
+
+``eval_decoder_accuracy`` is the paper's Fig. 5 over training: how often the decoder names the
+opponent's action at the 20th step of the evaluation episodes (NaN without a decoder, or when no
+episode lasted 20 steps)."""
+
+_COLUMNS_BEFORE_DECODER_ACCURACY = tuple(c for c in CSV_COLUMNS if c != 'eval_decoder_accuracy')
+"""The header of runs started before the decoder's accuracy was logged; resuming one adds the column."""
 
 
 @dataclass(frozen=True)
@@ -247,6 +256,12 @@ def _prepare_directory(config: TrainConfig, files: RunFiles) -> TrainConfig | No
 def _truncate_csv(path: Path, rows: int) -> None:
     with path.open(newline='') as stream:
         lines = list(csv.reader(stream))
+    if lines and tuple(lines[0]) == _COLUMNS_BEFORE_DECODER_ACCURACY:
+        at = CSV_COLUMNS.index('eval_decoder_accuracy')
+        lines = [
+            [*line[:at], 'eval_decoder_accuracy' if i == 0 else 'nan', *line[at:]]
+            for i, line in enumerate(lines)
+        ]
     if not lines or tuple(lines[0]) != CSV_COLUMNS:
         msg = f'{path}: not an evaluation CSV of this trainer (header {lines[:1]})'
         raise ValueError(msg)
@@ -255,6 +270,12 @@ def _truncate_csv(path: Path, rows: int) -> None:
         raise ValueError(msg)
     with path.open('w', newline='') as stream:
         csv.writer(stream).writerows(lines[: rows + 1])
+
+
+def _decoder_accuracy(result: Evaluation, decoder: OpponentDecoder | None, seed: int) -> float:
+    if decoder is None or result.embeddings is None or not (result.embeddings.step == PAPER_STEP - 1).any():
+        return float('nan')
+    return decoder_accuracy(result.embeddings, decoder, PAPER_STEP, seed)[0]
 
 
 def _read_rows(path: Path) -> list[dict[str, float]]:
@@ -320,7 +341,7 @@ def _train_held(
     def evaluation_row(
         progress: TrainingProgress, metrics: list[float], train_returns: list[float], rate: float
     ) -> dict[str, float]:
-        result = evaluation(progress)
+        result = evaluation(progress, keep_embeddings=learner.decoder is not None)
         return {
             'step': progress.step,
             'episodes': progress.episodes,
@@ -332,6 +353,7 @@ def _train_held(
             'eval_opponent_return_mean': float(result.opponent_returns.mean()),
             'eval_entropy': result.entropy,
             'eval_deterministic_share': result.deterministic_share,
+            'eval_decoder_accuracy': _decoder_accuracy(result, learner.decoder, config.seed),
             'train_return_mean': float(np.mean(train_returns)) if train_returns else float('nan'),
             **dict(zip(METRICS, metrics, strict=True)),
             'steps_per_second': rate,
