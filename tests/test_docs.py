@@ -203,7 +203,7 @@ def environment_benchmark(ws: Workspace, commands: tuple[str, ...]) -> None:
 
 
 def training_commands(ws: Workspace, commands: tuple[str, ...]) -> None:
-    train, train_paper, train_help, summary, curves, evaluate, bound, benchmark = commands
+    train, train_paper, train_help, summary, curves, evaluate, analyse, bound, benchmark = commands
     ws.succeed(with_budget(train, steps='4000'))
     run = ws.path / 'runs/speaker_listener/liom/seed0'
     assert last_step(run) == 4000
@@ -222,6 +222,10 @@ def training_commands(ws: Workspace, commands: tuple[str, ...]) -> None:
     assert '| liom | 4,000 | greedy | 20 |' in evaluated, evaluated
     per_opponent = [line for line in evaluated.splitlines() if 'seed0 | sampled |' in line]
     assert sum(int(line.split('|')[4]) for line in per_opponent) == 20, evaluated
+    analysed = ws.succeed(with_budget(analyse, episodes='40'))
+    assert 'speaker_listener liom: probe of private from mu(z_20)' in analysed, analysed
+    for name in ('embeddings.csv', 'embeddings_probe.csv', 'embeddings.png'):
+        assert (ws.path / f'results/analyses/speaker_listener_liom_{name}').stat().st_size > 0
     bounds = ws.succeed(with_budget(bound, episodes='20'))
     assert '| mpe2 | squared |' in bounds, bounds
     assert '| mpe | squared |' in bounds, bounds
@@ -321,6 +325,7 @@ RUNS = (
             '.venv/bin/liom curves --runs runs/speaker_listener --out results/my_curves',
             '.venv/bin/liom evaluate runs/speaker_listener/liom/seed0 --episodes 1000 '
             '--greedy --per-opponent',
+            '.venv/bin/liom analyse embeddings runs/speaker_listener/liom/seed0',
             '.venv/bin/liom bound --episodes 1000',
             '.venv/bin/liom benchmark',
         ),

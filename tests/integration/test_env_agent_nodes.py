@@ -98,7 +98,12 @@ def run_pair(nodes, probe, tmp_path: Path, name: str, **env_parameters: object) 
     assert summary is not None, env.output()
     subscribed, published = probe.topics_of('agent_node', ARENA)
     nodes.stop([agent.name])
-    return {'summary': summary, 'agent_subscribed': subscribed, 'agent_published': published}
+    return {
+        'summary': summary,
+        'agent_subscribed': subscribed,
+        'agent_published': published,
+        'env_output': env.output(),
+    }
 
 
 def test_execution_uses_local_topics_only_and_privileged_topics_change_nothing(nodes, probe, tmp_path):
@@ -123,6 +128,19 @@ def test_execution_uses_local_topics_only_and_privileged_topics_change_nothing(n
     assert on['summary']['episodes'] == off['summary']['episodes'] == 30
     assert on['summary']['return_by_opponent'] == off['summary']['return_by_opponent']
     assert on['summary']['timeouts'] == off['summary']['timeouts'] == 0
+
+
+def test_an_env_node_with_the_held_out_opponents_plays_them_on_the_same_episodes(nodes, probe, tmp_path):
+    common = {'copies': 3, 'seed': 4, 'episodes': 30, 'environment': 'speaker_listener'}
+    seen = run_pair(nodes, probe, tmp_path, 'seen', **common)
+    held_out = run_pair(nodes, probe, tmp_path, 'held-out', opponent_set='held_out', **common)
+    assert 'speaker_listener: 3 copies, held-out opponents [0, 1, 2' in held_out['env_output']
+    assert 'held-out' not in seen['env_output']
+    assert seen['summary']['episodes'] == held_out['summary']['episodes'] == 30
+    # The same opponent ids are drawn; other speakers send other messages, so the agent moves
+    # otherwise and the returns differ.
+    assert seen['summary']['return_by_opponent'].keys() == held_out['summary']['return_by_opponent'].keys()
+    assert seen['summary']['return_by_opponent'] != held_out['summary']['return_by_opponent']
 
 
 def test_without_privileged_topics_the_env_publishes_none(nodes, probe, tmp_path):
@@ -472,6 +490,14 @@ def test_malformed_messages_are_dropped_and_counted_and_nobody_crashes(
         ({'action_timeout_s': 'soon'}, "parameter 'action_timeout_s' must be a number, got 'soon'"),
         ({'environment': 'chess'}, "parameter 'environment': unknown environment 'chess'"),
         ({'opponent_ids': '[3, 12]'}, "parameter 'opponent_ids': opponent id 12 does not exist"),
+        (
+            {'opponent_set': 'unseen'},
+            "parameter 'opponent_set' must be one of training, held_out, got 'unseen'",
+        ),
+        (
+            {'environment': 'liom_env_node.example_environment:signal_game', 'opponent_set': 'held_out'},
+            "parameter 'opponent_set': environment 'signal_game' has no held-out opponent set",
+        ),
     ],
 )
 def test_bad_env_configuration_stops_with_a_message_naming_the_parameter(nodes, parameters, message):

@@ -17,7 +17,8 @@ from liom_env_node.environments import (
     builtin_environment,
     load_environment,
 )
-from liom_env_node.example_environment import CODEBOOKS, SignalGame
+from liom_env_node.example_environment import CODEBOOKS, SignalGame, signal_game
+from liom_env_node.message_maps import HELD_OUT_MESSAGE_MAPS, MESSAGE_MAPS
 from liom_env_node.opponents import OpponentSet
 from liom_env_node.pettingzoo_vector import PettingZooVectorEnv, make_vector_env
 from liom_env_node.vector import EnvironmentSpaces
@@ -206,3 +207,38 @@ def test_pettingzoo_vector_checks_actions_like_the_batched_envs():
         ValueError, match=r'speaker_0: action 9 \(copy 0\) is outside the action space Discrete\(5\)'
     ):
         env.step(np.zeros((2, 1), dtype=np.int64), np.array([[9], [0]]))
+
+
+def test_the_held_out_speakers_are_new_maps_far_from_every_training_map():
+    assert HELD_OUT_MESSAGE_MAPS.shape == (10, 3)
+    for row in HELD_OUT_MESSAGE_MAPS:
+        assert len(set(row.tolist())) == 3  # one message per colour, as the training maps
+        assert min(int((row != seen).sum()) for seen in MESSAGE_MAPS) >= 2
+    assert len({tuple(row) for row in HELD_OUT_MESSAGE_MAPS.tolist()}) == 10
+
+
+@pytest.mark.parametrize(
+    ('opponent_set', 'expected'), [('training', 'MESSAGE_MAPS'), ('held_out', 'HELD_OUT_MESSAGE_MAPS')]
+)
+def test_each_opponent_set_of_speaker_listener_speaks_with_its_own_maps(opponent_set, expected):
+    from liom_env_node import message_maps
+
+    maps = getattr(message_maps, expected)
+    opponents = builtin_environment('speaker_listener').opponents(opponent_set)
+    colours = np.repeat(np.arange(3), 10)
+    ids = np.tile(np.arange(10), 3)
+    observation = np.eye(3, dtype=np.float32)[colours]
+    actions, _ = opponents.act(ids, observation, opponents.initial_state(30), np.random.default_rng(0))
+    np.testing.assert_array_equal(actions[:, 0], maps[ids, colours])
+    assert opponents.ids == tuple(range(10))
+
+
+def test_an_opponent_set_that_does_not_exist_is_refused_by_name():
+    spec = builtin_environment('speaker_listener')
+    with pytest.raises(
+        ValueError, match="unknown opponent set 'unseen': opponent sets are training, held_out"
+    ):
+        spec.opponents('unseen')
+
+    with pytest.raises(ValueError, match="environment 'signal_game' has no held-out opponent set"):
+        signal_game().opponents('held_out')

@@ -178,3 +178,18 @@ def test_an_analysis_of_a_run_without_an_encoder_stops_naming_it(tmp_path, capsy
     assert "a 'nom' model has no encoder, so no embeddings to analyse" in capsys.readouterr().err
     assert main(['analyse', 'decoder', str(run), '--episodes', '5', '--out', str(tmp_path)]) == 2
     assert '--episodes must be at least 10' in capsys.readouterr().err
+
+
+def test_the_held_out_analysis_plays_every_run_against_both_opponent_sets(runs, tmp_path):
+    paths = [str(run) for run in runs]
+    assert main(['analyse', 'held-out', *paths, '--episodes', '30', '--out', str(tmp_path)]) == 0
+    rows = rows_of(tmp_path / 'speaker_listener_held_out.csv')
+    assert [(row['seed'], row['opponent_set']) for row in rows] == [
+        ('0', 'training'),
+        ('0', 'held_out'),
+        ('1', 'training'),
+        ('1', 'held_out'),
+    ]
+    assert all(0 <= float(row['decoder_accuracy']) <= 1 for row in rows)
+    assert rows[0]['return_mean'] != rows[1]['return_mean']  # other speakers, other episodes
+    assert image.imread(tmp_path / 'speaker_listener_held_out.png').ndim == 3

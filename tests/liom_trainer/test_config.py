@@ -45,9 +45,10 @@ def test_the_command_line_names_a_bad_step_count(capsys):
         ({'vae_adam_beta1': -0.1}, r'vae_adam_beta1 must lie in \[0, 1\), got -0\.1'),
         ({'vae_learning_rate': 0.0}, 'vae_learning_rate must be positive, got 0.0'),
         ({'gamma': 1.5}, r'gamma must lie in \[0, 1\], got 1\.5'),
+        ({'opponent_set': 'unseen'}, "opponent_set must be one of training, held_out, got 'unseen'"),
     ],
 )
-def test_a_bad_optimiser_value_is_refused_by_name(values, message):
+def test_a_bad_configuration_value_is_refused_by_name(values, message):
     with pytest.raises(ValueError, match=message):
         TrainConfig(**values)
 

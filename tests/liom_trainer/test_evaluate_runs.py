@@ -125,3 +125,17 @@ def test_an_opponent_that_played_one_episode_has_no_interval(tmp_path):
     ]
     assert '| 4 | 1 |' in row
     assert row.endswith('+- nan |')
+
+
+def test_a_run_is_evaluated_against_the_held_out_opponents_when_asked(fiom_run):
+    run, config = fiom_run
+    (held_out,) = evaluate_run(run, 30, seed=5, opponent_set='held_out')
+    spec = builtin_environment(config.env)
+    learner = build_learner(config, spec, spec.spaces())
+    load_training_checkpoint(run / 'checkpoint.npz', learner)
+    other = replace(config, opponent_set='held_out')
+    direct = evaluate(build_arena(other, spec, 30, 5), learner.model, method('fiom'), 5)
+    np.testing.assert_array_equal(held_out.result.returns, direct.returns)
+    (own,) = evaluate_run(run, 30, seed=5)
+    assert own.result.returns.tolist() != held_out.result.returns.tolist()
+    np.testing.assert_array_equal(own.result.opponent_ids, held_out.result.opponent_ids)

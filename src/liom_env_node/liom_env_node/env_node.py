@@ -49,7 +49,7 @@ from visualization_msgs.msg import MarkerArray
 from liom_env_node.answer_wait import AnswerWait, Endpoints
 from liom_env_node.arena import Arena
 from liom_env_node.arena_markers import arena_markers, require_view
-from liom_env_node.environments import load_environment
+from liom_env_node.environments import OPPONENT_SETS, load_environment
 from liom_env_node.lockstep import Lockstep, Tick
 from liom_env_node.pettingzoo_vector import make_vector_env
 from liom_msgs.msg import (
@@ -108,6 +108,9 @@ class EnvNode(Node):
         opponent_ids = self._integers(
             'opponent_ids', [-1], 'opponent ids drawn uniformly per episode; [-1]: all'
         )
+        opponent_set = self._string(
+            'opponent_set', 'training', f'the opponents: {" or ".join(OPPONENT_SETS)} (kept from training)'
+        )
         self._timeout_s = self._number(
             'action_timeout_s',
             5.0,
@@ -148,12 +151,20 @@ class EnvNode(Node):
         _require(
             0 <= self._markers_copy < copies, 'markers_copy', f'a copy, 0 to {copies - 1}', self._markers_copy
         )
+        _require(
+            opponent_set in OPPONENT_SETS, 'opponent_set', f'one of {", ".join(OPPONENT_SETS)}', opponent_set
+        )
         try:
             spec = load_environment(environment)
-            opponents = spec.make_opponents()
+            if opponent_set != 'training' and spec.make_held_out_opponents is None:
+                msg = f"parameter 'opponent_set': environment {spec.name!r} has no held-out opponent set"
+                raise ValueError(msg)
+            opponents = spec.opponents(opponent_set)
             ids = None if list(opponent_ids) == [-1] else [int(i) for i in opponent_ids]
             arena = Arena(make_vector_env(spec, copies, seed), opponents, ids, seed)
         except ValueError as error:
+            if str(error).startswith('parameter '):
+                raise
             msg = f'parameter {"opponent_ids" if "opponent" in str(error) else "environment"!r}: {error}'
             raise ValueError(msg) from error
         if markers_hz > 0:
@@ -220,7 +231,8 @@ class EnvNode(Node):
             self._markers_pub = self.create_publisher(MarkerArray, topics.ARENA_MARKERS, topics.view_qos())
             self.create_timer(1.0 / markers_hz, self._publish_markers)
         self.get_logger().info(
-            f'{spec.name}: {copies} copies, opponents {arena.opponent_ids.tolist()}, '
+            f'{spec.name}: {copies} copies, {"held-out " if opponent_set == "held_out" else ""}'
+            f'opponents {arena.opponent_ids.tolist()}, '
             f'privileged topics {"on" if self._privileged else "off"}'
         )
 

@@ -40,6 +40,7 @@ __all__ = [
     'EUCLIDEAN_VARIANTS',
     'FORAGING_VARIANTS',
     'MPE_VARIANTS',
+    'OPPONENT_SETS',
     'EnvironmentSpec',
     'builtin_environment',
     'load_environment',
@@ -64,6 +65,10 @@ paper's text describes them. Same heuristics; the six RL-trained opponents are t
 variant (their own weights file)."""
 
 OPPONENTS_PER_ENVIRONMENT = 10
+
+OPPONENT_SETS = ('training', 'held_out')
+"""The opponent sets an environment may have: the one training draws from, and one that no
+training run meets (new speakers' maps, newly trained policies, heuristics with other rules)."""
 
 FORAGING_POLICY_WEIGHTS = 'level_based_foraging_policies.npz'
 """Shipped weights of the six RL-trained foraging opponents (ids 4..9)."""
@@ -93,10 +98,29 @@ class EnvironmentSpec:
     """Columns of the controlled agent's observation that form an observation in the opponent's
     layout, when the two agents are alike (then a policy for either seat can be trained in
     self-play and deployed as an opponent); ``None`` when they are not."""
+    make_held_out_opponents: Callable[[], OpponentSet] | None = None
+    """Builds a second opponent set that no training run meets (:data:`OPPONENT_SETS`'
+    ``held_out``), to test a trained agent against opponents it never saw; ``None``: none."""
     opponent_private: tuple[int, ...] | None = None
     """Columns of the opponent's observation that one-hot encode what only the opponent sees (the
     goal colour in the speaker-listener tasks); analyses label embeddings by it. ``None``: no such
     part."""
+
+    def opponents(self, opponent_set: str = 'training') -> OpponentSet:
+        """Build the opponent set named ``opponent_set``, one of :data:`OPPONENT_SETS`.
+
+        Raises:
+            ValueError: The name is not a set, or this environment has no held-out set.
+        """
+        if opponent_set == 'training':
+            return self.make_opponents()
+        if opponent_set != 'held_out':
+            msg = f'unknown opponent set {opponent_set!r}: opponent sets are {", ".join(OPPONENT_SETS)}'
+            raise ValueError(msg)
+        if self.make_held_out_opponents is None:
+            msg = f'environment {self.name!r} has no held-out opponent set'
+            raise ValueError(msg)
+        return self.make_held_out_opponents()
 
     def spaces(self) -> EnvironmentSpaces:
         """Read and check the two agents' spaces from a fresh reference environment.
@@ -141,7 +165,7 @@ def _observation_dim(space: spaces.Space[Any], agent: str) -> int:
 
 
 def _speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -> EnvironmentSpec:
-    from liom_env_node.message_maps import speaker_listener_opponents
+    from liom_env_node.message_maps import HELD_OUT_MESSAGE_MAPS, speaker_listener_opponents
     from liom_env_node.speaker_listener import SpeakerListener
     from liom_env_node.speaker_listener_batched import BatchedSpeakerListener
 
@@ -151,6 +175,7 @@ def _speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -> Envir
         controlled_agent=SpeakerListener.controlled_agent,
         opponent_agent=SpeakerListener.opponent_agent,
         make_opponents=lambda: OpponentSet(speaker_listener_opponents()),
+        make_held_out_opponents=lambda: OpponentSet(speaker_listener_opponents(HELD_OUT_MESSAGE_MAPS)),
         make_batched=functools.partial(BatchedSpeakerListener, cost=cost, integration=integration),
         description=(
             f'we are the listener; ten speakers with fixed colour->message maps; {cost} distance'

@@ -37,6 +37,7 @@ from liom_env_node.trained_policies import TrainedPolicies, load_policy_weights,
 from liom_msgs_py.archive import ArchiveError
 
 __all__ = [
+    'HELD_OUT_MESSAGE_MAPS',
     'MESSAGE_MAPS',
     'NAVIGATOR_WEIGHTS',
     'OPPONENT_COLOUR',
@@ -63,6 +64,26 @@ MESSAGE_MAPS = np.array(
     dtype=np.int64,
 )
 MESSAGE_MAPS.setflags(write=False)
+
+HELD_OUT_MESSAGE_MAPS = np.array(
+    [
+        [0, 3, 1],
+        [0, 4, 3],
+        [1, 3, 0],
+        [1, 3, 4],
+        [1, 4, 2],
+        [2, 0, 1],
+        [2, 3, 1],
+        [2, 3, 4],
+        [4, 0, 1],
+        [4, 1, 3],
+    ],
+    dtype=np.int64,
+)
+"""The held-out speakers' maps, which no training run meets: the first ten, in lexicographic order,
+of the one-to-one colour->message maps that differ from every training map in at least two
+colours (there are eleven), so that no held-out speaker is a training speaker with one word changed."""
+HELD_OUT_MESSAGE_MAPS.setflags(write=False)
 
 OPPONENT_COLOUR = slice(8, 11)
 """Where the one-hot goal colour sits in the double speaker-listener opponent's observation."""
@@ -139,17 +160,18 @@ class SpeakingNavigators(OpponentFamily):
         return np.stack([movement[:, 0], self.maps.messages(variant, observation)], axis=1), next_state
 
 
-def speaker_listener_opponents() -> tuple[OpponentMember, ...]:
-    """Return the ten speaker-listener speakers, ids 0..9."""
-    maps = MessageMaps()
+def speaker_listener_opponents(maps: NDArray[np.int64] = MESSAGE_MAPS) -> tuple[OpponentMember, ...]:
+    """Return one speaker-listener speaker per row of ``maps`` (the training set's by default), ids 0..9."""
+    family = MessageMaps(maps)
+    prefix = 'held-out-' if maps is HELD_OUT_MESSAGE_MAPS else ''
     return tuple(
         OpponentMember(
             id=k,
-            name=f'message-map-{k}',
+            name=f'{prefix}message-map-{k}',
             description=f'says {row[0]}/{row[1]}/{row[2]} for red/green/blue',
-            policy=maps.member(k),
+            policy=family.member(k),
         )
-        for k, row in enumerate(MESSAGE_MAPS)
+        for k, row in enumerate(maps)
     )
 
 

@@ -11,7 +11,9 @@ environment and method, and writes a CSV and a PNG per group under ``--out``:
   95% CI over seeds;
 * ``decoder``: ``<env>_decoder.csv``, per run the decoder's action accuracy at the 20th step and
   the opponent's return with the decoder acting for it and with its own policy, on the same
-  episodes.
+  episodes;
+* ``held-out``: ``<env>_held_out.csv``, per run the return (and the decoder's accuracy) against
+  the training opponents and against the environment's held-out set, which no run trained with.
 """
 
 from __future__ import annotations
@@ -41,10 +43,19 @@ from liom_trainer.methods import method
 from liom_trainer.projection import principal_components
 from liom_trainer.statistics import confidence_interval, format_estimate
 
-__all__ = ['add_parser', 'analyse_convergence', 'analyse_decoder', 'analyse_embeddings', 'group_runs']
+__all__ = [
+    'add_parser',
+    'analyse_convergence',
+    'analyse_decoder',
+    'analyse_embeddings',
+    'analyse_held_out',
+    'group_runs',
+]
 
 Group = tuple[str, str, list[LoadedRun]]
 """(environment, method, its runs by seed)."""
+HeldOutSummary = tuple[str, dict[str, list[float]], dict[str, list[float]]]
+"""(method, per opponent set its seeds' returns, and their decoder accuracies)."""
 
 
 def group_runs(runs: Sequence[Path]) -> list[Group]:
@@ -248,6 +259,59 @@ def analyse_decoder(groups: list[Group], episodes: int, seed: int, out: Path) ->
     return written
 
 
+_SEEN_AND_HELD_OUT = ('training', 'held_out')
+
+
+def analyse_held_out(groups: list[Group], episodes: int, seed: int, out: Path) -> list[Path]:
+    """Every run against its training opponents and against the held-out set, one CSV per environment.
+
+    Both sets are played with the same ``seed``, so the initial states and the draws of opponent
+    ids are the same; only who the opponents are differs.
+    """
+    by_env: dict[str, list[list[object]]] = {}
+    summary: dict[str, list[HeldOutSummary]] = {}
+    for env, name, runs in groups:
+        returns: dict[str, list[float]] = {opponent_set: [] for opponent_set in _SEEN_AND_HELD_OUT}
+        accuracy: dict[str, list[float]] = {opponent_set: [] for opponent_set in _SEEN_AND_HELD_OUT}
+        for loaded in runs:
+            decoder = loaded.learner.decoder
+            for opponent_set in _SEEN_AND_HELD_OUT:
+                arena = loaded.arena(episodes, seed, opponent_set)
+                result = evaluate(
+                    arena, loaded.learner.model, method(name), seed, keep_embeddings=decoder is not None
+                )
+                share = float('nan')
+                if decoder is not None and result.embeddings is not None:
+                    share = decoder_accuracy(result.embeddings, decoder, PAPER_STEP, seed)[0]
+                    accuracy[opponent_set].append(share)
+                returns[opponent_set].append(result.mean)
+                by_env.setdefault(env, []).append(
+                    [name, loaded.config.seed, opponent_set, episodes, f'{result.mean:.4f}', f'{share:.4f}']
+                )
+        summary.setdefault(env, []).append((name, returns, accuracy))
+        decoded = ''
+        if accuracy['training']:
+            decoded = (
+                f'; decoder accuracy {_estimate(accuracy["training"])} vs {_estimate(accuracy["held_out"])}'
+            )
+        print(
+            f'{env} {name}: return against the training opponents {_estimate(returns["training"])}, '
+            f'against the held-out ones {_estimate(returns["held_out"])}{decoded} '
+            f'({len(runs)} seeds x {episodes:,} episodes)'
+        )
+    written = []
+    for env, rows in by_env.items():
+        stem = out / f'{env}_held_out'
+        _write(
+            stem.with_suffix('.csv'),
+            ['method', 'seed', 'opponent_set', 'episodes', 'return_mean', 'decoder_accuracy'],
+            rows,
+        )
+        analysis_figures.draw_held_out(stem.with_suffix('.png'), summary[env], env)
+        written += [stem.with_suffix('.csv'), stem.with_suffix('.png')]
+    return written
+
+
 _ANALYSES: dict[str, tuple[Callable[[list[Group], int, int, Path], list[Path]], int, str]] = {
     'embeddings': (
         analyse_embeddings,
@@ -256,6 +320,11 @@ _ANALYSES: dict[str, tuple[Callable[[list[Group], int, int, Path], list[Path]], 
     ),
     'convergence': (analyse_convergence, 1000, 'Fig. 4: distance of mu(z_t) to mu(z_25) against t'),
     'decoder': (analyse_decoder, 5000, 'Fig. 5 and Table 1: decoder accuracy, the decoder as the opponent'),
+    'held-out': (
+        analyse_held_out,
+        1000,
+        'return and decoder accuracy against training vs held-out opponents',
+    ),
 }
 
 

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from liom_trainer.embedding_view import opponent_colour
 from liom_trainer.statistics import confidence_interval
 
-__all__ = ['PRIVATE_COLOURS', 'draw_convergence', 'draw_decoder', 'draw_embeddings']
+__all__ = ['PRIVATE_COLOURS', 'draw_convergence', 'draw_decoder', 'draw_embeddings', 'draw_held_out']
 
 PRIVATE_COLOURS = ('tab:red', 'tab:green', 'tab:blue')
 """The speaker-listener tasks' landmark colours, in the order of their one-hot."""
@@ -134,4 +134,47 @@ def draw_decoder(
     return_axis.set_title("the opponent's return (95% CI over seeds)", fontsize='medium')
     return_axis.legend(fontsize='small')
     figure.suptitle(env, fontsize='medium')
+    _save(figure, path)
+
+
+def draw_held_out(
+    path: Path,
+    methods: Sequence[tuple[str, dict[str, list[float]], dict[str, list[float]]]],
+    env: str,
+) -> None:
+    """Return and decoder accuracy per method, against the training opponents and the held-out ones."""
+    pyplot = _pyplot()
+    figure, (return_axis, accuracy_axis) = pyplot.subplots(1, 2, figsize=(9.0, 4.0))
+    names = [name.upper() for name, *_ in methods]
+    for i, (_, returns, accuracy) in enumerate(methods):
+        for offset, opponent_set, colour in (
+            (-0.15, 'training', 'tab:blue'),
+            (0.15, 'held_out', 'tab:orange'),
+        ):
+            label = (
+                ('training opponents' if opponent_set == 'training' else 'held-out opponents')
+                if i == 0
+                else '_'
+            )
+            for axis, values in (
+                (return_axis, returns[opponent_set]),
+                (accuracy_axis, accuracy[opponent_set]),
+            ):
+                if not values:
+                    continue
+                array = np.asarray(values, np.float64)
+                error = float(confidence_interval(array)) if len(array) > 1 else 0.0
+                axis.errorbar(
+                    i + offset, array.mean(), yerr=error, fmt='o', capsize=4, color=colour, label=label
+                )
+    for axis in (return_axis, accuracy_axis):
+        axis.set_xticks(range(len(names)), names)
+        axis.grid(alpha=0.3, axis='y')
+    return_axis.set_ylabel('evaluation return')
+    return_axis.set_title('return (95% CI over seeds)', fontsize='medium')
+    return_axis.legend(fontsize='small')
+    accuracy_axis.set_ylim(0, 1)
+    accuracy_axis.set_ylabel('decoder action accuracy at step 20')
+    accuracy_axis.set_title('decoder accuracy (methods with a decoder)', fontsize='medium')
+    figure.suptitle(f'{env}: opponents met in training vs held out', fontsize='medium')
     _save(figure, path)

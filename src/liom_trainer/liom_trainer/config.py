@@ -16,6 +16,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
+from liom_env_node.environments import OPPONENT_SETS
 from liom_trainer.methods import method
 
 __all__ = [
@@ -300,6 +301,9 @@ class TrainConfig:
     eval_every_episodes: int = _option(1000, 'evaluate after every this many training episodes')
     eval_episodes: int = _option(100, 'episodes per evaluation (embedding mean, stochastic policy)')
     opponent_ids: tuple[int, ...] = _option((), 'opponent ids to train and evaluate against; empty = all')
+    opponent_set: str = _option(
+        'training', 'opponent set: training, or held_out (opponents kept from training, for tests)'
+    )
     batched: bool = _option(True, 'use the batched environment when there is one (False: PettingZoo)')
     torch_threads: int = _option(1, 'torch intra-op threads')
 
@@ -318,6 +322,7 @@ class TrainConfig:
             ('init', INITIALISATIONS),
             ('gradients', GRADIENTS),
             ('mmd_kernel', MMD_KERNELS),
+            ('opponent_set', OPPONENT_SETS),
         ):
             if getattr(self, name) not in allowed:
                 msg = f'{name} must be one of {", ".join(allowed)}, got {getattr(self, name)!r}'

@@ -15,13 +15,13 @@ return beside the controlled agent's (the paper's Table 1 reports the opponent's
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from liom_env_node.arena import Arena
-from liom_env_node.environments import EnvironmentSpec, load_environment
+from liom_env_node.environments import OPPONENT_SETS, EnvironmentSpec, load_environment
 from liom_trainer.checkpoint import load_training_checkpoint, read_checkpoint_config
 from liom_trainer.config import TrainConfig
 from liom_trainer.evaluation import Evaluation, evaluate
@@ -71,13 +71,19 @@ class RunEvaluation:
 
 
 def evaluate_run(
-    run: Path, episodes: int, seed: int, greedy: bool = False, also_greedy: bool = False
+    run: Path,
+    episodes: int,
+    seed: int,
+    greedy: bool = False,
+    also_greedy: bool = False,
+    opponent_set: str | None = None,
 ) -> list[RunEvaluation]:
     """Evaluate the checkpoint of ``run`` on ``episodes`` episodes reset with ``seed``.
 
     The same ``seed`` gives the same initial states and opponents for every run of one environment.
     One evaluation, sampled or ``greedy``; with ``also_greedy`` the sampled one and then the greedy
-    one on the same episodes, from one load of the checkpoint.
+    one on the same episodes, from one load of the checkpoint. ``opponent_set`` plays another of
+    the environment's opponent sets than the run trained against (``held_out``).
 
     Raises:
         ArchiveError: ``run`` has no readable ``checkpoint.npz``.
@@ -90,7 +96,7 @@ def evaluate_run(
     config = loaded.config
     evaluations = []
     for mode in (False, True) if also_greedy else (greedy,):
-        arena = loaded.arena(episodes, seed)
+        arena = loaded.arena(episodes, seed, opponent_set)
         result = evaluate(
             arena, loaded.learner.model, method(config.method), seed, keep_embeddings=True, greedy=mode
         )
@@ -109,9 +115,16 @@ class LoadedRun:
     step: int
     """Environment steps the checkpoint was trained for."""
 
-    def arena(self, copies: int, seed: int) -> Arena:
-        """``copies`` copies of the run's environment against its opponents, seeded with ``seed``."""
-        return build_arena(self.config, self.spec, copies, seed)
+    def arena(self, copies: int, seed: int, opponent_set: str | None = None) -> Arena:
+        """``copies`` copies of the run's environment against its opponents, seeded with ``seed``.
+
+        ``opponent_set`` names another of the environment's opponent sets than the run's own.
+
+        Raises:
+            ValueError: The environment has no such set.
+        """
+        config = self.config if opponent_set is None else replace(self.config, opponent_set=opponent_set)
+        return build_arena(config, self.spec, copies, seed)
 
 
 def load_run(run: Path) -> LoadedRun:
@@ -172,7 +185,13 @@ def format_per_opponent(evaluations: list[RunEvaluation]) -> str:
 def _run(arguments: argparse.Namespace) -> int:
     evaluations = []
     for run in arguments.runs:
-        evaluations += evaluate_run(run, arguments.episodes, arguments.seed, also_greedy=arguments.greedy)
+        evaluations += evaluate_run(
+            run,
+            arguments.episodes,
+            arguments.seed,
+            also_greedy=arguments.greedy,
+            opponent_set=arguments.opponent_set,
+        )
     print(format_evaluations(evaluations))
     if arguments.per_opponent:
         print()
@@ -194,6 +213,12 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         '--greedy',
         action='store_true',
         help="also play each state's most probable action, on the same episodes",
+    )
+    parser.add_argument(
+        '--opponent-set',
+        choices=OPPONENT_SETS,
+        default=None,
+        help="play this opponent set instead of the run's own (held_out: opponents no training run meets)",
     )
     parser.add_argument(
         '--per-opponent',

@@ -225,7 +225,7 @@ def build_arena(config: TrainConfig, spec: EnvironmentSpec, copies: int, seed: i
     """``copies`` copies of the environment with the configured opponents."""
     return Arena(
         make_vector_env(spec, copies, seed, batched=config.batched),
-        spec.make_opponents(),
+        spec.opponents(config.opponent_set),
         config.opponent_ids or None,
         seed,
     )

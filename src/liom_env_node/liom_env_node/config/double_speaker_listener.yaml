@@ -6,6 +6,7 @@
     copies: 10
     seed: 0
     opponent_ids: [-1]
+    opponent_set: training  # held_out: opponents no training run meets
     action_timeout_s: 1.0
     episodes: 0
     publish_privileged: true
