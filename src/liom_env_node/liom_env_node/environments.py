@@ -38,6 +38,9 @@ from liom_msgs_py.archive import ArchiveError
 __all__ = [
     'BUILTIN_ENVIRONMENTS',
     'EUCLIDEAN_VARIANTS',
+    'FORAGING_FULL_SIGHT_HELD_OUT_POLICY_WEIGHTS',
+    'FORAGING_HELD_OUT_POLICY_WEIGHTS',
+    'FORAGING_TRAINED_POLICIES',
     'FORAGING_VARIANTS',
     'MPE_VARIANTS',
     'OPPONENT_SETS',
@@ -64,7 +67,8 @@ code has it (the paper's text gives sight 4), and observations relative to the o
 paper's text describes them. Same heuristics; the six RL-trained opponents are trained on this
 variant (their own weights file)."""
 
-OPPONENTS_PER_ENVIRONMENT = 10
+FORAGING_TRAINED_POLICIES = 6
+"""RL-trained members of each foraging opponent set (three pairs)."""
 
 OPPONENT_SETS = ('training', 'held_out')
 """The opponent sets an environment may have: the one training draws from, and one that no
@@ -74,6 +78,11 @@ FORAGING_POLICY_WEIGHTS = 'level_based_foraging_policies.npz'
 """Shipped weights of the six RL-trained foraging opponents (ids 4..9)."""
 FORAGING_FULL_SIGHT_POLICY_WEIGHTS = 'level_based_foraging_full_sight_policies.npz'
 """The same for :data:`FORAGING_VARIANTS`' fully observable field."""
+FORAGING_HELD_OUT_POLICY_WEIGHTS = 'level_based_foraging_held_out_policies.npz'
+"""The held-out set's six RL-trained foraging opponents (ids 2..7): trained like the training set's,
+in three pairs, from other seeds."""
+FORAGING_FULL_SIGHT_HELD_OUT_POLICY_WEIGHTS = 'level_based_foraging_full_sight_held_out_policies.npz'
+"""The same for the fully observable field."""
 
 
 @dataclass(frozen=True)
@@ -204,6 +213,7 @@ def _double_speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -
         controlled_agent=DoubleSpeakerListener.controlled_agent,
         opponent_agent=DoubleSpeakerListener.opponent_agent,
         make_opponents=lambda: OpponentSet(double_speaker_listener_opponents()),
+        make_held_out_opponents=lambda: OpponentSet(double_speaker_listener_opponents(held_out=True)),
         make_batched=functools.partial(BatchedDoubleSpeakerListener, cost=cost, integration=integration),
         description=(
             'both speak and listen; ten fixed message maps, navigation trained in five pairs; '
@@ -219,15 +229,28 @@ def _double_speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -
 def _level_based_foraging(full_sight: bool = False) -> EnvironmentSpec:
     from liom_env_node.foraging import ACTIONS, FULL_SIGHT, OBSERVATION_DIM, SIGHT, LevelBasedForaging
     from liom_env_node.foraging_batched import BatchedLevelBasedForaging
-    from liom_env_node.foraging_heuristics import heuristic_opponents
+    from liom_env_node.foraging_heuristics import (
+        HELD_OUT_HEURISTIC_RULES,
+        HEURISTIC_RULES,
+        heuristic_opponents,
+    )
 
     sight = FULL_SIGHT if full_sight else SIGHT
-    weights_file = FORAGING_FULL_SIGHT_POLICY_WEIGHTS if full_sight else FORAGING_POLICY_WEIGHTS
 
-    def opponents() -> OpponentSet:
-        heuristics = heuristic_opponents(relative=full_sight)
+    def opponents(held_out: bool = False) -> OpponentSet:
+        # Training: H1-H4 and six trained policies; held out: H5, H6 and six others.
+        if held_out:
+            heuristics = heuristic_opponents(full_sight, HELD_OUT_HEURISTIC_RULES)
+            weights_file = (
+                FORAGING_FULL_SIGHT_HELD_OUT_POLICY_WEIGHTS
+                if full_sight
+                else FORAGING_HELD_OUT_POLICY_WEIGHTS
+            )
+        else:
+            heuristics = heuristic_opponents(full_sight, HEURISTIC_RULES)
+            weights_file = FORAGING_FULL_SIGHT_POLICY_WEIGHTS if full_sight else FORAGING_POLICY_WEIGHTS
         weights = load_policy_weights(shipped_weights(weights_file), OBSERVATION_DIM, (ACTIONS,))
-        trained = OPPONENTS_PER_ENVIRONMENT - len(heuristics)
+        trained = FORAGING_TRAINED_POLICIES
         if weights.members != trained:
             msg = f'{weights_file}: {weights.members} policies, expected {trained}'
             raise ArchiveError(msg)
@@ -249,6 +272,7 @@ def _level_based_foraging(full_sight: bool = False) -> EnvironmentSpec:
         controlled_agent=LevelBasedForaging.controlled_agent,
         opponent_agent=LevelBasedForaging.opponent_agent,
         make_opponents=opponents,
+        make_held_out_opponents=functools.partial(opponents, held_out=True),
         make_batched=functools.partial(BatchedLevelBasedForaging, sight=sight, relative=full_sight),
         description=(
             f'20x20 grid, 2 agents, 4 foods, {"full sight, relative" if full_sight else "sight 4"}; '

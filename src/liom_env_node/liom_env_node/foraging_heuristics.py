@@ -40,7 +40,13 @@ from numpy.typing import NDArray
 from liom_env_node.foraging import ACTIONS, FIELD_SIZE, FOODS, window_from_relative
 from liom_env_node.opponents import OpponentFamily, OpponentMember
 
-__all__ = ['HEURISTIC_RULES', 'ForagingHeuristics', 'HeuristicRule', 'heuristic_opponents']
+__all__ = [
+    'HELD_OUT_HEURISTIC_RULES',
+    'HEURISTIC_RULES',
+    'ForagingHeuristics',
+    'HeuristicRule',
+    'heuristic_opponents',
+]
 
 _NONE, _NORTH, _SOUTH, _WEST, _EAST, _LOAD = range(ACTIONS)
 _SELF = 3 * FOODS
@@ -82,6 +88,23 @@ HEURISTIC_RULES = (
         level_limit='team',
     ),
 )
+
+HELD_OUT_HEURISTIC_RULES = (
+    HeuristicRule(
+        'H5',
+        'goes to the closest visible food that the visible players can load together',
+        from_centre=False,
+        level_limit='team',
+    ),
+    HeuristicRule(
+        'H6',
+        "goes to the food closest to the players' centre whose level is at most its own",
+        from_centre=True,
+        level_limit='own',
+    ),
+)
+"""The held-out opponents' heuristics: the two other pairings of where distances are measured
+from and which foods qualify (H1-H4 take the other four)."""
 
 
 # The rules are evaluated with table look-ups keyed by the offset of a food from the heuristic
@@ -222,9 +245,14 @@ class ForagingHeuristics(OpponentFamily):
         return action[:, None], state
 
 
-def heuristic_opponents(relative: bool = False) -> tuple[OpponentMember, ...]:
-    """Return H1..H4 as opponent members with ids 0..3 (``relative``: for relative observations)."""
-    family = ForagingHeuristics(relative=relative)
+def heuristic_opponents(
+    relative: bool = False, rules: tuple[HeuristicRule, ...] = HEURISTIC_RULES
+) -> tuple[OpponentMember, ...]:
+    """Return ``rules`` (H1..H4 by default) as opponent members with ids from 0.
+
+    ``relative``: the members act on observations relative to the observer.
+    """
+    family = ForagingHeuristics(rules, relative=relative)
     return tuple(
         OpponentMember(k, rule.name, rule.description, family.member(k))
         for k, rule in enumerate(family.rules)

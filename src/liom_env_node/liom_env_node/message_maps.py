@@ -38,6 +38,7 @@ from liom_msgs_py.archive import ArchiveError
 
 __all__ = [
     'HELD_OUT_MESSAGE_MAPS',
+    'HELD_OUT_NAVIGATOR_WEIGHTS',
     'MESSAGE_MAPS',
     'NAVIGATOR_WEIGHTS',
     'OPPONENT_COLOUR',
@@ -90,6 +91,9 @@ OPPONENT_COLOUR = slice(8, 11)
 
 NAVIGATOR_WEIGHTS = 'double_speaker_listener_navigators.npz'
 """Shipped weights of the ten trained navigators (member k navigates for opponent k)."""
+HELD_OUT_NAVIGATOR_WEIGHTS = 'double_speaker_listener_held_out_navigators.npz'
+"""The held-out opponents' navigators: trained like :data:`NAVIGATOR_WEIGHTS`, in five pairs that
+speak with :data:`HELD_OUT_MESSAGE_MAPS`, from other seeds."""
 
 NAVIGATOR_OBSERVATION_DIM = 16
 
@@ -175,33 +179,38 @@ def speaker_listener_opponents(maps: NDArray[np.int64] = MESSAGE_MAPS) -> tuple[
     )
 
 
-def double_speaker_listener_opponents(navigation: OpponentFamily | None = None) -> tuple[OpponentMember, ...]:
+def double_speaker_listener_opponents(
+    navigation: OpponentFamily | None = None, held_out: bool = False
+) -> tuple[OpponentMember, ...]:
     """Return the ten double speaker-listener opponents, ids 0..9.
 
     Args:
         navigation: Member k's navigation is member k of this family; by default the trained
             navigators shipped with the package (:data:`NAVIGATOR_WEIGHTS`).
+        held_out: The held-out set instead: :data:`HELD_OUT_MESSAGE_MAPS` and, by default, the
+            navigators of :data:`HELD_OUT_NAVIGATOR_WEIGHTS`.
 
     Raises:
         ArchiveError: The shipped weights are missing or damaged.
     """
+    maps = HELD_OUT_MESSAGE_MAPS if held_out else MESSAGE_MAPS
     trained = navigation is None
     if navigation is None:
-        weights = load_policy_weights(
-            shipped_weights(NAVIGATOR_WEIGHTS), NAVIGATOR_OBSERVATION_DIM, (len(MOVEMENTS),)
-        )
-        if weights.members != len(MESSAGE_MAPS):
-            msg = f'{NAVIGATOR_WEIGHTS}: {weights.members} navigators, expected {len(MESSAGE_MAPS)}'
+        file = HELD_OUT_NAVIGATOR_WEIGHTS if held_out else NAVIGATOR_WEIGHTS
+        weights = load_policy_weights(shipped_weights(file), NAVIGATOR_OBSERVATION_DIM, (len(MOVEMENTS),))
+        if weights.members != len(maps):
+            msg = f'{file}: {weights.members} navigators, expected {len(maps)}'
             raise ArchiveError(msg)
         navigation = TrainedPolicies(weights)
-    navigators = SpeakingNavigators(MessageMaps(colour=OPPONENT_COLOUR), navigation)
+    navigators = SpeakingNavigators(MessageMaps(maps, OPPONENT_COLOUR), navigation)
     moves = 'navigates as trained with its partner' if trained else 'navigates as given'
+    prefix = 'held-out-' if held_out else ''
     return tuple(
         OpponentMember(
             id=k,
-            name=f'message-map-{k}+{"trained" if trained else "given"}-navigation',
+            name=f'{prefix}message-map-{k}+{"trained" if trained else "given"}-navigation',
             description=f'says {row[0]}/{row[1]}/{row[2]} for red/green/blue, {moves} (pair {k // 2})',
             policy=navigators.member(k),
         )
-        for k, row in enumerate(MESSAGE_MAPS)
+        for k, row in enumerate(maps)
     )

@@ -16,9 +16,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from liom_env_node.environments import builtin_environment
-from liom_env_node.foraging_heuristics import ForagingHeuristics
+from liom_env_node.foraging_heuristics import HELD_OUT_HEURISTIC_RULES, HEURISTIC_RULES, ForagingHeuristics
 from liom_env_node.trained_policies import PolicyWeights, TrainedPolicies
 from liom_trainer.opponent_training import (
+    HELD_OUT_PAIR_PLANS,
     PAIR_PLANS,
     deployed_family,
     evaluate_pair,
@@ -56,18 +57,20 @@ class MemberComparison:
         return bool(low > high)
 
 
-def member_comparisons(env: str, weights: PolicyWeights, episodes: int, seed: int) -> list[MemberComparison]:
+def member_comparisons(
+    env: str, weights: PolicyWeights, episodes: int, seed: int, opponent_set: str = 'training'
+) -> list[MemberComparison]:
     """Compare every trained member with its random stand-in, ``episodes`` episodes per seat order.
 
-    ``weights`` holds the members of the environment's pairs in :attr:`PairPlan.members` order.
+    ``weights`` holds the members of ``opponent_set``'s pairs in :attr:`PairPlan.members` order.
     """
     spec = builtin_environment(env)
-    plan = PAIR_PLANS[env]
+    plan = (HELD_OUT_PAIR_PLANS if opponent_set == 'held_out' else PAIR_PLANS)[env]
     out = []
     for index, (first, second) in enumerate(plan.pairs):
         members = (first, second)
-        family = deployed_family(env, weights.select([2 * index, 2 * index + 1]), members)
-        random = pair_baselines(env, members)
+        family = deployed_family(env, weights.select([2 * index, 2 * index + 1]), members, opponent_set)
+        random = pair_baselines(env, members, opponent_set)
         trained = team_return(env, evaluate_pair(spec, family.member(0), family.member(1), episodes, seed))
         for slot, member in enumerate(members):
             other = 1 - slot
@@ -95,14 +98,16 @@ def policy_probabilities(weights: PolicyWeights, observations: Array) -> NDArray
 
 
 def action_distances(
-    weights: PolicyWeights, observations: Array, relative: bool = False
+    weights: PolicyWeights, observations: Array, relative: bool = False, opponent_set: str = 'training'
 ) -> NDArray[np.float64]:
-    """Mean total-variation distance between every two LBF opponents, ids 0..9, on ``observations``.
+    """Mean total-variation distance between every two LBF opponents of a set on ``observations``.
 
-    Ids 0..3 are the heuristics (a point mass on the action they choose), 4..9 the trained
-    members of ``weights``; ``relative``: the observations are relative to the observer.
+    The set's heuristics come first (a point mass on the action they choose; H1-H4 for the
+    training set, H5-H6 for the held-out one), then the trained members of ``weights``;
+    ``relative``: the observations are relative to the observer.
     """
-    heuristics = ForagingHeuristics(relative=relative)
+    rules = HELD_OUT_HEURISTIC_RULES if opponent_set == 'held_out' else HEURISTIC_RULES
+    heuristics = ForagingHeuristics(rules, relative=relative)
     rows = observations.shape[0]
     state = heuristics.initial_state(rows)
     rng = np.random.default_rng(0)

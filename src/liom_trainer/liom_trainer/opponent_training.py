@@ -14,6 +14,11 @@ spec's ``opponent_layout``), so both members of a pair can be deployed as oppone
   each agent from its own share of the loaded food. Stochastic at run time: actions are sampled
   from the softmax (the paper got stochasticity from dropout).
 
+The held-out opponent set (``opponent_set='held_out'``), which no LIOM run trains with, is trained
+the same way: the five navigating pairs speak with the held-out maps, the three foraging pairs
+are ids 2..7 after the held-out heuristics H5 and H6, and every pair's seeds come from
+``(seed, pair, 1)``, so its policies are new ones.
+
 Everything random derives from ``(seed, pair)``: rerunning the command gives the same weights.
 The exported policy is the actor without its value head, in the env node's weights format
 (:mod:`liom_env_node.trained_policies`), taken at the pair's best evaluation (``keep``).
@@ -42,13 +47,18 @@ from torch import nn
 from liom_agent_node.agent_model import AgentModel, AgentModelConfig
 from liom_agent_node.inference import ActingOutput, NumpyActing
 from liom_env_node.environments import (
+    FORAGING_FULL_SIGHT_HELD_OUT_POLICY_WEIGHTS,
     FORAGING_FULL_SIGHT_POLICY_WEIGHTS,
+    FORAGING_HELD_OUT_POLICY_WEIGHTS,
     FORAGING_POLICY_WEIGHTS,
     FORAGING_VARIANTS,
+    OPPONENT_SETS,
     EnvironmentSpec,
     builtin_environment,
 )
 from liom_env_node.message_maps import (
+    HELD_OUT_MESSAGE_MAPS,
+    HELD_OUT_NAVIGATOR_WEIGHTS,
     MESSAGE_MAPS,
     NAVIGATOR_WEIGHTS,
     OPPONENT_COLOUR,
@@ -75,12 +85,14 @@ from liom_trainer.statistics import confidence_interval
 from liom_trainer.time_major import stack_steps
 
 __all__ = [
+    'HELD_OUT_PAIR_PLANS',
     'PAIR_PLANS',
     'OpponentTrainingConfig',
     'PairPlan',
     'deployed_family',
     'export_policies',
     'pair_baselines',
+    'speaker_maps',
     'team_return',
     'train_opponents',
     'train_pair',
@@ -124,10 +136,16 @@ class OpponentTrainingConfig:
         'best',
         "the weights a pair ships: 'best' (of its evaluations, the highest team return) or 'last'",
     )
+    opponent_set: str = _option(
+        'training', 'the set trained: training, or held_out (its own maps and seeds; no LIOM run meets it)'
+    )
 
     def __post_init__(self) -> None:
         if self.env not in PAIR_PLANS:
             msg = f'env must be one of {", ".join(PAIR_PLANS)}, got {self.env!r}'
+            raise ValueError(msg)
+        if self.opponent_set not in OPPONENT_SETS:
+            msg = f'opponent_set must be one of {", ".join(OPPONENT_SETS)}, got {self.opponent_set!r}'
             raise ValueError(msg)
         if self.keep not in KEEP_CHOICES:
             msg = f'keep must be one of {", ".join(KEEP_CHOICES)}, got {self.keep!r}'
@@ -177,6 +195,21 @@ class OpponentTrainingConfig:
         """JSON form, kept in the weights file's provenance."""
         return dataclasses.asdict(self)
 
+    @property
+    def held_out(self) -> bool:
+        """Whether this trains the held-out set's members."""
+        return self.opponent_set == 'held_out'
+
+    @property
+    def plan(self) -> PairPlan:
+        """The pairs of the set trained."""
+        return (HELD_OUT_PAIR_PLANS if self.held_out else PAIR_PLANS)[self.env]
+
+    @property
+    def weights_file(self) -> str:
+        """The shipped weights file of the set trained."""
+        return (HELD_OUT_WEIGHT_FILES if self.held_out else WEIGHT_FILES)[self.env]
+
 
 def config_help(name: str) -> str:
     """The one-line description of an :class:`OpponentTrainingConfig` field."""
@@ -209,6 +242,15 @@ PAIR_PLANS = {
 }
 """The paper's pairs: five navigating pairs, three foraging pairs (at either sight)."""
 
+_HELD_OUT_FORAGING_PAIRS = PairPlan(tuple((2 + 2 * k, 3 + 2 * k) for k in range(3)), (6,), speaks=False)
+HELD_OUT_PAIR_PLANS = {
+    'double_speaker_listener': PAIR_PLANS['double_speaker_listener'],
+    'level_based_foraging': _HELD_OUT_FORAGING_PAIRS,
+    'level_based_foraging_full_sight': _HELD_OUT_FORAGING_PAIRS,
+}
+"""The held-out set's pairs: five navigating pairs on the held-out maps; three foraging pairs, ids
+2..7 after the held-out set's two heuristics."""
+
 RECOMMENDED: dict[str, dict[str, Any]] = {
     # Shared reward of -squared distance: with the paper's A2C settings one pair of five diverged
     # (team return -98, random play -39); the authors' normalised returns keep the critic's
@@ -240,18 +282,35 @@ WEIGHT_FILES = {
     'level_based_foraging_full_sight': FORAGING_FULL_SIGHT_POLICY_WEIGHTS,
 }
 """The shipped weights file of each environment's trained members."""
+HELD_OUT_WEIGHT_FILES = {
+    'double_speaker_listener': HELD_OUT_NAVIGATOR_WEIGHTS,
+    'level_based_foraging': FORAGING_HELD_OUT_POLICY_WEIGHTS,
+    'level_based_foraging_full_sight': FORAGING_FULL_SIGHT_HELD_OUT_POLICY_WEIGHTS,
+}
+"""The same for the held-out set."""
+
+_HELD_OUT_SEED_STREAM = 1
+"""A held-out pair's seeds come from the seed sequence (seed, pair, 1): other weights than the
+training set's pair of the same seed."""
+
+
+def speaker_maps(opponent_set: str) -> NDArray[np.int64]:
+    """The colour->message maps the members of ``opponent_set`` speak with."""
+    return HELD_OUT_MESSAGE_MAPS if opponent_set == 'held_out' else MESSAGE_MAPS
 
 
 class _Seat:
     """One learning agent of a pair: its learner, the acting forward pass and its sampling stream."""
 
-    def __init__(self, learner: Learner, member: int, plan: PairPlan, rng: np.random.Generator) -> None:
+    def __init__(
+        self, learner: Learner, member: int, plan: PairPlan, rng: np.random.Generator, maps: NDArray[np.int64]
+    ) -> None:
         self.learner = learner
         self.acting = NumpyActing(learner.model)
         self.member = member
         self.plan = plan
         self.rng = rng
-        self.maps = MessageMaps(colour=OPPONENT_COLOUR) if plan.speaks else None
+        self.maps = MessageMaps(maps, OPPONENT_COLOUR) if plan.speaks else None
 
     def act(self, view: Array) -> tuple[NDArray[np.int64], NDArray[np.int64], ActingOutput]:
         """(learned action, environment action, traced forward pass) for every copy."""
@@ -276,7 +335,7 @@ def _new_learner(config: OpponentTrainingConfig, spec: EnvironmentSpec, seed: in
         environment=spec.name,
         method='nom',
         observation_dim=spaces.opponent_observation_dim,
-        action_sizes=PAIR_PLANS[config.env].learned_sizes,
+        action_sizes=config.plan.learned_sizes,
         latent_dim=0,
         encoder_input_dim=0,
         hidden_size=config.hidden_size,
@@ -287,9 +346,10 @@ def _new_learner(config: OpponentTrainingConfig, spec: EnvironmentSpec, seed: in
     return Learner(model, None, train_config, torch.Generator().manual_seed(seed))
 
 
-def _pair_seeds(seed: int, pair: int) -> tuple[int, int, int, int]:
+def _pair_seeds(seed: int, pair: int, held_out: bool = False) -> tuple[int, int, int, int]:
     """Seeds of (environment, seat 0 init and sampling, seat 1 init and sampling, evaluation)."""
-    a, b, c, d = np.random.SeedSequence([seed, pair]).generate_state(4)
+    entropy = [seed, pair, _HELD_OUT_SEED_STREAM] if held_out else [seed, pair]
+    a, b, c, d = np.random.SeedSequence(entropy).generate_state(4)
     return int(a), int(b), int(c), int(d)
 
 
@@ -310,23 +370,26 @@ def export_policies(learners: list[Learner], names: list[str], provenance: dict[
     return PolicyWeights(tuple(names), tuple(layers), sizes, provenance)
 
 
-def deployed_family(env: str, weights: PolicyWeights, members: tuple[int, ...]) -> OpponentFamily:
+def deployed_family(
+    env: str, weights: PolicyWeights, members: tuple[int, ...], opponent_set: str = 'training'
+) -> OpponentFamily:
     """Trained members as the opponent set plays them: variant v is opponent ``members[v]``.
 
-    Where the members speak, variant v also sends the messages of map ``members[v]``.
+    Where the members speak, variant v also sends the messages of map ``members[v]`` of
+    ``opponent_set``'s maps.
     """
     family = TrainedPolicies(weights)
     if PAIR_PLANS[env].speaks:
-        return SpeakingNavigators(MessageMaps(MESSAGE_MAPS[list(members)], OPPONENT_COLOUR), family)
+        maps = speaker_maps(opponent_set)[list(members)]
+        return SpeakingNavigators(MessageMaps(maps, OPPONENT_COLOUR), family)
     return family
 
 
-def pair_baselines(env: str, members: tuple[int, ...]) -> OpponentFamily:
+def pair_baselines(env: str, members: tuple[int, ...], opponent_set: str = 'training') -> OpponentFamily:
     """The same members with random learned parts: random navigation with their messages, or random play."""
     if PAIR_PLANS[env].speaks:
-        return SpeakingNavigators(
-            MessageMaps(MESSAGE_MAPS[list(members)], OPPONENT_COLOUR), RandomNavigation()
-        )
+        maps = speaker_maps(opponent_set)[list(members)]
+        return SpeakingNavigators(MessageMaps(maps, OPPONENT_COLOUR), RandomNavigation())
     return _RandomFamily(PAIR_PLANS[env].learned_sizes)
 
 
@@ -368,14 +431,15 @@ def train_pair(
     return (``kept_step``, ``kept_team_return``).
     """
     spec = builtin_environment(config.env)
-    plan = PAIR_PLANS[config.env]
+    plan = config.plan
     if not 0 <= pair < len(plan.pairs):
         msg = f'{config.env} has pairs 0..{len(plan.pairs) - 1}, got {pair}'
         raise ValueError(msg)
     members = plan.pairs[pair]
-    env_seed, seed_0, seed_1, eval_seed = _pair_seeds(config.seed, pair)
+    env_seed, seed_0, seed_1, eval_seed = _pair_seeds(config.seed, pair, config.held_out)
+    maps = speaker_maps(config.opponent_set)
     seats = [
-        _Seat(_new_learner(config, spec, seed), member, plan, np.random.default_rng([seed, 1]))
+        _Seat(_new_learner(config, spec, seed), member, plan, np.random.default_rng([seed, 1]), maps)
         for seed, member in zip((seed_0, seed_1), members, strict=True)
     ]
     if spec.make_batched is None or spec.opponent_layout is None:
@@ -385,7 +449,7 @@ def train_pair(
     env = spec.make_batched(config.num_envs, env_seed)
     current: BatchObservation | BatchStep = env.reset(env_seed)
     start = np.ones(config.num_envs, np.bool_)
-    names = [_member_name(config.env, member) for member in members]
+    names = [_member_name(config, member) for member in members]
     provenance = {'pair': pair, 'members': list(members), 'config': config.to_json()}
 
     def views(observed: BatchObservation | BatchStep) -> tuple[Array, Array]:
@@ -396,7 +460,7 @@ def train_pair(
     def evaluation(step: int, wall_time: float, writer: Any) -> None:
         nonlocal shipped
         weights = export_policies([s.learner for s in seats], names, provenance)
-        family = deployed_family(config.env, weights, members)
+        family = deployed_family(config.env, weights, members, config.opponent_set)
         result = evaluate_pair(spec, family.member(0), family.member(1), config.eval_episodes, eval_seed)
         team = team_return(config.env, result)
         writer.writerow([step, f'{team.mean():.6g}', f'{confidence_interval(team):.6g}', f'{wall_time:.1f}'])
@@ -478,10 +542,11 @@ def train_pair(
     return shipped
 
 
-def _member_name(env: str, member: int) -> str:
-    if PAIR_PLANS[env].speaks:
-        return f'navigator-{member}'
-    return f'rl-{member - PAIR_PLANS[env].members[0]}'
+def _member_name(config: OpponentTrainingConfig, member: int) -> str:
+    prefix = 'held-out-' if config.held_out else ''
+    if config.plan.speaks:
+        return f'{prefix}navigator-{member}'
+    return f'{prefix}rl-{member - config.plan.members[0]}'
 
 
 def team_return(env: str, result: PairResult) -> NDArray[np.float64]:
@@ -506,7 +571,9 @@ def _finished(path: Path, config: OpponentTrainingConfig) -> bool:
     """A pair's weights exist and were trained with this configuration."""
     if not path.exists():
         return False
-    return bool(load_policy_weights(path).provenance.get('config') == config.to_json())
+    stored = load_policy_weights(path).provenance.get('config')
+    # Weights trained before there were opponent sets are the training set's.
+    return isinstance(stored, dict) and {'opponent_set': 'training', **stored} == config.to_json()
 
 
 def train_opponents(
@@ -526,7 +593,7 @@ def train_opponents(
         ValueError: A pair index is out of range.
         RunDirectoryBusyError: Another training is writing to ``out``.
     """
-    plan = PAIR_PLANS[config.env]
+    plan = config.plan
     chosen = list(range(len(plan.pairs))) if pairs is None else pairs
     for pair in chosen:
         if not 0 <= pair < len(plan.pairs):
@@ -541,7 +608,7 @@ def _train_pairs_held(
     config: OpponentTrainingConfig, out: Path, chosen: list[int], jobs: int, report: Callable[[str], None]
 ) -> PolicyWeights | None:
     """:func:`train_opponents`, with ``out`` held."""
-    plan = PAIR_PLANS[config.env]
+    plan = config.plan
     todo = [pair for pair in chosen if not _finished(out / f'pair{pair}.npz', config)]
     if todo:
         report(f'training {config.env} pairs {todo} ({config.total_steps:,} steps each, {jobs} at a time)')
@@ -638,7 +705,9 @@ def _run(arguments: argparse.Namespace) -> int:
     }
     config = OpponentTrainingConfig.recommended(arguments.env, **given)
     revision = _revision()  # now: the tree may change while the pairs train
-    out = arguments.out or Path('runs') / 'opponents' / config.env
+    out = arguments.out or Path('runs') / 'opponents' / (
+        config.env + ('_held_out' if config.held_out else '')
+    )
     if arguments.jobs < 1:
         msg = f'--jobs must be at least 1, got {arguments.jobs}'
         raise ValueError(msg)
@@ -647,33 +716,45 @@ def _run(arguments: argparse.Namespace) -> int:
         print(f'some pairs of {config.env} are still untrained; rerun without --pairs to finish and merge')
         return 0
     weights = dataclasses.replace(weights, provenance={**weights.provenance, 'revision': revision})
-    merged = out / WEIGHT_FILES[config.env]
+    merged = out / config.weights_file
     save_policy_weights(merged, weights)
     print(f'merged {weights.members} policies into {merged}')
-    shipped = shipped_weights(WEIGHT_FILES[config.env])
+    shipped = shipped_weights(config.weights_file)
     if shipped.exists():
         same = _same_networks(load_policy_weights(shipped), weights)
         print(f'identical to the shipped weights ({shipped.name}): {"yes" if same else "no"}')
-    comparisons = member_comparisons(config.env, weights, arguments.report_episodes, seed=config.seed + 1000)
+    comparisons = member_comparisons(
+        config.env,
+        weights,
+        arguments.report_episodes,
+        seed=config.seed + 1000,
+        opponent_set=config.opponent_set,
+    )
     print('member  partner  trained pair return      member random          margin  separated')
     for row in comparisons:
         print(
             f'{row.member:6d}  {row.partner:7d}  {_mean_ci(row.trained)}  {_mean_ci(row.random)}'
             f'  {row.margin:7.3f}  {row.separated}'
         )
-    if not PAIR_PLANS[config.env].speaks:
+    if not config.plan.speaks:
         spec = builtin_environment(config.env)
-        family = deployed_family(config.env, weights, PAIR_PLANS[config.env].members)
+        family = deployed_family(config.env, weights, config.plan.members)
         observations = evaluate_pair(
             spec, family.member(0), family.member(1), 200, config.seed + 2000
         ).observations
-        distance = action_distances(weights, observations, relative=config.env in FORAGING_VARIANTS)
-        print('total-variation distance of action distributions (ids 0-3 heuristics, 4-9 trained):')
+        distance = action_distances(
+            weights, observations, relative=config.env in FORAGING_VARIANTS, opponent_set=config.opponent_set
+        )
+        first = config.plan.members[0]
+        print(
+            'total-variation distance of action distributions '
+            f'(ids 0-{first - 1} heuristics, {first}-{distance.shape[0] - 1} trained):'
+        )
         print('      ' + ''.join(f'{k:6d}' for k in range(distance.shape[0])))
         for k, row in enumerate(distance):
             print(f'{k:6d}' + ''.join(f'{value:6.2f}' for value in row))
     if arguments.ship:
-        target = shipped_weights(WEIGHT_FILES[config.env])
+        target = shipped_weights(config.weights_file)
         save_policy_weights(target, weights)
         print(f'shipped {target.name} ({target.stat().st_size / 1024:.0f} KiB) into liom_env_node')
     return 0
