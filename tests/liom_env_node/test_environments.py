@@ -242,3 +242,31 @@ def test_an_opponent_set_that_does_not_exist_is_refused_by_name():
 
     with pytest.raises(ValueError, match="environment 'signal_game' has no held-out opponent set"):
         signal_game().opponents('held_out')
+
+
+def test_the_held_out_double_speaker_listener_opponents_speak_the_held_out_maps_and_navigate_anew():
+    spec = builtin_environment('double_speaker_listener')
+    held_out, seen = spec.opponents('held_out'), spec.opponents('training')
+    assert [m.name for m in held_out.members] == [
+        f'held-out-message-map-{k}+trained-navigation' for k in range(10)
+    ]
+    colours = np.repeat(np.arange(3), 10)
+    ids = np.tile(np.arange(10), 3)
+    rng = np.random.default_rng(0)
+    observation = rng.normal(size=(30, 16)).astype(np.float32)
+    observation[:, 8:11] = np.eye(3, dtype=np.float32)[colours]
+    actions, _ = held_out.act(ids, observation, held_out.initial_state(30), np.random.default_rng(1))
+    np.testing.assert_array_equal(actions[:, 1], HELD_OUT_MESSAGE_MAPS[ids, colours])
+    # The navigators are other networks: on the same observations and draws they move otherwise.
+    moves = [
+        opponents.act(ids, observation, opponents.initial_state(30), np.random.default_rng(1))[0][:, 0]
+        for opponents in (held_out, seen)
+    ]
+    assert (moves[0] != moves[1]).mean() > 0.2
+
+
+@pytest.mark.parametrize('env', ['level_based_foraging', 'level_based_foraging_full_sight'])
+def test_the_held_out_foraging_opponents_are_two_other_heuristics_and_six_new_policies(env):
+    held_out = builtin_environment(env).opponents('held_out')
+    assert [m.name for m in held_out.members] == ['H5', 'H6', *(f'held-out-rl-{k}' for k in range(6))]
+    assert held_out.ids == tuple(range(8))

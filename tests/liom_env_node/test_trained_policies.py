@@ -7,8 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from liom_env_node.environments import FORAGING_FULL_SIGHT_POLICY_WEIGHTS, FORAGING_POLICY_WEIGHTS
-from liom_env_node.message_maps import NAVIGATOR_WEIGHTS
+from liom_env_node.environments import (
+    FORAGING_FULL_SIGHT_HELD_OUT_POLICY_WEIGHTS,
+    FORAGING_FULL_SIGHT_POLICY_WEIGHTS,
+    FORAGING_HELD_OUT_POLICY_WEIGHTS,
+    FORAGING_POLICY_WEIGHTS,
+)
+from liom_env_node.message_maps import HELD_OUT_NAVIGATOR_WEIGHTS, NAVIGATOR_WEIGHTS
 from liom_env_node.trained_policies import (
     PolicyWeights,
     TrainedPolicies,
@@ -166,6 +171,9 @@ def test_files_that_are_not_weights_are_refused(tmp_path: Path) -> None:
         (NAVIGATOR_WEIGHTS, 10, 16, (5,)),
         (FORAGING_POLICY_WEIGHTS, 6, 18, (6,)),
         (FORAGING_FULL_SIGHT_POLICY_WEIGHTS, 6, 18, (6,)),
+        (HELD_OUT_NAVIGATOR_WEIGHTS, 10, 16, (5,)),
+        (FORAGING_HELD_OUT_POLICY_WEIGHTS, 6, 18, (6,)),
+        (FORAGING_FULL_SIGHT_HELD_OUT_POLICY_WEIGHTS, 6, 18, (6,)),
     ],
 )
 def test_shipped_weights_are_small_and_say_how_they_were_trained(
@@ -178,3 +186,8 @@ def test_shipped_weights_are_small_and_say_how_they_were_trained(
     assert len(set(weights.names)) == members
     assert 'revision' in weights.provenance
     assert weights.provenance['config']['seed'] == 0
+    held_out = 'held_out' in name
+    assert weights.provenance['config'].get('opponent_set', 'training') == (
+        'held_out' if held_out else 'training'
+    )
+    assert all(member.startswith('held-out-') == held_out for member in weights.names)

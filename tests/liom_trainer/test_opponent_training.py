@@ -10,8 +10,12 @@ import numpy as np
 import pytest
 import torch
 
-from liom_env_node.environments import FORAGING_POLICY_WEIGHTS, builtin_environment
-from liom_env_node.message_maps import NAVIGATOR_WEIGHTS
+from liom_env_node.environments import (
+    FORAGING_HELD_OUT_POLICY_WEIGHTS,
+    FORAGING_POLICY_WEIGHTS,
+    builtin_environment,
+)
+from liom_env_node.message_maps import HELD_OUT_MESSAGE_MAPS, HELD_OUT_NAVIGATOR_WEIGHTS, NAVIGATOR_WEIGHTS
 from liom_env_node.pairs import UniformRandomPolicy, play_pair
 from liom_env_node.trained_policies import (
     PolicyWeights,
@@ -21,6 +25,7 @@ from liom_env_node.trained_policies import (
 )
 from liom_trainer.opponent_report import action_distances, member_comparisons
 from liom_trainer.opponent_training import (
+    HELD_OUT_PAIR_PLANS,
     PAIR_PLANS,
     OpponentTrainingConfig,
     _same_networks,
@@ -98,6 +103,10 @@ def test_a_directory_another_opponent_training_holds_is_refused_untouched(tmp_pa
         ({'env': 'speaker_listener'}, 'env must be one of double_speaker_listener, level_based_foraging'),
         ({'env': 'level_based_foraging', 'total_steps': 0}, 'total_steps must be at least 1, got 0'),
         ({'env': 'level_based_foraging', 'keep': 'first'}, "keep must be one of best, last, got 'first'"),
+        (
+            {'env': 'level_based_foraging', 'opponent_set': 'unseen'},
+            "opponent_set must be one of training, held_out, got 'unseen'",
+        ),
     ],
 )
 def test_bad_opponent_training_settings_are_refused(changes, match: str) -> None:
@@ -147,19 +156,34 @@ def test_the_command_refuses_an_environment_without_trained_opponents() -> None:
 # --- the shipped weights ----------------------------------------------------------------------
 
 
-def test_every_shipped_navigator_beats_random_navigation_with_its_partner() -> None:
-    weights = load_policy_weights(shipped_weights(NAVIGATOR_WEIGHTS))
-    comparisons = member_comparisons('double_speaker_listener', weights, episodes=300, seed=11)
+@pytest.mark.parametrize(
+    ('file', 'opponent_set'), [(NAVIGATOR_WEIGHTS, 'training'), (HELD_OUT_NAVIGATOR_WEIGHTS, 'held_out')]
+)
+def test_every_shipped_navigator_beats_random_navigation_with_its_partner(
+    file: str, opponent_set: str
+) -> None:
+    weights = load_policy_weights(shipped_weights(file))
+    comparisons = member_comparisons(
+        'double_speaker_listener', weights, episodes=300, seed=11, opponent_set=opponent_set
+    )
     assert [c.member for c in comparisons] == list(range(10))
     for comparison in comparisons:
         assert comparison.separated, comparison.member
         assert comparison.margin > 2.0, (comparison.member, comparison.margin)
 
 
-def test_every_shipped_foraging_policy_loads_far_more_food_than_random_play() -> None:
-    weights = load_policy_weights(shipped_weights(FORAGING_POLICY_WEIGHTS))
-    comparisons = member_comparisons('level_based_foraging', weights, episodes=300, seed=12)
-    assert [c.member for c in comparisons] == list(range(4, 10))
+@pytest.mark.parametrize(
+    ('file', 'opponent_set', 'first'),
+    [(FORAGING_POLICY_WEIGHTS, 'training', 4), (FORAGING_HELD_OUT_POLICY_WEIGHTS, 'held_out', 2)],
+)
+def test_every_shipped_foraging_policy_loads_far_more_food_than_random_play(
+    file: str, opponent_set: str, first: int
+) -> None:
+    weights = load_policy_weights(shipped_weights(file))
+    comparisons = member_comparisons(
+        'level_based_foraging', weights, episodes=300, seed=12, opponent_set=opponent_set
+    )
+    assert [c.member for c in comparisons] == list(range(first, first + 6))
     random = UniformRandomPolicy((6,))
     random_play = play_pair(builtin_environment('level_based_foraging'), random, random, 600, seed=12)
     for comparison in comparisons:
@@ -169,17 +193,43 @@ def test_every_shipped_foraging_policy_loads_far_more_food_than_random_play() ->
         assert comparison.trained.mean() > 4.0 * random_play.team_return.mean(), comparison.member
 
 
-def test_shipped_foraging_policies_differ_from_each_other_and_from_the_heuristics() -> None:
-    weights = load_policy_weights(shipped_weights(FORAGING_POLICY_WEIGHTS))
+@pytest.mark.parametrize(
+    ('file', 'opponent_set', 'first'),
+    [(FORAGING_POLICY_WEIGHTS, 'training', 4), (FORAGING_HELD_OUT_POLICY_WEIGHTS, 'held_out', 2)],
+)
+def test_shipped_foraging_policies_differ_from_each_other_and_from_the_heuristics(
+    file: str, opponent_set: str, first: int
+) -> None:
+    weights = load_policy_weights(shipped_weights(file))
     spec = builtin_environment('level_based_foraging')
-    family = deployed_family('level_based_foraging', weights, PAIR_PLANS['level_based_foraging'].members)
+    plan = (HELD_OUT_PAIR_PLANS if opponent_set == 'held_out' else PAIR_PLANS)['level_based_foraging']
+    family = deployed_family('level_based_foraging', weights, plan.members, opponent_set)
     observations = evaluate_pair(spec, family.member(0), family.member(1), 100, seed=13).observations
-    distance = action_distances(weights, observations)
-    assert distance.shape == (10, 10)
+    distance = action_distances(weights, observations, opponent_set=opponent_set)
+    assert distance.shape == (first + 6, first + 6)
     np.testing.assert_allclose(np.diag(distance), 0.0, atol=1e-12)
-    trained = distance[4:, 4:][~np.eye(6, dtype=bool)]
+    trained = distance[first:, first:][~np.eye(6, dtype=bool)]
     assert trained.min() > 0.1
-    assert distance[4:, :4].min() > 0.1
+    assert distance[first:, :first].min() > 0.1
+
+
+def test_the_held_out_foraging_policies_are_not_the_training_ones() -> None:
+    seen = load_policy_weights(shipped_weights(FORAGING_POLICY_WEIGHTS))
+    held_out = load_policy_weights(shipped_weights(FORAGING_HELD_OUT_POLICY_WEIGHTS))
+    spec = builtin_environment('level_based_foraging')
+    family = deployed_family('level_based_foraging', seen, PAIR_PLANS['level_based_foraging'].members)
+    observations = evaluate_pair(spec, family.member(0), family.member(1), 100, seed=15).observations
+    both = PolicyWeights(
+        seen.names + held_out.names,
+        tuple(
+            (np.concatenate([a[0], b[0]]), np.concatenate([a[1], b[1]]))
+            for a, b in zip(seen.layers, held_out.layers, strict=True)
+        ),
+        seen.action_sizes,
+        {},
+    )
+    distance = action_distances(both, observations)[4:, 4:]
+    assert distance[:6, 6:].min() > 0.1  # every held-out policy acts unlike every training one
 
 
 def test_shipped_foraging_policies_are_stochastic() -> None:
@@ -195,3 +245,38 @@ def test_shipped_foraging_policies_are_stochastic() -> None:
         state = member.policy.initial_state(len(observations))
         draws = [member.policy.act(observations, state, np.random.default_rng(k))[0] for k in range(2)]
         assert (draws[0] != draws[1]).mean() > 0.05, member.name
+
+
+@pytest.mark.parametrize('env', list(PAIR_PLANS))
+def test_a_held_out_pair_is_another_policy_with_its_own_names_and_file(tmp_path: Path, env: str) -> None:
+    held_out = tiny(env, opponent_set='held_out')
+    trained = train_pair(held_out, 1, tmp_path / 'held_out.csv', report=lambda line: None)
+    seen = train_pair(tiny(env), 1, tmp_path / 'seen.csv', report=lambda line: None)
+    assert not _same_networks(trained, seen)  # the seeds differ, not only the names
+    members = HELD_OUT_PAIR_PLANS[env].pairs[1]
+    expected = (
+        tuple(f'held-out-navigator-{m}' for m in members)
+        if env == 'double_speaker_listener'
+        else tuple(f'held-out-rl-{m - 2}' for m in members)
+    )
+    assert trained.names == expected
+    assert held_out.weights_file.endswith(
+        '_held_out_navigators.npz' if env == 'double_speaker_listener' else '_held_out_policies.npz'
+    )
+    assert trained.provenance['config']['opponent_set'] == 'held_out'
+
+
+def test_held_out_navigators_speak_with_the_held_out_maps(tmp_path: Path) -> None:
+    weights = train_pair(
+        tiny('double_speaker_listener', opponent_set='held_out'),
+        0,
+        tmp_path / 'pair.csv',
+        report=lambda _: None,
+    )
+    family = deployed_family('double_speaker_listener', weights, (0, 1), 'held_out')
+    colours = np.arange(6) % 3
+    observation = np.zeros((6, 16), np.float32)
+    observation[np.arange(6), 8 + colours] = 1.0
+    variant = np.arange(6) // 3
+    actions, _ = family.act_as(variant, observation, np.zeros((6, 0), np.float32), np.random.default_rng(0))
+    np.testing.assert_array_equal(actions[:, 1], HELD_OUT_MESSAGE_MAPS[variant, colours])
