@@ -225,7 +225,7 @@ def training_commands(ws: Workspace, commands: tuple[str, ...]) -> None:
     analysed = ws.succeed(with_budget(analyse, episodes='40'))
     assert 'speaker_listener liom: probe of private from mu(z_20)' in analysed, analysed
     for name in ('embeddings.csv', 'embeddings_probe.csv', 'embeddings.png'):
-        assert (ws.path / f'results/analyses/speaker_listener_liom_{name}').stat().st_size > 0
+        assert (ws.path / f'results/my_analyses/speaker_listener_liom_{name}').stat().st_size > 0
     bounds = ws.succeed(with_budget(bound, episodes='20'))
     assert '| mpe2 | squared |' in bounds, bounds
     assert '| mpe | squared |' in bounds, bounds
@@ -325,7 +325,7 @@ RUNS = (
             '.venv/bin/liom curves --runs runs/speaker_listener --out results/my_curves',
             '.venv/bin/liom evaluate runs/speaker_listener/liom/seed0 --episodes 1000 '
             '--greedy --per-opponent',
-            '.venv/bin/liom analyse embeddings runs/speaker_listener/liom/seed0',
+            '.venv/bin/liom analyse embeddings runs/speaker_listener/liom/seed0 --out results/my_analyses',
             '.venv/bin/liom bound --episodes 1000',
             '.venv/bin/liom benchmark',
         ),
