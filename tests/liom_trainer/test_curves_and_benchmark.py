@@ -312,3 +312,38 @@ def test_a_measurement_trains_the_preset_it_is_given_with_overrides_over_it(pres
     expected = TrainConfig.from_preset(preset, env='speaker_listener', method='liom', seed=3)
     assert learner.config.preset == preset
     assert learner.config.differences(expected) == []
+
+
+def _set_column(path: Path, column: str, values: list[str]) -> None:
+    """Give ``column`` of a run's evaluation.csv one value per row."""
+    with path.open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    for row, value in zip(rows, values, strict=True):
+        row[column] = value
+    with path.open('w', newline='') as stream:
+        writer = csv.DictWriter(stream, CSV_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def test_curves_draw_another_logged_column_and_refuse_one_not_logged(tmp_path, capsys):
+    runs = tmp_path / 'runs'
+    for seed, accuracy in ((0, ['0.2', '0.6']), (1, ['0.4', '0.8'])):
+        _fake_run(runs, 'liom', seed, [-30.0, -20.0])
+        _set_column(runs / 'liom' / f'seed{seed}' / 'evaluation.csv', 'eval_decoder_accuracy', accuracy)
+    _fake_run(runs, 'nom', 0, [-30.0, -25.0])
+    _set_column(runs / 'nom' / 'seed0' / 'evaluation.csv', 'eval_decoder_accuracy', ['nan', 'nan'])
+    out = str(tmp_path / 'fig5')
+
+    def curves(method: str, column: str) -> int:
+        return main(['curves', '--runs', str(runs), '--method', method, '--column', column, '--out', out])
+
+    assert curves('liom', 'eval_decoder_accuracy') == 0
+    with (tmp_path / 'fig5.csv').open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    assert [float(r['mean_eval_decoder_accuracy']) for r in rows] == pytest.approx([0.3, 0.7])
+    assert '| final eval_decoder_accuracy (mean +- 95% CI) |' in capsys.readouterr().out
+    assert curves('nom', 'eval_decoder_accuracy') == 2
+    assert "'eval_decoder_accuracy' is not logged (NaN in every row)" in capsys.readouterr().err
+    assert curves('liom', 'eval_nothing') == 2
+    assert "has no column 'eval_nothing'" in capsys.readouterr().err

@@ -21,7 +21,9 @@ from numpy.typing import NDArray
 from liom_trainer.statistics import confidence_interval
 
 __all__ = [
+    'COLUMN_LABELS',
     'METHOD_ORDER',
+    'RETURN_COLUMN',
     'MethodCurve',
     'add_parser',
     'format_steps',
@@ -34,6 +36,15 @@ __all__ = [
 
 METHOD_ORDER = ('liom', 'fiom', 'nom')
 """The order methods are drawn and tabulated in (the paper's)."""
+
+
+RETURN_COLUMN = 'eval_return_mean'
+"""The column ``liom curves`` draws unless told another."""
+COLUMN_LABELS = {
+    RETURN_COLUMN: 'evaluation return (100 episodes)',
+    'eval_decoder_accuracy': "decoder's action accuracy at step 20 (100 episodes)",
+}
+"""The vertical axis of a drawn column; another column is labelled by its name."""
 
 
 def format_steps(steps: float) -> str:
@@ -64,6 +75,8 @@ class MethodCurve:
     """Training wall time of each seed at its last evaluation, seconds."""
     seed_runs: tuple[tuple[NDArray[np.int64], NDArray[np.float64]], ...]
     """Each seed's own (steps, returns), uncut: a seed ahead of the others is drawn to its end."""
+    column: str = 'eval_return_mean'
+    """The ``evaluation.csv`` column :attr:`returns` holds: the evaluation return unless asked otherwise."""
 
     @property
     def mean(self) -> NDArray[np.float64]:
@@ -77,15 +90,21 @@ class MethodCurve:
         return confidence_interval(self.returns, axis=0)
 
 
-def _read(path: Path) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
+def _read(path: Path, column: str) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
     with path.open(newline='') as stream:
         rows = list(csv.DictReader(stream))
     if not rows:
         msg = f'{path}: no evaluations'
         raise ValueError(msg)
+    if column not in rows[0]:
+        msg = f'{path} has no column {column!r}'
+        raise ValueError(msg)
     step = np.array([int(r['step']) for r in rows], np.int64)
-    returns = np.array([float(r['eval_return_mean']) for r in rows])
-    return step, returns, float(rows[-1]['wall_time_s'])
+    values = np.array([float(r[column]) for r in rows])
+    if np.isnan(values).all():
+        msg = f'{path}: {column!r} is not logged (NaN in every row)'
+        raise ValueError(msg)
+    return step, values, float(rows[-1]['wall_time_s'])
 
 
 def method_directories(runs: Path | None, methods: list[str]) -> dict[str, Path]:
@@ -113,7 +132,7 @@ def method_directories(runs: Path | None, methods: list[str]) -> dict[str, Path]
     return directories
 
 
-def load_curves(methods: dict[str, Path]) -> list[MethodCurve]:
+def load_curves(methods: dict[str, Path], column: str = RETURN_COLUMN) -> list[MethodCurve]:
     """Read every seed of every method (name -> its ``seed*/`` runs); the mean is over their common length.
 
     Seeds evaluate every so many *episodes*; where episodes end early (LBF) the seeds' evaluation
@@ -121,9 +140,10 @@ def load_curves(methods: dict[str, Path]) -> list[MethodCurve]:
     spaced steps as the shortest seed has evaluations, from 0 to the last step every seed reached
     (all runs that finished their budget end on the same step, so the final point is measured, not
     interpolated). Each seed's whole curve is kept beside it (:attr:`MethodCurve.seed_runs`).
+    ``column`` is the ``evaluation.csv`` column drawn (the evaluation return by default).
 
     Raises:
-        ValueError: A method has no runs.
+        ValueError: A method has no runs, or a run does not log ``column``.
     """
     curves = []
     for name, directory in methods.items():
@@ -131,7 +151,7 @@ def load_curves(methods: dict[str, Path]) -> list[MethodCurve]:
         if not paths:
             msg = f'no runs of {name!r} (expected {directory}/seed*/evaluation.csv)'
             raise ValueError(msg)
-        read = [_read(p) for p in paths]
+        read = [_read(p, column) for p in paths]
         length = min(len(step) for step, _, _ in read)
         step = read[0][0][:length]
         if all(np.array_equal(other[:length], step) for other, _, _ in read):
@@ -148,6 +168,7 @@ def load_curves(methods: dict[str, Path]) -> list[MethodCurve]:
                 returns,
                 np.array([w for _, _, w in read]),
                 tuple((own_step, own_returns) for own_step, own_returns, _ in read),
+                column,
             )
         )
     return curves
@@ -156,12 +177,15 @@ def load_curves(methods: dict[str, Path]) -> list[MethodCurve]:
 def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, title: str) -> None:
     """Write the long-format CSV (step, method, seeds, mean, CI bounds) and the figure.
 
-    The figure is written as ``png_path`` (150 dpi) and beside it as SVG.
+    The figure is written as ``png_path`` (150 dpi) and beside it as SVG. The curves' column names
+    the CSV's mean column (``mean_return`` for the return) and the figure's vertical axis.
     """
+    column = curves[0].column if curves else RETURN_COLUMN
     csv_path.parent.mkdir(parents=True, exist_ok=True)
     with csv_path.open('w', newline='') as stream:
         writer = csv.writer(stream)
-        writer.writerow(['method', 'step', 'seeds', 'mean_return', 'ci95_low', 'ci95_high'])
+        mean_name = 'mean_return' if column == RETURN_COLUMN else f'mean_{column}'
+        writer.writerow(['method', 'step', 'seeds', mean_name, 'ci95_low', 'ci95_high'])
         for curve in curves:
             for step, mean, half in zip(curve.step, curve.mean, curve.ci95, strict=True):
                 writer.writerow(
@@ -199,13 +223,13 @@ def write_curves(curves: list[MethodCurve], csv_path: Path, png_path: Path, titl
     if curves:
         # The axis spans the seeds' own returns: a wide interval (few seeds, one diverged) is cut
         # at the edge rather than flattening every curve.
-        low = min(float(r.min()) for curve in curves for _, r in curve.seed_runs)
-        high = max(float(r.max()) for curve in curves for _, r in curve.seed_runs)
+        low = min(float(np.nanmin(r)) for curve in curves for _, r in curve.seed_runs)
+        high = max(float(np.nanmax(r)) for curve in curves for _, r in curve.seed_runs)
         margin = 0.05 * (high - low) or 1.0
         axes.set_ylim(low - margin, high + margin)
     axes.xaxis.set_major_formatter(FuncFormatter(lambda value, _: format_steps(value)))
     axes.set_xlabel('environment steps (thin lines: single seeds)')
-    axes.set_ylabel('evaluation return (100 episodes)')
+    axes.set_ylabel(COLUMN_LABELS.get(column, column))
     axes.set_title(title, fontsize='medium')  # the runs' long titles fit the figure's width
     axes.grid(alpha=0.3)
     axes.legend(fontsize='small')
@@ -230,12 +254,13 @@ def _run(arguments: argparse.Namespace) -> int:
     if not methods:
         msg = f'no runs under {runs} (expected <method>/seed*/evaluation.csv)'
         raise ValueError(msg)
-    curves = load_curves(method_directories(runs, methods))
+    curves = load_curves(method_directories(runs, methods), arguments.column)
     out: Path = arguments.out
     title = arguments.title or (runs or out).name
     write_curves(curves, out.with_suffix('.csv'), out.with_suffix('.png'), title)
     print(f'wrote {out.with_suffix(".csv")}, {out.with_suffix(".png")} and {out.with_suffix(".svg")}')
-    print('| method | seeds | final step | final return (mean +- 95% CI) | wall time per seed (s) |')
+    value = 'return' if arguments.column == RETURN_COLUMN else arguments.column
+    print(f'| method | seeds | final step | final {value} (mean +- 95% CI) | wall time per seed (s) |')
     print('|---|---:|---:|---:|---:|')
     for curve in curves:
         # One seed has no interval; "+- nan" would read as a broken run.
@@ -249,7 +274,9 @@ def _run(arguments: argparse.Namespace) -> int:
 
 def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Register ``liom curves``."""
-    parser = commands.add_parser('curves', help='curves of evaluation return over seeds (CSV + PNG)')
+    parser = commands.add_parser(
+        'curves', help='curves of evaluation return (or another logged column) over seeds (CSV + PNG)'
+    )
     parser.add_argument(
         '--runs', type=Path, default=None, help='directory holding <method>/seed*/ run directories'
     )
@@ -263,5 +290,10 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument('--out', type=Path, required=True, help='output path without suffix (.csv and .png)')
     parser.add_argument(
         '--title', default='', help='plot title (default: the runs directory name, else the output name)'
+    )
+    parser.add_argument(
+        '--column',
+        default=RETURN_COLUMN,
+        help=f'the evaluation.csv column drawn (default {RETURN_COLUMN}; Fig. 5: eval_decoder_accuracy)',
     )
     parser.set_defaults(run=_run)
