@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -136,3 +137,18 @@ def test_per_seed_rows_are_each_runs_last_evaluation_with_collapse_flagged(tmp_p
     assert len(rows) == 2
     assert rows[0].endswith('| 900 | -10.00 +- nan | 0.800 | 0.020 | no |')
     assert rows[1].endswith('| 480 | -60.00 +- nan | 0.010 | 0.970 | yes |')
+
+
+def test_the_summary_writes_each_groups_return_as_a_csv_row_and_a_chart(tmp_path, capsys):
+    for group, offset in (('liom', 0.0), ('nom', -5.0)):
+        for seed in range(3):
+            _write_run(tmp_path / group / f'seed{seed}', [_row(0, -40), _row(1000, -20.0 + offset + seed)])
+    out = tmp_path / 'figures' / 'fig6'
+    assert main(['summary', str(tmp_path / 'liom'), str(tmp_path / 'nom'), '--out', str(out)]) == 0
+    assert f'wrote {out}.png' in capsys.readouterr().out
+    with out.with_suffix('.csv').open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    assert [Path(r['group']).name for r in rows] == ['liom', 'nom']
+    assert [float(r['return_mean']) for r in rows] == pytest.approx([-19.0, -24.0])
+    assert rows[1]['per_seed'] == '-25 -24 -23'
+    assert out.with_suffix('.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'

@@ -35,6 +35,7 @@ __all__ = [
     'format_seed_table',
     'format_table',
     'summarise',
+    'write_summary',
 ]
 
 DEGENERATE_SHARE = 0.5
@@ -215,8 +216,63 @@ def format_table(summaries: list[GroupSummary]) -> str:
     return '\n'.join(lines)
 
 
+def write_summary(summaries: list[GroupSummary], stem: Path, title: str) -> tuple[Path, Path]:
+    """The groups' returns as ``stem.csv`` (one row per group) and ``stem.png`` (mean, 95% CI, seeds).
+
+    The paper's ablation and opponent-count figures (Fig. 6, 7) are such a chart of groups.
+    """
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    csv_path, png_path = stem.with_suffix('.csv'), stem.with_suffix('.png')
+    with csv_path.open('w', newline='') as stream:
+        writer = csv.writer(stream)
+        writer.writerow(
+            ['group', 'preset', 'seeds', 'step', 'window', 'return_mean', 'return_ci95', 'per_seed']
+        )
+        for s in summaries:
+            per_seed = ' '.join(f'{r:.6g}' for r in s.per_seed)
+            writer.writerow(
+                [
+                    s.name,
+                    s.preset,
+                    s.seeds,
+                    s.step,
+                    s.window,
+                    f'{s.return_mean:.6g}',
+                    f'{s.return_ci95:.6g}',
+                    per_seed,
+                ]
+            )
+    import matplotlib
+
+    matplotlib.use('Agg')
+    from matplotlib import pyplot
+
+    figure, axis = pyplot.subplots(figsize=(max(6.0, 1.1 * len(summaries) + 2.0), 4.4), dpi=150)
+    for k, s in enumerate(summaries):
+        error = 0.0 if np.isnan(s.return_ci95) else s.return_ci95
+        axis.errorbar(k, s.return_mean, yerr=error, fmt='o', capsize=5, color='tab:blue', label='_')
+        axis.scatter([k] * len(s.per_seed), s.per_seed, s=10, color='tab:gray', alpha=0.7, zorder=3)
+    axis.set_xticks(range(len(summaries)), [Path(s.name).name for s in summaries], rotation=20, ha='right')
+    windows = sorted({s.window for s in summaries})
+    axis.set_ylabel('evaluation return')
+    axis.set_title(
+        f'{title}\nmean and 95% CI over seeds; grey: each seed, the mean of its last '
+        f'{"/".join(map(str, windows))} evaluations',
+        fontsize='small',
+    )
+    axis.grid(alpha=0.3, axis='y')
+    figure.tight_layout()
+    figure.savefig(png_path)
+    pyplot.close(figure)
+    return csv_path, png_path
+
+
 def _run(arguments: argparse.Namespace) -> int:
-    print(format_table([summarise(group, arguments.window) for group in arguments.groups]))
+    summaries = [summarise(group, arguments.window) for group in arguments.groups]
+    print(format_table(summaries))
+    if arguments.out is not None:
+        for path in write_summary(summaries, arguments.out, arguments.title or arguments.out.name):
+            print(f'wrote {path}')
     if arguments.per_seed:
         print()
         print(format_seed_table([f for group in arguments.groups for f in final_evaluations(group)]))
@@ -236,4 +292,11 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         '--per-seed', action='store_true', help='also every run at its own last evaluation, collapse flagged'
     )
+    parser.add_argument(
+        '--out',
+        type=Path,
+        default=None,
+        help="also write the groups' returns to OUT.csv and a chart to OUT.png (such as Fig. 6 and 7)",
+    )
+    parser.add_argument('--title', default='', help='title of the chart (default: the name of OUT)')
     parser.set_defaults(run=_run)
