@@ -1,4 +1,3 @@
-import os
 import signal
 import sys
 import textwrap
@@ -34,12 +33,16 @@ def _sleeper(ignore: str) -> list[str]:
 
 
 def _gone(pid: int) -> bool:
-    # A killed orphan is reaped by init shortly after; signal 0 fails once it is gone.
-    deadline = time.monotonic() + 5
+    # A killed orphan is a zombie until init reaps it, which a container's init may do late or
+    # never: a zombie no longer runs, so it counts as gone. The deadline only guards against a
+    # hang (a process that was not killed); on a loaded machine the kill itself can take seconds.
+    deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
+            state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+        except (FileNotFoundError, ProcessLookupError):
+            return True
+        if state in ('Z', 'X'):
             return True
         time.sleep(0.01)
     return False
