@@ -10,7 +10,8 @@
 #   double_speaker_listener_mpe LIOM: ablations/dsl_replay_1_scale_3_10m_checkpoints (0-4)
 #                               FIOM: ablations/dsl_fiom_replay_1_scale_3_10m_checkpoints (0-4)
 #   level_based_foraging_full_sight  LIOM and FIOM: paper_budget_checkpoints (seeds 1-4)
-#   NOM (held-out only): paper_budget_checkpoints (particle tasks seeds 3, 4; foraging 1-4)
+#   NOM (held-out only): paper_budget_checkpoints (particle tasks seeds 3, 4; foraging 1-4) and,
+#       for the particle tasks' seeds 0-2, ablations/nom_checkpoints_again_checkpoints
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 export OPENBLAS_NUM_THREADS=1
@@ -27,6 +28,9 @@ fiom_runs[level_based_foraging_full_sight]=$(echo "$r"/paper_budget_checkpoints/
 for env in speaker_listener_mpe double_speaker_listener_mpe level_based_foraging_full_sight; do
     nom_runs[$env]=$(echo "$r"/paper_budget_checkpoints/$env/nom/seed*)
 done
+# The particle tasks' NOM seeds 0-2, trained again (nom_checkpoints_again.grid).
+nom_runs[speaker_listener_mpe]+=" $(echo "$r"/ablations/nom_checkpoints_again_checkpoints/nom_sl/seed*)"
+nom_runs[double_speaker_listener_mpe]+=" $(echo "$r"/ablations/nom_checkpoints_again_checkpoints/nom_dsl/seed*)"
 revision=$(git -C "$root" rev-parse --short HEAD)
 
 analyses=("$@")

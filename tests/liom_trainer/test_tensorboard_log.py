@@ -43,7 +43,12 @@ def scalars(board: Path) -> dict[str, list[tuple[int, float]]]:
 
 def assert_mirrors_the_csv(board: Path, run_dir: Path) -> None:
     logged, rows = scalars(board), csv_rows(run_dir)
-    figures = [column for column in CSV_COLUMNS if column != 'step']
+    # A figure NaN in every row (NOM's decoder accuracy) has nothing to log, so no tag.
+    figures = [
+        column
+        for column in CSV_COLUMNS
+        if column != 'step' and not all(math.isnan(row[column]) for row in rows)
+    ]
     assert sorted(logged) == sorted(scalar_tag(column) for column in figures)
     for column in figures:
         expected = [(int(row['step']), row[column]) for row in rows if not math.isnan(row[column])]
