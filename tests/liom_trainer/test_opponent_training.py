@@ -25,13 +25,13 @@ from liom_env_node.trained_policies import (
 )
 from liom_trainer.opponent_report import action_distances, member_comparisons
 from liom_trainer.opponent_training import (
-    HELD_OUT_PAIR_PLANS,
     PAIR_PLANS,
     OpponentTrainingConfig,
     _same_networks,
     deployed_family,
     evaluate_pair,
     export_policies,
+    pair_plan,
     train_opponents,
     train_pair,
 )
@@ -202,7 +202,7 @@ def test_shipped_foraging_policies_differ_from_each_other_and_from_the_heuristic
 ) -> None:
     weights = load_policy_weights(shipped_weights(file))
     spec = builtin_environment('level_based_foraging')
-    plan = (HELD_OUT_PAIR_PLANS if opponent_set == 'held_out' else PAIR_PLANS)['level_based_foraging']
+    plan = pair_plan('level_based_foraging', opponent_set)
     family = deployed_family('level_based_foraging', weights, plan.members, opponent_set)
     observations = evaluate_pair(spec, family.member(0), family.member(1), 100, seed=13).observations
     distance = action_distances(weights, observations, opponent_set=opponent_set)
@@ -253,7 +253,7 @@ def test_a_held_out_pair_is_another_policy_with_its_own_names_and_file(tmp_path:
     trained = train_pair(held_out, 1, tmp_path / 'held_out.csv', report=lambda line: None)
     seen = train_pair(tiny(env), 1, tmp_path / 'seen.csv', report=lambda line: None)
     assert not _same_networks(trained, seen)  # the seeds differ, not only the names
-    members = HELD_OUT_PAIR_PLANS[env].pairs[1]
+    members = pair_plan(env, 'held_out').pairs[1]
     expected = (
         tuple(f'held-out-navigator-{m}' for m in members)
         if env == 'double_speaker_listener'

@@ -213,7 +213,9 @@ def _double_speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -
         controlled_agent=DoubleSpeakerListener.controlled_agent,
         opponent_agent=DoubleSpeakerListener.opponent_agent,
         make_opponents=lambda: OpponentSet(double_speaker_listener_opponents()),
-        make_held_out_opponents=lambda: OpponentSet(double_speaker_listener_opponents(held_out=True)),
+        make_held_out_opponents=lambda: OpponentSet(
+            double_speaker_listener_opponents(opponent_set='held_out')
+        ),
         make_batched=functools.partial(BatchedDoubleSpeakerListener, cost=cost, integration=integration),
         description=(
             'both speak and listen; ten fixed message maps, navigation trained in five pairs; '
@@ -229,25 +231,20 @@ def _double_speaker_listener(cost: str = 'squared', integration: str = 'mpe2') -
 def _level_based_foraging(full_sight: bool = False) -> EnvironmentSpec:
     from liom_env_node.foraging import ACTIONS, FULL_SIGHT, OBSERVATION_DIM, SIGHT, LevelBasedForaging
     from liom_env_node.foraging_batched import BatchedLevelBasedForaging
-    from liom_env_node.foraging_heuristics import (
-        HELD_OUT_HEURISTIC_RULES,
-        HEURISTIC_RULES,
-        heuristic_opponents,
-    )
+    from liom_env_node.foraging_heuristics import heuristic_opponents, heuristic_rules
 
     sight = FULL_SIGHT if full_sight else SIGHT
 
-    def opponents(held_out: bool = False) -> OpponentSet:
+    def opponents(opponent_set: str = 'training') -> OpponentSet:
         # Training: H1-H4 and six trained policies; held out: H5, H6 and six others.
-        if held_out:
-            heuristics = heuristic_opponents(full_sight, HELD_OUT_HEURISTIC_RULES)
+        heuristics = heuristic_opponents(full_sight, heuristic_rules(opponent_set))
+        if opponent_set == 'held_out':
             weights_file = (
                 FORAGING_FULL_SIGHT_HELD_OUT_POLICY_WEIGHTS
                 if full_sight
                 else FORAGING_HELD_OUT_POLICY_WEIGHTS
             )
         else:
-            heuristics = heuristic_opponents(full_sight, HEURISTIC_RULES)
             weights_file = FORAGING_FULL_SIGHT_POLICY_WEIGHTS if full_sight else FORAGING_POLICY_WEIGHTS
         weights = load_policy_weights(shipped_weights(weights_file), OBSERVATION_DIM, (ACTIONS,))
         trained = FORAGING_TRAINED_POLICIES
@@ -272,7 +269,7 @@ def _level_based_foraging(full_sight: bool = False) -> EnvironmentSpec:
         controlled_agent=LevelBasedForaging.controlled_agent,
         opponent_agent=LevelBasedForaging.opponent_agent,
         make_opponents=opponents,
-        make_held_out_opponents=functools.partial(opponents, held_out=True),
+        make_held_out_opponents=functools.partial(opponents, 'held_out'),
         make_batched=functools.partial(BatchedLevelBasedForaging, sight=sight, relative=full_sight),
         description=(
             f'20x20 grid, 2 agents, 4 foods, {"full sight, relative" if full_sight else "sight 4"}; '

@@ -46,6 +46,7 @@ __all__ = [
     'ForagingHeuristics',
     'HeuristicRule',
     'heuristic_opponents',
+    'heuristic_rules',
 ]
 
 _NONE, _NORTH, _SOUTH, _WEST, _EAST, _LOAD = range(ACTIONS)
@@ -105,6 +106,11 @@ HELD_OUT_HEURISTIC_RULES = (
 )
 """The held-out opponents' heuristics: the two other pairings of where distances are measured
 from and which foods qualify (H1-H4 take the other four)."""
+
+
+def heuristic_rules(opponent_set: str = 'training') -> tuple[HeuristicRule, ...]:
+    """The heuristics of ``opponent_set`` (training: H1-H4; held_out: H5, H6)."""
+    return HELD_OUT_HEURISTIC_RULES if opponent_set == 'held_out' else HEURISTIC_RULES
 
 
 # The rules are evaluated with table look-ups keyed by the offset of a food from the heuristic

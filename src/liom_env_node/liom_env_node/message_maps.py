@@ -47,6 +47,7 @@ __all__ = [
     'SpeakingNavigators',
     'double_speaker_listener_opponents',
     'speaker_listener_opponents',
+    'speaker_maps',
 ]
 
 MESSAGE_MAPS = np.array(
@@ -94,6 +95,12 @@ NAVIGATOR_WEIGHTS = 'double_speaker_listener_navigators.npz'
 HELD_OUT_NAVIGATOR_WEIGHTS = 'double_speaker_listener_held_out_navigators.npz'
 """The held-out opponents' navigators: trained like :data:`NAVIGATOR_WEIGHTS`, in five pairs that
 speak with :data:`HELD_OUT_MESSAGE_MAPS`, from other seeds."""
+
+
+def speaker_maps(opponent_set: str = 'training') -> NDArray[np.int64]:
+    """The colour->message maps the speakers of ``opponent_set`` (training or held_out) speak with."""
+    return HELD_OUT_MESSAGE_MAPS if opponent_set == 'held_out' else MESSAGE_MAPS
+
 
 NAVIGATOR_OBSERVATION_DIM = 16
 
@@ -180,20 +187,21 @@ def speaker_listener_opponents(maps: NDArray[np.int64] = MESSAGE_MAPS) -> tuple[
 
 
 def double_speaker_listener_opponents(
-    navigation: OpponentFamily | None = None, held_out: bool = False
+    navigation: OpponentFamily | None = None, opponent_set: str = 'training'
 ) -> tuple[OpponentMember, ...]:
     """Return the ten double speaker-listener opponents, ids 0..9.
 
     Args:
         navigation: Member k's navigation is member k of this family; by default the trained
             navigators shipped with the package (:data:`NAVIGATOR_WEIGHTS`).
-        held_out: The held-out set instead: :data:`HELD_OUT_MESSAGE_MAPS` and, by default, the
-            navigators of :data:`HELD_OUT_NAVIGATOR_WEIGHTS`.
+        opponent_set: ``held_out``: the held-out set instead, :data:`HELD_OUT_MESSAGE_MAPS` and, by
+            default, the navigators of :data:`HELD_OUT_NAVIGATOR_WEIGHTS`.
 
     Raises:
         ArchiveError: The shipped weights are missing or damaged.
     """
-    maps = HELD_OUT_MESSAGE_MAPS if held_out else MESSAGE_MAPS
+    held_out = opponent_set == 'held_out'
+    maps = speaker_maps(opponent_set)
     trained = navigation is None
     if navigation is None:
         file = HELD_OUT_NAVIGATOR_WEIGHTS if held_out else NAVIGATOR_WEIGHTS

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from liom_env_node.environments import OPPONENT_SETS
 from liom_trainer import analysis_figures
 from liom_trainer.analyses import (
     LAST_STEP,
@@ -39,9 +40,10 @@ from liom_trainer.analyses import (
 from liom_trainer.decoder_opponent import evaluate_decoder_as_opponent
 from liom_trainer.evaluate_runs import LoadedRun, load_run
 from liom_trainer.evaluation import Evaluation, EvaluationEmbeddings, evaluate
+from liom_trainer.linear_probe import ProbeScore
 from liom_trainer.methods import method
 from liom_trainer.projection import principal_components
-from liom_trainer.statistics import confidence_interval, format_estimate
+from liom_trainer.statistics import confidence_interval, format_mean
 
 __all__ = [
     'add_parser',
@@ -90,9 +92,7 @@ def _write(path: Path, header: list[str], rows: list[list[object]]) -> None:
 
 def _estimate(values: Sequence[float]) -> str:
     array = np.asarray(values, np.float64)
-    if len(array) < 2:
-        return f'{array.mean():.3f} (one seed)'
-    return format_estimate(float(array.mean()), float(confidence_interval(array)))
+    return f'{array.mean():.3f} (one seed)' if len(array) < 2 else format_mean(array)
 
 
 def analyse_embeddings(groups: list[Group], episodes: int, seed: int, out: Path) -> list[Path]:
@@ -101,6 +101,7 @@ def analyse_embeddings(groups: list[Group], episodes: int, seed: int, out: Path)
     for env, name, runs in groups:
         points: list[list[object]] = []
         probes: list[list[object]] = []
+        scored: dict[str, list[ProbeScore]] = {'opponent_id': [], 'private': []}
         figure: tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64] | None, list[str]] | None = (
             None
         )
@@ -120,6 +121,7 @@ def analyse_embeddings(groups: list[Group], episodes: int, seed: int, out: Path)
             scores = embedding_probes(kept, PAPER_STEP, columns, seed)
             for label_name, score in (('opponent_id', scores.opponent_id), ('private', scores.private)):
                 if score is not None:
+                    scored[label_name].append(score)
                     probes.append(
                         [
                             loaded.config.seed,
@@ -152,13 +154,13 @@ def analyse_embeddings(groups: list[Group], episodes: int, seed: int, out: Path)
             out / f'{env}_{name}_embeddings_probe.csv',
             stem.with_suffix('.png'),
         ]
-        for label_name in ('opponent_id', 'private'):
-            accuracy = [float(str(p[2])) for p in probes if p[1] == label_name]
-            chance = [float(str(p[3])) for p in probes if p[1] == label_name]
-            if accuracy:
+        for label_name, label_scores in scored.items():
+            if label_scores:
+                accuracy = [score.accuracy for score in label_scores]
+                chance = np.mean([score.chance for score in label_scores])
                 print(
                     f'{env} {name}: probe of {label_name} from mu(z_{PAPER_STEP}), held-out accuracy '
-                    f'{_estimate(accuracy)} over {len(accuracy)} seeds (chance {np.mean(chance):.3f})'
+                    f'{_estimate(accuracy)} over {len(accuracy)} seeds (chance {chance:.3f})'
                 )
     return written
 
@@ -259,9 +261,6 @@ def analyse_decoder(groups: list[Group], episodes: int, seed: int, out: Path) ->
     return written
 
 
-_SEEN_AND_HELD_OUT = ('training', 'held_out')
-
-
 def analyse_held_out(groups: list[Group], episodes: int, seed: int, out: Path) -> list[Path]:
     """Every run against its training opponents and against the held-out set, one CSV per environment.
 
@@ -271,11 +270,11 @@ def analyse_held_out(groups: list[Group], episodes: int, seed: int, out: Path) -
     by_env: dict[str, list[list[object]]] = {}
     summary: dict[str, list[HeldOutSummary]] = {}
     for env, name, runs in groups:
-        returns: dict[str, list[float]] = {opponent_set: [] for opponent_set in _SEEN_AND_HELD_OUT}
-        accuracy: dict[str, list[float]] = {opponent_set: [] for opponent_set in _SEEN_AND_HELD_OUT}
+        returns: dict[str, list[float]] = {opponent_set: [] for opponent_set in OPPONENT_SETS}
+        accuracy: dict[str, list[float]] = {opponent_set: [] for opponent_set in OPPONENT_SETS}
         for loaded in runs:
             decoder = loaded.learner.decoder
-            for opponent_set in _SEEN_AND_HELD_OUT:
+            for opponent_set in OPPONENT_SETS:
                 arena = loaded.arena(episodes, seed, opponent_set)
                 result = evaluate(
                     arena, loaded.learner.model, method(name), seed, keep_embeddings=decoder is not None

@@ -12,7 +12,14 @@ from numpy.typing import NDArray
 from liom_trainer.embedding_view import opponent_colour
 from liom_trainer.statistics import confidence_interval
 
-__all__ = ['PRIVATE_COLOURS', 'draw_convergence', 'draw_decoder', 'draw_embeddings', 'draw_held_out']
+__all__ = [
+    'PRIVATE_COLOURS',
+    'draw_convergence',
+    'draw_decoder',
+    'draw_embeddings',
+    'draw_groups',
+    'draw_held_out',
+]
 
 PRIVATE_COLOURS = ('tab:red', 'tab:green', 'tab:blue')
 """The speaker-listener tasks' landmark colours, in the order of their one-hot."""
@@ -177,4 +184,31 @@ def draw_held_out(
     accuracy_axis.set_ylabel('decoder action accuracy at step 20')
     accuracy_axis.set_title('decoder accuracy (methods with a decoder)', fontsize='medium')
     figure.suptitle(f'{env}: opponents met in training vs held out', fontsize='medium')
+    _save(figure, path)
+
+
+def draw_groups(
+    path: Path,
+    groups: Sequence[tuple[str, float, float, Sequence[float]]],
+    windows: Sequence[int],
+    title: str,
+) -> None:
+    """Each group's return (name, mean, 95% CI, per seed) as a point with its interval and its seeds.
+
+    ``windows``: how many last evaluations each seed's return averages (``liom summary --window``).
+    """
+    pyplot = _pyplot()
+    figure, axis = pyplot.subplots(figsize=(max(6.0, 1.1 * len(groups) + 2.0), 4.4))
+    for k, (_, mean, ci95, per_seed) in enumerate(groups):
+        error = 0.0 if np.isnan(ci95) else ci95
+        axis.errorbar(k, mean, yerr=error, fmt='o', capsize=5, color='tab:blue', label='_')
+        axis.scatter([k] * len(per_seed), per_seed, s=10, color='tab:gray', alpha=0.7, zorder=3)
+    axis.set_xticks(range(len(groups)), [name for name, *_ in groups], rotation=20, ha='right')
+    axis.set_ylabel('evaluation return')
+    axis.set_title(
+        f'{title}\nmean and 95% CI over seeds; grey: each seed, the mean of its last '
+        f'{"/".join(map(str, windows))} evaluations',
+        fontsize='small',
+    )
+    axis.grid(alpha=0.3, axis='y')
     _save(figure, path)

@@ -145,7 +145,7 @@ def evaluate_actor(actor: ArenaActor, seed: int, keep_embeddings: bool = False) 
                     opponent_action=acted.arena.opponent_action[live],
                 )
             )
-        entropy, deterministic = policy_entropy_and_determinism(acted.acting.logits[live], actor.action_sizes)
+        entropy, deterministic = policy_entropy_and_determinism(out.logits[live], actor.action_sizes)
         count = int(live.sum())
         entropy_sum += entropy * count
         deterministic_sum += deterministic * count

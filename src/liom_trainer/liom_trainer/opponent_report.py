@@ -16,14 +16,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from liom_env_node.environments import builtin_environment
-from liom_env_node.foraging_heuristics import HELD_OUT_HEURISTIC_RULES, HEURISTIC_RULES, ForagingHeuristics
+from liom_env_node.foraging_heuristics import ForagingHeuristics, heuristic_rules
 from liom_env_node.trained_policies import PolicyWeights, TrainedPolicies
 from liom_trainer.opponent_training import (
-    HELD_OUT_PAIR_PLANS,
-    PAIR_PLANS,
     deployed_family,
     evaluate_pair,
     pair_baselines,
+    pair_plan,
     team_return,
 )
 from liom_trainer.statistics import confidence_interval
@@ -65,7 +64,7 @@ def member_comparisons(
     ``weights`` holds the members of ``opponent_set``'s pairs in :attr:`PairPlan.members` order.
     """
     spec = builtin_environment(env)
-    plan = (HELD_OUT_PAIR_PLANS if opponent_set == 'held_out' else PAIR_PLANS)[env]
+    plan = pair_plan(env, opponent_set)
     out = []
     for index, (first, second) in enumerate(plan.pairs):
         members = (first, second)
@@ -106,8 +105,7 @@ def action_distances(
     training set, H5-H6 for the held-out one), then the trained members of ``weights``;
     ``relative``: the observations are relative to the observer.
     """
-    rules = HELD_OUT_HEURISTIC_RULES if opponent_set == 'held_out' else HEURISTIC_RULES
-    heuristics = ForagingHeuristics(rules, relative=relative)
+    heuristics = ForagingHeuristics(heuristic_rules(opponent_set), relative=relative)
     rows = observations.shape[0]
     state = heuristics.initial_state(rows)
     rng = np.random.default_rng(0)

@@ -57,14 +57,13 @@ from liom_env_node.environments import (
     builtin_environment,
 )
 from liom_env_node.message_maps import (
-    HELD_OUT_MESSAGE_MAPS,
     HELD_OUT_NAVIGATOR_WEIGHTS,
-    MESSAGE_MAPS,
     NAVIGATOR_WEIGHTS,
     OPPONENT_COLOUR,
     MessageMaps,
     RandomNavigation,
     SpeakingNavigators,
+    speaker_maps,
 )
 from liom_env_node.opponents import OpponentFamily, OpponentPolicy
 from liom_env_node.pairs import PairResult, UniformRandomPolicy, play_pair
@@ -92,7 +91,7 @@ __all__ = [
     'deployed_family',
     'export_policies',
     'pair_baselines',
-    'speaker_maps',
+    'pair_plan',
     'team_return',
     'train_opponents',
     'train_pair',
@@ -203,7 +202,7 @@ class OpponentTrainingConfig:
     @property
     def plan(self) -> PairPlan:
         """The pairs of the set trained."""
-        return (HELD_OUT_PAIR_PLANS if self.held_out else PAIR_PLANS)[self.env]
+        return pair_plan(self.env, self.opponent_set)
 
     @property
     def weights_file(self) -> str:
@@ -251,6 +250,12 @@ HELD_OUT_PAIR_PLANS = {
 """The held-out set's pairs: five navigating pairs on the held-out maps; three foraging pairs, ids
 2..7 after the held-out set's two heuristics."""
 
+
+def pair_plan(env: str, opponent_set: str = 'training') -> PairPlan:
+    """The pairs of ``env``'s RL-trained members in ``opponent_set`` (training or held_out)."""
+    return (HELD_OUT_PAIR_PLANS if opponent_set == 'held_out' else PAIR_PLANS)[env]
+
+
 RECOMMENDED: dict[str, dict[str, Any]] = {
     # Shared reward of -squared distance: with the paper's A2C settings one pair of five diverged
     # (team return -98, random play -39); the authors' normalised returns keep the critic's
@@ -292,11 +297,6 @@ HELD_OUT_WEIGHT_FILES = {
 _HELD_OUT_SEED_STREAM = 1
 """A held-out pair's seeds come from the seed sequence (seed, pair, 1): other weights than the
 training set's pair of the same seed."""
-
-
-def speaker_maps(opponent_set: str) -> NDArray[np.int64]:
-    """The colour->message maps the members of ``opponent_set`` speak with."""
-    return HELD_OUT_MESSAGE_MAPS if opponent_set == 'held_out' else MESSAGE_MAPS
 
 
 class _Seat:

@@ -242,28 +242,14 @@ def write_summary(summaries: list[GroupSummary], stem: Path, title: str) -> tupl
                     per_seed,
                 ]
             )
-    import matplotlib
+    from liom_trainer.analysis_figures import draw_groups  # matplotlib only when a chart is asked for
 
-    matplotlib.use('Agg')
-    from matplotlib import pyplot
-
-    figure, axis = pyplot.subplots(figsize=(max(6.0, 1.1 * len(summaries) + 2.0), 4.4), dpi=150)
-    for k, s in enumerate(summaries):
-        error = 0.0 if np.isnan(s.return_ci95) else s.return_ci95
-        axis.errorbar(k, s.return_mean, yerr=error, fmt='o', capsize=5, color='tab:blue', label='_')
-        axis.scatter([k] * len(s.per_seed), s.per_seed, s=10, color='tab:gray', alpha=0.7, zorder=3)
-    axis.set_xticks(range(len(summaries)), [Path(s.name).name for s in summaries], rotation=20, ha='right')
-    windows = sorted({s.window for s in summaries})
-    axis.set_ylabel('evaluation return')
-    axis.set_title(
-        f'{title}\nmean and 95% CI over seeds; grey: each seed, the mean of its last '
-        f'{"/".join(map(str, windows))} evaluations',
-        fontsize='small',
+    draw_groups(
+        png_path,
+        [(Path(s.name).name, s.return_mean, s.return_ci95, s.per_seed) for s in summaries],
+        sorted({s.window for s in summaries}),
+        title,
     )
-    axis.grid(alpha=0.3, axis='y')
-    figure.tight_layout()
-    figure.savefig(png_path)
-    pyplot.close(figure)
     return csv_path, png_path
 
 
