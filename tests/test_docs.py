@@ -203,7 +203,7 @@ def environment_benchmark(ws: Workspace, commands: tuple[str, ...]) -> None:
 
 
 def training_commands(ws: Workspace, commands: tuple[str, ...]) -> None:
-    train, train_paper, train_help, summary, curves, evaluate, analyse, bound, benchmark = commands
+    train, train_paper, train_help, summary, curves, evaluate, analyse, report, bound, benchmark = commands
     ws.succeed(with_budget(train, steps='4000'))
     run = ws.path / 'runs/speaker_listener/liom/seed0'
     assert last_step(run) == 4000
@@ -226,6 +226,7 @@ def training_commands(ws: Workspace, commands: tuple[str, ...]) -> None:
     assert 'speaker_listener liom: probe of private from mu(z_20)' in analysed, analysed
     for name in ('embeddings.csv', 'embeddings_probe.csv', 'embeddings.png'):
         assert (ws.path / f'results/my_analyses/speaker_listener_liom_{name}').stat().st_size > 0
+    assert 'results/paper.md is up to date' in ws.succeed(shlex.split(report))
     bounds = ws.succeed(with_budget(bound, episodes='20'))
     assert '| mpe2 | squared |' in bounds, bounds
     assert '| mpe | squared |' in bounds, bounds
@@ -326,6 +327,7 @@ RUNS = (
             '.venv/bin/liom evaluate runs/speaker_listener/liom/seed0 --episodes 1000 '
             '--greedy --per-opponent',
             '.venv/bin/liom analyse embeddings runs/speaker_listener/liom/seed0 --out results/my_analyses',
+            '.venv/bin/liom report --check',
             '.venv/bin/liom bound --episodes 1000',
             '.venv/bin/liom benchmark',
         ),

@@ -115,6 +115,25 @@ def test_the_preset_column_names_what_differs_from_the_preset_today(tmp_path, wr
     assert summarise(tmp_path / 'g').preset == label
 
 
+def test_finished_counts_only_the_seeds_that_reached_their_budget(tmp_path, capsys):
+    _write_run(tmp_path / 'g' / 'seed0', [_row(0, -40), _row(1000, -20), _row(2000, -10)], total_steps=2000)
+    _write_run(tmp_path / 'g' / 'seed1', [_row(0, -40), _row(1000, -30)], total_steps=2000)
+    assert summarise(tmp_path / 'g').step == 1000
+    summary = summarise(tmp_path / 'g', finished=True)
+    assert (summary.seeds, summary.step, summary.per_seed) == (1, 2000, (-10.0,))
+    assert main(['summary', '--finished', str(tmp_path / 'g')]) == 0
+    assert '| 1 | 2,000 | -10.00 +- nan |' in capsys.readouterr().out
+    _write_run(tmp_path / 'h' / 'seed0', [_row(0, -40), _row(1000, -30)], total_steps=2000)
+    with pytest.raises(ValueError, match=r'no seed\*/evaluation\.csv that reached its budget'):
+        summarise(tmp_path / 'h', finished=True)
+    assert main(['summary', '--finished', str(tmp_path / 'g'), str(tmp_path / 'h')]) == 0
+    out, err = capsys.readouterr()
+    assert f'{tmp_path / "h"} has no seed at its budget yet; left out' in err
+    assert str(tmp_path / 'h') not in out
+    assert main(['summary', '--finished', str(tmp_path / 'h')]) == 2
+    assert 'no group has a seed that reached its budget' in capsys.readouterr().err
+
+
 def test_a_window_below_one_is_refused(tmp_path):
     _write_run(tmp_path / 'g' / 'seed0', [_row(0, -40), _row(100, -20)])
     with pytest.raises(ValueError, match='the evaluation window must be at least 1, got 0'):
@@ -142,7 +161,14 @@ def test_per_seed_rows_are_each_runs_last_evaluation_with_collapse_flagged(tmp_p
 def test_the_summary_writes_each_groups_return_as_a_csv_row_and_a_chart(tmp_path, capsys):
     for group, offset in (('liom', 0.0), ('nom', -5.0)):
         for seed in range(3):
-            _write_run(tmp_path / group / f'seed{seed}', [_row(0, -40), _row(1000, -20.0 + offset + seed)])
+            ids = {'opponent_ids': (0, 1)} if group == 'nom' else {}
+            _write_run(
+                tmp_path / group / f'seed{seed}',
+                [_row(0, -40), _row(1000, -20.0 + offset + seed)],
+                env='double_speaker_listener_mpe',
+                method=group,
+                **ids,
+            )
     out = tmp_path / 'figures' / 'fig6'
     assert main(['summary', str(tmp_path / 'liom'), str(tmp_path / 'nom'), '--out', str(out)]) == 0
     assert f'wrote {out}.png' in capsys.readouterr().out
@@ -151,4 +177,9 @@ def test_the_summary_writes_each_groups_return_as_a_csv_row_and_a_chart(tmp_path
     assert [Path(r['group']).name for r in rows] == ['liom', 'nom']
     assert [float(r['return_mean']) for r in rows] == pytest.approx([-19.0, -24.0])
     assert rows[1]['per_seed'] == '-25 -24 -23'
+    assert [(r['environment'], r['method'], r['opponent_ids']) for r in rows] == [
+        ('double_speaker_listener_mpe', 'liom', 'all'),
+        ('double_speaker_listener_mpe', 'nom', '0 1'),
+    ]
+    assert [summarise(tmp_path / group).label for group in ('liom', 'nom')] == ['liom', 'nom, 2 opponents']
     assert out.with_suffix('.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'

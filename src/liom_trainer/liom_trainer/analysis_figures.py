@@ -199,16 +199,35 @@ def draw_groups(
     """
     pyplot = _pyplot()
     figure, axis = pyplot.subplots(figsize=(max(6.0, 1.1 * len(groups) + 2.0), 4.4))
+    averaged = '/'.join(map(str, windows))
     for k, (_, mean, ci95, per_seed) in enumerate(groups):
         error = 0.0 if np.isnan(ci95) else ci95
-        axis.errorbar(k, mean, yerr=error, fmt='o', capsize=5, color='tab:blue', label='_')
-        axis.scatter([k] * len(per_seed), per_seed, s=10, color='tab:gray', alpha=0.7, zorder=3)
-    axis.set_xticks(range(len(groups)), [name for name, *_ in groups], rotation=20, ha='right')
+        first = k == 0
+        axis.errorbar(
+            k,
+            mean,
+            yerr=error,
+            fmt='o',
+            capsize=5,
+            color='tab:blue',
+            label='mean, 95% CI over seeds' if first else '_',
+        )
+        axis.scatter(
+            [k] * len(per_seed),
+            per_seed,
+            s=10,
+            color='tab:gray',
+            alpha=0.7,
+            zorder=3,
+            label=f'one seed: the mean of its last {averaged} evaluations' if first else '_',
+        )
+    labels = [
+        f'{name}\n({len(per_seed)} seed{"s" if len(per_seed) != 1 else ""})'
+        for name, _, _, per_seed in groups
+    ]
+    axis.set_xticks(range(len(groups)), labels, rotation=20, ha='right')
     axis.set_ylabel('evaluation return')
-    axis.set_title(
-        f'{title}\nmean and 95% CI over seeds; grey: each seed, the mean of its last '
-        f'{"/".join(map(str, windows))} evaluations',
-        fontsize='small',
-    )
+    axis.set_title(title, fontsize='small')
+    axis.legend(fontsize='small', loc='best')
     axis.grid(alpha=0.3, axis='y')
     _save(figure, path)

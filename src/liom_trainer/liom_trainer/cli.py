@@ -30,6 +30,7 @@ from liom_trainer import (
     launch,
     offline,
     opponent_training,
+    paper_report,
     render,
     ros_benchmark,
     summary,
@@ -138,6 +139,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     render.add_parser(commands)
     ros_benchmark.add_parser(commands)
     summary.add_parser(commands)
+    paper_report.add_parser(commands)
     goal_bound.add_parser(commands)
     evaluate_runs.add_parser(commands)
     input_scale.add_parser(commands)

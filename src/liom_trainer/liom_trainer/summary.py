@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,6 +62,21 @@ class GroupSummary:
     opponent_return_mean: float = float('nan')
     """The opponent's own return, over seeds as ``return_mean`` (LBF's Table 1 figure)."""
     opponent_return_ci95: float = float('nan')
+    environment: str = ''
+    """The runs' environment (``/``-joined where they differ), from their configurations."""
+    method: str = ''
+    """The runs' method, likewise."""
+    opponent_ids: str = 'all'
+    """The opponent ids the runs trained against, space-separated, or ``all``."""
+
+    @property
+    def label(self) -> str:
+        """What the group is, for a chart: its method and, if not all, how many opponents it trained with."""
+        name = self.method or Path(self.name).name
+        if self.opponent_ids != 'all' and '/' not in self.opponent_ids:
+            count = len(self.opponent_ids.split())
+            name += f', {count} opponent{"s" if count > 1 else ""}'
+        return name
 
     @property
     def opponent_return_differs(self) -> bool:
@@ -92,20 +108,35 @@ def _rows(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(stream))
 
 
-def summarise(group: Path, window: int = 1) -> GroupSummary:
+def _finished(run: Path, rows: list[dict[str, str]]) -> bool:
+    """Whether ``run`` reached the budget of its own configuration."""
+    path = run / 'config.json'
+    if not path.exists():
+        return False
+    budget = json.loads(path.read_text()).get('total_steps')
+    return isinstance(budget, int) and int(rows[-1]['step']) >= budget
+
+
+def summarise(group: Path, window: int = 1, finished: bool = False) -> GroupSummary:
     """Summarise the seeds under ``group``, each seed's return averaged over its last ``window`` evaluations.
 
+    With ``finished`` only the seeds that reached their configured budget count, so that a seed
+    still training does not pull the group back to its step.
+
     Raises:
-        ValueError: ``group`` holds no run with an evaluation after the initial one, or
-            ``window`` is below 1.
+        ValueError: ``group`` holds no run with an evaluation after the initial one (with
+            ``finished``: no finished run), or ``window`` is below 1.
     """
     if window < 1:
         msg = f'the evaluation window must be at least 1, got {window}'
         raise ValueError(msg)
     runs = sorted(path.parent for path in group.glob('seed*/evaluation.csv'))
+    if finished:
+        runs = [run for run in runs if _finished(run, _rows(run))]
     tables = [rows for rows in (_rows(run) for run in runs) if len(rows) > 1]
     if not tables:
-        msg = f'{group}: no seed*/evaluation.csv with an evaluation after step 0'
+        what = 'that reached its budget' if finished else 'with an evaluation after step 0'
+        msg = f'{group}: no seed*/evaluation.csv {what}'
         raise ValueError(msg)
     step = min(int(rows[-1]['step']) for rows in tables)
     # The last row of each seed at or before the common step (LBF seeds evaluate at different steps).
@@ -123,6 +154,11 @@ def summarise(group: Path, window: int = 1) -> GroupSummary:
     paths = [run / 'config.json' for run in runs]
     configs = [json.loads(path.read_text()) for path in paths if path.exists()]
     presets = sorted({_preset_label(config) for config in configs})
+
+    def stored(name: str) -> str:
+        return '/'.join(sorted({str(config.get(name, '')) for config in configs}))
+
+    opponents = {' '.join(str(i) for i in config.get('opponent_ids') or []) or 'all' for config in configs}
     return GroupSummary(
         name=str(group),
         seeds=len(tables),
@@ -137,6 +173,9 @@ def summarise(group: Path, window: int = 1) -> GroupSummary:
         window=window,
         opponent_return_mean=float(opponent.mean()),
         opponent_return_ci95=_ci95(opponent),
+        environment=stored('env'),
+        method=stored('method'),
+        opponent_ids='/'.join(sorted(opponents)) or 'all',
     )
 
 
@@ -219,6 +258,9 @@ def format_table(summaries: list[GroupSummary]) -> str:
 def write_summary(summaries: list[GroupSummary], stem: Path, title: str) -> tuple[Path, Path]:
     """The groups' returns as ``stem.csv`` (one row per group) and ``stem.png`` (mean, 95% CI, seeds).
 
+    Each CSV row also names the group's environment, method and opponent ids, read from its runs'
+    configurations, so that a reader of the CSV (``liom report``) need not parse group names.
+
     The paper's ablation and opponent-count figures (Fig. 6, 7) are such a chart of groups.
     """
     stem.parent.mkdir(parents=True, exist_ok=True)
@@ -226,13 +268,28 @@ def write_summary(summaries: list[GroupSummary], stem: Path, title: str) -> tupl
     with csv_path.open('w', newline='') as stream:
         writer = csv.writer(stream)
         writer.writerow(
-            ['group', 'preset', 'seeds', 'step', 'window', 'return_mean', 'return_ci95', 'per_seed']
+            [
+                'group',
+                'environment',
+                'method',
+                'opponent_ids',
+                'preset',
+                'seeds',
+                'step',
+                'window',
+                'return_mean',
+                'return_ci95',
+                'per_seed',
+            ]
         )
         for s in summaries:
             per_seed = ' '.join(f'{r:.6g}' for r in s.per_seed)
             writer.writerow(
                 [
                     s.name,
+                    s.environment,
+                    s.method,
+                    s.opponent_ids,
                     s.preset,
                     s.seeds,
                     s.step,
@@ -246,7 +303,7 @@ def write_summary(summaries: list[GroupSummary], stem: Path, title: str) -> tupl
 
     draw_groups(
         png_path,
-        [(Path(s.name).name, s.return_mean, s.return_ci95, s.per_seed) for s in summaries],
+        [(s.label, s.return_mean, s.return_ci95, s.per_seed) for s in summaries],
         sorted({s.window for s in summaries}),
         title,
     )
@@ -254,7 +311,20 @@ def write_summary(summaries: list[GroupSummary], stem: Path, title: str) -> tupl
 
 
 def _run(arguments: argparse.Namespace) -> int:
-    summaries = [summarise(group, arguments.window) for group in arguments.groups]
+    groups = arguments.groups
+    if arguments.finished:
+        # A grid still training has groups with no seed at its budget yet: they are left out.
+        groups = [
+            group
+            for group in groups
+            if any(_finished(run.parent, _rows(run.parent)) for run in group.glob('seed*/evaluation.csv'))
+        ]
+        for group in sorted(set(arguments.groups) - set(groups)):
+            print(f'liom summary: {group} has no seed at its budget yet; left out', file=sys.stderr)
+        if not groups:
+            msg = 'no group has a seed that reached its budget'
+            raise ValueError(msg)
+    summaries = [summarise(group, arguments.window, arguments.finished) for group in groups]
     print(format_table(summaries))
     if arguments.out is not None:
         for path in write_summary(summaries, arguments.out, arguments.title or arguments.out.name):
@@ -274,6 +344,12 @@ def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         type=int,
         default=1,
         help="evaluations averaged into each seed's return, up to the common step (default 1: the last)",
+    )
+    parser.add_argument(
+        '--finished',
+        action='store_true',
+        help='count only the seeds that reached their budget (total_steps of their config.json); '
+        'a group with none is left out',
     )
     parser.add_argument(
         '--per-seed', action='store_true', help='also every run at its own last evaluation, collapse flagged'

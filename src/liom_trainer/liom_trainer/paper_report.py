@@ -1,0 +1,376 @@
+"""``liom report``: the analyses' table of ``results/paper.md``, regenerated from the committed CSVs.
+
+Every figure of the table is computed here from the files ``bash results/analyses.sh`` writes
+under ``results/analyses/`` (``liom analyse``, ``liom summary --out``, ``liom curves``), and
+set beside what the paper reports. The table replaces what stands between :data:`BEGIN` and
+:data:`END` in the page; the page's prose around it stays as written. A figure from fewer than
+5 seeds is labelled a lead, and an analysis whose CSV is not there yet says which grid makes it.
+``--check`` writes nothing and fails if the page is not what the CSVs give.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from liom_trainer.curves import format_steps
+from liom_trainer.statistics import confidence_interval, format_estimate
+
+__all__ = [
+    'BEGIN',
+    'END',
+    'FULL_SEEDS',
+    'TASKS',
+    'Task',
+    'add_parser',
+    'estimate',
+    'render_report',
+    'replace_block',
+]
+
+BEGIN = '<!-- liom report: begin (written by `liom report` from results/analyses/; edit that, not this) -->'
+"""The line after which the generated table starts."""
+END = '<!-- liom report: end -->'
+"""The line before which it ends."""
+FULL_SEEDS = 5
+"""Seeds for a result to count; fewer make a lead."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """One of the paper's tasks: where its CSVs are and what the paper says of it."""
+
+    env: str
+    """Environment name, the prefix of the ``liom analyse`` files."""
+    label: str
+    grid: str
+    """Prefix of its grids' files (``<grid>_encoder_inputs.csv``, ``<grid>_decoder_curve.csv``)."""
+    fig3: str
+    table1: tuple[str, str]
+    """The paper's Table 1: the opponent's return with the decoder, with its own policy."""
+    fig6: str
+
+
+TASKS = (
+    Task(
+        'speaker_listener_mpe',
+        'speaker-listener',
+        'sl',
+        'three clusters by the colour only the speaker sees',
+        ('-6.6 +- 0.6', '-6.3 +- 0.2'),
+        'the reward and the observation matter most; (obs, act) overlaps (act, rew)',
+    ),
+    Task(
+        'double_speaker_listener_mpe',
+        'double speaker-listener',
+        'dsl',
+        'three clusters by the colour only the speaker sees',
+        ('-14.6 +- 1.4', '-14.4 +- 1'),
+        'worse without the actions or without the observations; the reward of little use',
+    ),
+    Task(
+        'level_based_foraging_full_sight',
+        'foraging',
+        'lbf',
+        'a panel, not discussed in the text (no private colour)',
+        ('0.27 +- 0.04', '0.34 +- 0.02'),
+        'worse only without the observation',
+    ),
+)
+"""The paper's three tasks, in its order."""
+
+_INPUTS = {
+    'liom': 'full',
+    'liom_obs_act': '(obs, act)',
+    'liom_obs_rew': '(obs, rew)',
+    'liom_act_rew': '(act, rew)',
+}
+"""Fig. 6's variants by method name, in the paper's order."""
+_METHODS = ('liom', 'fiom', 'nom')
+
+
+def _lead(seeds: int) -> str:
+    if seeds >= FULL_SEEDS:
+        return f'{seeds} seeds'
+    return 'one seed: a lead' if seeds == 1 else f'{seeds} seeds: a lead'
+
+
+def estimate(values: Sequence[float] | NDArray[np.float64]) -> str:
+    """Mean +- 95% CI over seeds with the seed count; a single value is shown alone, as a lead."""
+    array = np.asarray(values, np.float64)
+    if len(array) == 0:
+        return 'none'
+    if len(array) == 1:
+        return f'{array[0]:.4g} ({_lead(1)})'
+    return f'{format_estimate(float(array.mean()), float(confidence_interval(array)))} ({_lead(len(array))})'
+
+
+def _read(path: Path) -> list[dict[str, str]]:
+    with path.open(newline='') as stream:
+        return list(csv.DictReader(stream))
+
+
+def _values(rows: list[dict[str, str]], column: str, **match: str) -> list[float]:
+    return [float(r[column]) for r in rows if all(r[k] == v for k, v in match.items())]
+
+
+def _missing(path: Path, maker: str) -> str:
+    return f'not yet: `{path.name}` is made by {maker}'
+
+
+def _embeddings(task: Task, analyses: Path) -> str:
+    path = analyses / f'{task.env}_liom_embeddings_probe.csv'
+    if not path.exists():
+        return _missing(path, '`bash results/analyses.sh embeddings`')
+    rows = _read(path)
+    parts = []
+    for label, name in (('private', 'the private colour'), ('opponent_id', "the opponent's id")):
+        accuracy = _values(rows, 'held_out_accuracy', label=label)
+        if accuracy:
+            chance = float(np.mean(_values(rows, 'chance', label=label)))
+            parts.append(f'{name} {estimate(accuracy)}, chance {chance:.2f}')
+    return 'linear probe of mu(z_20), held-out accuracy: ' + '; '.join(parts)
+
+
+def _convergence(task: Task, analyses: Path) -> str:
+    path = analyses / f'{task.env}_liom_convergence.csv'
+    if not path.exists():
+        return _missing(path, '`bash results/analyses.sh convergence`')
+    rows = {int(r['step']): r for r in _read(path)}
+    # The last step is the reference itself (distance 0), so the curve is read up to the one before.
+    end = max(rows) - 1
+    first, last = rows[min(rows)], rows[end]
+    shown = ', '.join(
+        f't={t}: {float(rows[t]["mean"]):.2f} +- {float(rows[t]["mean"]) - float(rows[t]["ci95_low"]):.2f}'
+        for t in (1, 10, 20, end)
+        if t in rows
+    )
+    fall = 1 - float(last['mean']) / float(first['mean'])
+    seeds = _lead(int(first['seeds']))
+    return f'distance of mu(z_t) to mu(z_{max(rows)}): {shown} ({fall:.0%} below t=1; {seeds})'
+
+
+def _decoder_at_checkpoint(task: Task, analyses: Path) -> tuple[str, str]:
+    path = analyses / f'{task.env}_decoder.csv'
+    if not path.exists():
+        absent = _missing(path, '`bash results/analyses.sh decoder`')
+        return absent, absent
+    rows = _read(path)
+    accuracy = ', '.join(
+        f'{name.upper()} {estimate(_values(rows, "action_accuracy", method=name))}'
+        for name in _METHODS
+        if _values(rows, 'action_accuracy', method=name)
+    )
+    decoder = np.array(_values(rows, 'opponent_return_decoder', method='liom'))
+    policy = np.array(_values(rows, 'opponent_return_policy', method='liom'))
+    episodes = int(next(r['episodes'] for r in rows if r['method'] == 'liom'))
+    difference = decoder - policy
+    half = float(confidence_interval(difference)) if len(difference) > 1 else math.nan
+    altered = (
+        'undecided (one seed)'
+        if math.isnan(half)
+        else ('not significantly altered' if abs(difference.mean()) <= half else 'altered')
+    )
+    table = (
+        f'decoder {estimate(decoder)}, policy {estimate(policy)} ({episodes:,} episodes a seed); '
+        f'decoder - policy on the same episodes {format_estimate(float(difference.mean()), half)}: {altered}'
+    )
+    return accuracy, table
+
+
+def _decoder_curve(task: Task, analyses: Path) -> str:
+    path = analyses / f'{task.grid}_decoder_curve.csv'
+    if not path.exists():
+        return _missing(path, f'`results/ablations/{task.grid}_decoder_curve.grid`, then `liom curves`')
+    rows = _read(path)
+    column = next(c for c in rows[0] if c.startswith('mean_'))
+    parts = []
+    for name in _METHODS:
+        own = [r for r in rows if r['method'] == name]
+        if not own:
+            continue
+        steps = np.array([int(r['step']) for r in own])
+        shown = []
+        for wanted in (1_000_000, int(steps[-1])):
+            row = own[int(np.abs(steps - wanted).argmin())]
+            mean = float(row[column])
+            shown.append(
+                f'{mean:.3f} +- {mean - float(row["ci95_low"]):.3f} at {format_steps(int(row["step"]))}'
+            )
+        parts.append(f'{name.upper()} {", ".join(shown)} ({_lead(int(own[0]["seeds"]))})')
+    return '; '.join(parts)
+
+
+def _separation(mean: float, ci: float, reference: float, reference_ci: float) -> str:
+    if math.isnan(ci) or math.isnan(reference_ci):
+        return 'undecided (one seed)'
+    if mean + ci < reference - reference_ci:
+        return 'below'
+    return 'above' if mean - ci > reference + reference_ci else 'level'
+
+
+def _group_estimate(row: dict[str, str]) -> str:
+    per_seed = [float(v) for v in row['per_seed'].split()]
+    return estimate(per_seed)
+
+
+def _encoder_inputs(task: Task, analyses: Path) -> str:
+    path = analyses / f'{task.grid}_encoder_inputs.csv'
+    if not path.exists():
+        return _missing(
+            path, f'`results/ablations/{task.grid}_encoder_inputs.grid`, then `liom summary --out`'
+        )
+    rows = {r['method']: r for r in _read(path)}
+    parts = [f'{label} {_group_estimate(rows[name])}' for name, label in _INPUTS.items() if name in rows]
+    verdict = ''
+    if 'liom' in rows:
+        full = rows['liom']
+        found = {
+            label: _separation(
+                float(rows[name]['return_mean']),
+                float(rows[name]['return_ci95']),
+                float(full['return_mean']),
+                float(full['return_ci95']),
+            )
+            for name, label in _INPUTS.items()
+            if name in rows and name != 'liom'
+        }
+        verdict = '; against full LIOM: ' + ', '.join(f'{label} {side}' for label, side in found.items())
+    return '; '.join(parts) + verdict
+
+
+def _opponent_count(analyses: Path) -> str:
+    path = analyses / 'dsl_opponent_count.csv'
+    if not path.exists():
+        return _missing(path, '`results/ablations/dsl_opponent_count.grid`, then `liom summary --out`')
+    by_count: dict[str, dict[str, dict[str, str]]] = {}
+    for row in _read(path):
+        count = 'all' if row['opponent_ids'] == 'all' else str(len(row['opponent_ids'].split()))
+        by_count.setdefault(count, {})[row['method']] = row
+    order = sorted(by_count, key=lambda k: math.inf if k == 'all' else int(k))
+    lines = []
+    for count in order:
+        methods = by_count[count]
+        shown = ', '.join(f'{m.upper()} {_group_estimate(methods[m])}' for m in _METHODS if m in methods)
+        lines.append(f'k = {count}: {shown}')
+    return '<br>'.join(lines)
+
+
+def _held_out(task: Task, analyses: Path) -> str:
+    path = analyses / f'{task.env}_held_out.csv'
+    if not path.exists():
+        return _missing(path, '`bash results/analyses.sh held-out`')
+    rows = _read(path)
+    parts = []
+    for name in _METHODS:
+        seen = _values(rows, 'return_mean', method=name, opponent_set='training')
+        if seen:
+            held = _values(rows, 'return_mean', method=name, opponent_set='held_out')
+            parts.append(f'{name.upper()} {estimate(seen)} seen, {estimate(held)} held out')
+    verdict = ''
+    liom = np.array(_values(rows, 'return_mean', method='liom', opponent_set='held_out'))
+    nom = np.array(_values(rows, 'return_mean', method='nom', opponent_set='held_out'))
+    if len(liom) > 1 and len(nom) > 1:
+        survives = liom.mean() - confidence_interval(liom) > nom.mean() + confidence_interval(nom)
+        verdict = (
+            f"; LIOM's advantage over NOM held out (LIOM - CI > NOM + CI): {'yes' if survives else 'no'}"
+        )
+    return '; '.join(parts) + verdict
+
+
+def render_report(analyses: Path) -> str:
+    """The Markdown table of every analysis of every task, computed from the CSVs under ``analyses``."""
+    rows: list[tuple[str, str, str, str]] = []
+    for task in TASKS:
+        rows.append(('Fig 3', task.label, task.fig3, _embeddings(task, analyses)))
+    for task in TASKS:
+        rows.append(
+            ('Fig 4', task.label, 'decreases through time in all tasks', _convergence(task, analyses))
+        )
+    decoders = {task.env: _decoder_at_checkpoint(task, analyses) for task in TASKS}
+    for task in TASKS:
+        paper = 'lowest in LBF, whose RL opponents are stochastic'
+        rows.append(('Fig 5, at 10M', task.label, paper, decoders[task.env][0]))
+    for task in TASKS:
+        rows.append(('Fig 5, over training', task.label, '', _decoder_curve(task, analyses)))
+    for task in TASKS:
+        paper = f'decoder {task.table1[0]}, policy {task.table1[1]}; "not significantly altered"'
+        rows.append(('Table 1', task.label, paper, decoders[task.env][1]))
+    for task in TASKS:
+        rows.append(('Fig 6', task.label, task.fig6, _encoder_inputs(task, analyses)))
+    rows.append(
+        (
+            'Fig 7',
+            'double speaker-listener',
+            'k = 1: all three equal; as k grows NOM falls steeply, FIOM and LIOM slowly',
+            _opponent_count(analyses),
+        )
+    )
+    for task in TASKS:
+        rows.append(('held-out opponents', task.label, '(not in the paper)', _held_out(task, analyses)))
+    lines = [
+        f'Mean +- 95% CI (Student t) over seeds; fewer than {FULL_SEEDS} seeds is a lead. Computed by',
+        '`liom report` from the CSVs of `results/analyses/`, which `bash results/analyses.sh` writes.',
+        '',
+        '| analysis | task | paper | ours |',
+        '|---|---|---|---|',
+    ]
+    lines += [f'| {analysis} | {task} | {paper} | {ours} |' for analysis, task, paper, ours in rows]
+    return '\n'.join(lines)
+
+
+def replace_block(page: str, block: str) -> str:
+    """``page`` with the text between its :data:`BEGIN` and :data:`END` lines replaced by ``block``.
+
+    Raises:
+        ValueError: The page lacks either line, or has them out of order or more than once.
+    """
+    lines = page.split('\n')
+    begins = [i for i, line in enumerate(lines) if line == BEGIN]
+    ends = [i for i, line in enumerate(lines) if line == END]
+    if len(begins) != 1 or len(ends) != 1 or begins[0] > ends[0]:
+        msg = f'the page needs one line {BEGIN!r} and, after it, one line {END!r}'
+        raise ValueError(msg)
+    return '\n'.join([*lines[: begins[0] + 1], block, *lines[ends[0] :]])
+
+
+def _run(arguments: argparse.Namespace) -> int:
+    page = arguments.paper.read_text()
+    updated = replace_block(page, render_report(arguments.analyses))
+    if arguments.check:
+        if updated != page:
+            print(
+                f'{arguments.paper} is not what {arguments.analyses} gives: run liom report', file=sys.stderr
+            )
+            return 1
+        print(f'{arguments.paper} is up to date')
+        return 0
+    if updated != page:
+        arguments.paper.write_text(updated)
+    print(f'wrote {arguments.paper}' if updated != page else f'{arguments.paper} is up to date')
+    return 0
+
+
+def add_parser(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``liom report``."""
+    parser = commands.add_parser(
+        'report', help="regenerate the analyses' table of results/paper.md from results/analyses/"
+    )
+    parser.add_argument(
+        '--analyses', type=Path, default=Path('results/analyses'), help='directory of the analyses CSVs'
+    )
+    parser.add_argument(
+        '--paper', type=Path, default=Path('results/paper.md'), help='the page holding the table'
+    )
+    parser.add_argument(
+        '--check', action='store_true', help='write nothing; fail if the page is not what the CSVs give'
+    )
+    parser.set_defaults(run=_run)
