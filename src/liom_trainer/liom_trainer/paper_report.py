@@ -14,7 +14,7 @@ import argparse
 import csv
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -95,6 +95,8 @@ _INPUTS = {
 }
 """Fig. 6's variants by method name, in the paper's order."""
 _METHODS = ('liom', 'fiom', 'nom')
+Rows = list[dict[str, str]]
+"""A CSV file's rows by column name."""
 
 
 def _lead(seeds: int) -> str:
@@ -113,24 +115,16 @@ def estimate(values: Sequence[float] | NDArray[np.float64]) -> str:
     return f'{format_estimate(float(array.mean()), float(confidence_interval(array)))} ({_lead(len(array))})'
 
 
-def _read(path: Path) -> list[dict[str, str]]:
+def _read(path: Path) -> Rows:
     with path.open(newline='') as stream:
         return list(csv.DictReader(stream))
 
 
-def _values(rows: list[dict[str, str]], column: str, **match: str) -> list[float]:
+def _values(rows: Rows, column: str, **match: str) -> list[float]:
     return [float(r[column]) for r in rows if all(r[k] == v for k, v in match.items())]
 
 
-def _missing(path: Path, maker: str) -> str:
-    return f'not yet: `{path.name}` is made by {maker}'
-
-
-def _embeddings(task: Task, analyses: Path) -> str:
-    path = analyses / f'{task.env}_liom_embeddings_probe.csv'
-    if not path.exists():
-        return _missing(path, '`bash results/analyses.sh embeddings`')
-    rows = _read(path)
+def _embeddings(rows: Rows) -> str:
     parts = []
     for label, name in (('private', 'the private colour'), ('opponent_id', "the opponent's id")):
         accuracy = _values(rows, 'held_out_accuracy', label=label)
@@ -140,11 +134,8 @@ def _embeddings(task: Task, analyses: Path) -> str:
     return 'linear probe of mu(z_20), held-out accuracy: ' + '; '.join(parts)
 
 
-def _convergence(task: Task, analyses: Path) -> str:
-    path = analyses / f'{task.env}_liom_convergence.csv'
-    if not path.exists():
-        return _missing(path, '`bash results/analyses.sh convergence`')
-    rows = {int(r['step']): r for r in _read(path)}
+def _convergence(table: Rows) -> str:
+    rows = {int(r['step']): r for r in table}
     # The last step is the reference itself (distance 0), so the curve is read up to the one before.
     end = max(rows) - 1
     first, last = rows[min(rows)], rows[end]
@@ -158,17 +149,15 @@ def _convergence(task: Task, analyses: Path) -> str:
     return f'distance of mu(z_t) to mu(z_{max(rows)}): {shown} ({fall:.0%} below t=1; {seeds})'
 
 
-def _decoder_at_checkpoint(task: Task, analyses: Path) -> tuple[str, str]:
-    path = analyses / f'{task.env}_decoder.csv'
-    if not path.exists():
-        absent = _missing(path, '`bash results/analyses.sh decoder`')
-        return absent, absent
-    rows = _read(path)
-    accuracy = ', '.join(
+def _decoder_accuracy(rows: Rows) -> str:
+    return ', '.join(
         f'{name.upper()} {estimate(_values(rows, "action_accuracy", method=name))}'
         for name in _METHODS
         if _values(rows, 'action_accuracy', method=name)
     )
+
+
+def _decoder_as_opponent(rows: Rows) -> str:
     decoder = np.array(_values(rows, 'opponent_return_decoder', method='liom'))
     policy = np.array(_values(rows, 'opponent_return_policy', method='liom'))
     episodes = int(next(r['episodes'] for r in rows if r['method'] == 'liom'))
@@ -179,18 +168,13 @@ def _decoder_at_checkpoint(task: Task, analyses: Path) -> tuple[str, str]:
         if math.isnan(half)
         else ('not significantly altered' if abs(difference.mean()) <= half else 'altered')
     )
-    table = (
+    return (
         f'decoder {estimate(decoder)}, policy {estimate(policy)} ({episodes:,} episodes a seed); '
         f'decoder - policy on the same episodes {format_estimate(float(difference.mean()), half)}: {altered}'
     )
-    return accuracy, table
 
 
-def _decoder_curve(task: Task, analyses: Path) -> str:
-    path = analyses / f'{task.grid}_decoder_curve.csv'
-    if not path.exists():
-        return _missing(path, f'`results/ablations/{task.grid}_decoder_curve.grid`, then `liom curves`')
-    rows = _read(path)
+def _decoder_curve(rows: Rows) -> str:
     column = next(c for c in rows[0] if c.startswith('mean_'))
     parts = []
     for name in _METHODS:
@@ -222,13 +206,8 @@ def _group_estimate(row: dict[str, str]) -> str:
     return estimate(per_seed)
 
 
-def _encoder_inputs(task: Task, analyses: Path) -> str:
-    path = analyses / f'{task.grid}_encoder_inputs.csv'
-    if not path.exists():
-        return _missing(
-            path, f'`results/ablations/{task.grid}_encoder_inputs.grid`, then `liom summary --out`'
-        )
-    rows = {r['method']: r for r in _read(path)}
+def _encoder_inputs(table: Rows) -> str:
+    rows = {r['method']: r for r in table}
     parts = [f'{label} {_group_estimate(rows[name])}' for name, label in _INPUTS.items() if name in rows]
     verdict = ''
     if 'liom' in rows:
@@ -247,12 +226,9 @@ def _encoder_inputs(task: Task, analyses: Path) -> str:
     return '; '.join(parts) + verdict
 
 
-def _opponent_count(analyses: Path) -> str:
-    path = analyses / 'dsl_opponent_count.csv'
-    if not path.exists():
-        return _missing(path, '`results/ablations/dsl_opponent_count.grid`, then `liom summary --out`')
+def _opponent_count(rows: Rows) -> str:
     by_count: dict[str, dict[str, dict[str, str]]] = {}
-    for row in _read(path):
+    for row in rows:
         count = 'all' if row['opponent_ids'] == 'all' else str(len(row['opponent_ids'].split()))
         by_count.setdefault(count, {})[row['method']] = row
     order = sorted(by_count, key=lambda k: math.inf if k == 'all' else int(k))
@@ -264,11 +240,7 @@ def _opponent_count(analyses: Path) -> str:
     return '<br>'.join(lines)
 
 
-def _held_out(task: Task, analyses: Path) -> str:
-    path = analyses / f'{task.env}_held_out.csv'
-    if not path.exists():
-        return _missing(path, '`bash results/analyses.sh held-out`')
-    rows = _read(path)
+def _held_out(rows: Rows) -> str:
     parts = []
     for name in _METHODS:
         seen = _values(rows, 'return_mean', method=name, opponent_set='training')
@@ -286,36 +258,96 @@ def _held_out(task: Task, analyses: Path) -> str:
     return '; '.join(parts) + verdict
 
 
+@dataclass(frozen=True)
+class _Analysis:
+    """One row of the table per task: what the paper found and how ours is computed."""
+
+    name: str
+    paper: Callable[[Task], str]
+    file: str
+    """The CSV under the analyses directory, ``{env}`` and ``{grid}`` standing for the task's."""
+    make: Callable[[Rows], str]
+    maker: str
+    """What writes the file, ``{grid}`` standing for the task's."""
+    envs: tuple[str, ...] = ()
+    """The tasks it is made for; empty: all three."""
+
+
+def _script(analysis: str) -> str:
+    return f'`bash results/analyses.sh {analysis}`'
+
+
+_ANALYSES = (
+    _Analysis(
+        'Fig 3', lambda t: t.fig3, '{env}_liom_embeddings_probe.csv', _embeddings, _script('embeddings')
+    ),
+    _Analysis(
+        'Fig 4',
+        lambda t: 'decreases through time in all tasks',
+        '{env}_liom_convergence.csv',
+        _convergence,
+        _script('convergence'),
+    ),
+    _Analysis(
+        'Fig 5, at 10M',
+        lambda t: 'lowest in LBF, whose RL opponents are stochastic',
+        '{env}_decoder.csv',
+        _decoder_accuracy,
+        _script('decoder'),
+    ),
+    _Analysis(
+        'Fig 5, over training',
+        lambda t: 'not in the text (asked by the issue: accuracy against training steps)',
+        '{grid}_decoder_curve.csv',
+        _decoder_curve,
+        '`results/ablations/{grid}_decoder_curve.grid`, then `liom curves`',
+    ),
+    _Analysis(
+        'Table 1',
+        lambda t: f'decoder {t.table1[0]}, policy {t.table1[1]}; "not significantly altered"',
+        '{env}_decoder.csv',
+        _decoder_as_opponent,
+        _script('decoder'),
+    ),
+    _Analysis(
+        'Fig 6',
+        lambda t: t.fig6,
+        '{grid}_encoder_inputs.csv',
+        _encoder_inputs,
+        '`results/ablations/{grid}_encoder_inputs.grid`, then `liom summary --out`',
+    ),
+    _Analysis(
+        'Fig 7',
+        lambda t: 'k = 1: all three equal; as k grows NOM falls steeply, FIOM and LIOM slowly',
+        '{grid}_opponent_count.csv',
+        _opponent_count,
+        '`results/ablations/{grid}_opponent_count.grid`, then `liom summary --out`',
+        envs=('double_speaker_listener_mpe',),
+    ),
+    _Analysis(
+        'held-out opponents',
+        lambda t: '(not in the paper)',
+        '{env}_held_out.csv',
+        _held_out,
+        _script('held-out'),
+    ),
+)
+"""The table's analyses in the paper's order, the held-out opponents (not in the paper) last."""
+
+
 def render_report(analyses: Path) -> str:
     """The Markdown table of every analysis of every task, computed from the CSVs under ``analyses``."""
     rows: list[tuple[str, str, str, str]] = []
-    for task in TASKS:
-        rows.append(('Fig 3', task.label, task.fig3, _embeddings(task, analyses)))
-    for task in TASKS:
-        rows.append(
-            ('Fig 4', task.label, 'decreases through time in all tasks', _convergence(task, analyses))
-        )
-    decoders = {task.env: _decoder_at_checkpoint(task, analyses) for task in TASKS}
-    for task in TASKS:
-        paper = 'lowest in LBF, whose RL opponents are stochastic'
-        rows.append(('Fig 5, at 10M', task.label, paper, decoders[task.env][0]))
-    for task in TASKS:
-        rows.append(('Fig 5, over training', task.label, '', _decoder_curve(task, analyses)))
-    for task in TASKS:
-        paper = f'decoder {task.table1[0]}, policy {task.table1[1]}; "not significantly altered"'
-        rows.append(('Table 1', task.label, paper, decoders[task.env][1]))
-    for task in TASKS:
-        rows.append(('Fig 6', task.label, task.fig6, _encoder_inputs(task, analyses)))
-    rows.append(
-        (
-            'Fig 7',
-            'double speaker-listener',
-            'k = 1: all three equal; as k grows NOM falls steeply, FIOM and LIOM slowly',
-            _opponent_count(analyses),
-        )
-    )
-    for task in TASKS:
-        rows.append(('held-out opponents', task.label, '(not in the paper)', _held_out(task, analyses)))
+    for analysis in _ANALYSES:
+        for task in TASKS:
+            if analysis.envs and task.env not in analysis.envs:
+                continue
+            path = analyses / analysis.file.format(env=task.env, grid=task.grid)
+            if path.exists():
+                ours = analysis.make(_read(path))
+            else:
+                ours = f'not yet: `{path.name}` is made by {analysis.maker.format(grid=task.grid)}'
+            rows.append((analysis.name, task.label, analysis.paper(task), ours))
     lines = [
         f'Mean +- 95% CI (Student t) over seeds; fewer than {FULL_SEEDS} seeds is a lead. Computed by',
         '`liom report` from the CSVs of `results/analyses/`, which `bash results/analyses.sh` writes.',
