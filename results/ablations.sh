@@ -9,6 +9,8 @@
 # so that a fresh checkout continues it. --snapshot does only that copying and the summary, for
 # committing a grid whose runs are still training. With WINDOW=N the summary is given again with
 # each seed's return the mean of its last N evaluations (up to the step all seeds reached).
+# With KEEP_CHECKPOINTS=1 the checkpoint of every finished run is also copied to
+# results/ablations/<name>_checkpoints/<variant>/seed<k>/, for the analyses that play it.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 # shellcheck source=results/grid_runs.sh
@@ -29,6 +31,7 @@ mkdir -p "$RUNS"
 publish() {
     local groups=() variant
     publish_runs "$RUNS" "$out"
+    if [ "${KEEP_CHECKPOINTS:-0}" = 1 ]; then keep_checkpoints "$RUNS" "${out}_checkpoints"; fi
     for variant in "$out"/*/; do groups+=("${variant%/}"); done
     (
         cd "$root"

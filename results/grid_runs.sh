@@ -27,6 +27,20 @@ publish_runs() {
     done
 }
 
+# Copy the checkpoint of every run under RUNS that reached its budget to the same place under
+# KEPT (only the checkpoint: its evaluation and configuration are published beside the grid).
+keep_checkpoints() {
+    local runs=$1 kept=$2 run copy
+    for run in "$runs"/*/seed*/; do
+        run=${run%/}
+        [ -e "$run/checkpoint.npz" ] && [ -e "$run/evaluation.csv" ] || continue
+        [ "$(last_step "$run")" -ge "$(budget "$run")" ] || continue
+        copy=$kept/${run#"$runs"/}
+        mkdir -p "$copy"
+        cp "$run/checkpoint.npz" "$copy/"
+    done
+}
+
 # A run under PUBLISHED with a checkpoint that this clone has not trained yet continues from it:
 # the three files go to the same place under RUNS.
 restore_runs() {

@@ -22,8 +22,8 @@ def _checkout(root: Path) -> Path:
     return root
 
 
-def _ablations(root: Path, steps: int, *flags: str, window: int | None = None) -> str:
-    environment = {'STEPS': str(steps), 'SEEDS': '0', 'JOBS': '1'}
+def _ablations(root: Path, steps: int, *flags: str, window: int | None = None, keep: bool = False) -> str:
+    environment = {'STEPS': str(steps), 'SEEDS': '0', 'JOBS': '1', 'KEEP_CHECKPOINTS': '1' if keep else '0'}
     if window is not None:
         environment['WINDOW'] = str(window)
     return run_script(root, 'ablations.sh', *flags, GRID, **environment)
@@ -36,10 +36,15 @@ def _steps(path: Path) -> list[int]:
 
 def test_a_grid_is_published_and_a_fresh_checkout_resumes_an_unfinished_run(tmp_path):
     first = _checkout(tmp_path / 'first')
-    out = _ablations(first, 1000)
+    out = _ablations(first, 1000, keep=True)
     published = first / 'results' / 'ablations' / 'tiny' / 'tiny_nom' / 'seed0'
     assert _steps(published / 'evaluation.csv')[-1] == 1000
     assert not (published / 'checkpoint.npz').exists()  # finished: its checkpoint stays out
+    # ... except where asked to keep it, for the analyses, apart from the grid's results.
+    trained = first / 'runs' / 'ablations' / 'tiny' / 'tiny_nom' / 'seed0' / 'checkpoint.npz'
+    kept = first / 'results' / 'ablations' / 'tiny_checkpoints' / 'tiny_nom' / 'seed0'
+    assert sorted(p.name for p in kept.iterdir()) == ['checkpoint.npz']
+    assert (kept / 'checkpoint.npz').read_bytes() == trained.read_bytes()
     assert 'results/ablations/tiny/tiny_nom' in (first / 'results' / 'ablations' / 'tiny.md').read_text()
     assert 'tiny_nom' in out
 
