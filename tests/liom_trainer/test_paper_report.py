@@ -149,7 +149,7 @@ def test_fig_6_sets_each_input_variant_beside_full_liom(tmp_path):
 
 
 def test_fig_7_lists_each_number_of_opponents_with_all_of_them_last(tmp_path):
-    groups = [_group(m, [-15.0, -15.2, -15.1]) for m in ('liom', 'nom')]
+    groups = [_group('liom', [-12.0, -12.2, -12.1]), _group('nom', [-15.0, -15.2, -15.1])]
     groups += [
         _group(m, [-9.0 - k, -9.1 - k, -9.2 - k], ids)
         for k, ids in ((0, '0'), (1, '0 1'))
@@ -159,7 +159,9 @@ def test_fig_7_lists_each_number_of_opponents_with_all_of_them_last(tmp_path):
     row = _row(render_report(tmp_path), 'Fig 7', 'double speaker-listener')
     lines = row.split(' | ')[-1].removesuffix(' |').split('<br>')
     assert [line.split(':')[0] for line in lines] == ['k = 1', 'k = 2', 'k = all']
-    assert lines[1] == f'k = 2: LIOM {estimate([-10.0, -10.1, -10.2])}, NOM {estimate([-10.0, -10.1, -10.2])}'
+    same = estimate([-10.0, -10.1, -10.2])
+    assert lines[1] == f'k = 2: LIOM {same}, NOM {same} (LIOM against NOM: level)'
+    assert lines[2].endswith('(LIOM against NOM: above)')
 
 
 def test_the_block_between_the_markers_is_replaced_and_the_rest_kept():

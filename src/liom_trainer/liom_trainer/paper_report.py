@@ -236,6 +236,15 @@ def _opponent_count(rows: Rows) -> str:
     for count in order:
         methods = by_count[count]
         shown = ', '.join(f'{m.upper()} {_group_estimate(methods[m])}' for m in _METHODS if m in methods)
+        if 'liom' in methods and 'nom' in methods:
+            liom, nom = methods['liom'], methods['nom']
+            side = _separation(
+                float(liom['return_mean']),
+                float(liom['return_ci95']),
+                float(nom['return_mean']),
+                float(nom['return_ci95']),
+            )
+            shown += f' (LIOM against NOM: {side})'
         lines.append(f'k = {count}: {shown}')
     return '<br>'.join(lines)
 
