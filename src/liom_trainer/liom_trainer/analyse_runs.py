@@ -90,6 +90,23 @@ def _write(path: Path, header: list[str], rows: list[list[object]]) -> None:
         writer.writerows(rows)
 
 
+def _write_per_environment(
+    out: Path,
+    analysis: str,
+    header: list[str],
+    rows: dict[str, list[list[object]]],
+    draw: Callable[[Path, str], None],
+) -> list[Path]:
+    """Write ``<env>_<analysis>.csv`` of each environment's rows and draw its ``.png`` beside it."""
+    written = []
+    for env, env_rows in rows.items():
+        stem = out / f'{env}_{analysis}'
+        _write(stem.with_suffix('.csv'), header, env_rows)
+        draw(stem.with_suffix('.png'), env)
+        written += [stem.with_suffix('.csv'), stem.with_suffix('.png')]
+    return written
+
+
 def _estimate(values: Sequence[float]) -> str:
     array = np.asarray(values, np.float64)
     return f'{array.mean():.3f} (one seed)' if len(array) < 2 else format_mean(array)
@@ -238,27 +255,20 @@ def analyse_decoder(groups: list[Group], episodes: int, seed: int, out: Path) ->
             f"opponent's return with the decoder {_estimate(with_decoder)}, "
             f'with its policy {_estimate(with_policy)} ({len(runs)} seeds x {episodes:,} episodes)'
         )
-    written = []
-    for env, rows in by_env.items():
-        stem = out / f'{env}_decoder'
-        _write(
-            stem.with_suffix('.csv'),
-            [
-                'method',
-                'seed',
-                'trained_steps',
-                'action_accuracy',
-                'accuracy_per_component',
-                'states_scored',
-                'episodes',
-                'opponent_return_decoder',
-                'opponent_return_policy',
-            ],
-            rows,
-        )
-        analysis_figures.draw_decoder(stem.with_suffix('.png'), summary[env], env)
-        written += [stem.with_suffix('.csv'), stem.with_suffix('.png')]
-    return written
+    header = [
+        'method',
+        'seed',
+        'trained_steps',
+        'action_accuracy',
+        'accuracy_per_component',
+        'states_scored',
+        'episodes',
+        'opponent_return_decoder',
+        'opponent_return_policy',
+    ]
+    return _write_per_environment(
+        out, 'decoder', header, by_env, lambda png, env: analysis_figures.draw_decoder(png, summary[env], env)
+    )
 
 
 def analyse_held_out(groups: list[Group], episodes: int, seed: int, out: Path) -> list[Path]:
@@ -298,17 +308,11 @@ def analyse_held_out(groups: list[Group], episodes: int, seed: int, out: Path) -
             f'against the held-out ones {_estimate(returns["held_out"])}{decoded} '
             f'({len(runs)} seeds x {episodes:,} episodes)'
         )
-    written = []
-    for env, rows in by_env.items():
-        stem = out / f'{env}_held_out'
-        _write(
-            stem.with_suffix('.csv'),
-            ['method', 'seed', 'opponent_set', 'episodes', 'return_mean', 'decoder_accuracy'],
-            rows,
-        )
-        analysis_figures.draw_held_out(stem.with_suffix('.png'), summary[env], env)
-        written += [stem.with_suffix('.csv'), stem.with_suffix('.png')]
-    return written
+    header = ['method', 'seed', 'opponent_set', 'episodes', 'return_mean', 'decoder_accuracy']
+    draw = analysis_figures.draw_held_out
+    return _write_per_environment(
+        out, 'held_out', header, by_env, lambda png, env: draw(png, summary[env], env)
+    )
 
 
 _ANALYSES: dict[str, tuple[Callable[[list[Group], int, int, Path], list[Path]], int, str]] = {
