@@ -65,15 +65,19 @@ drawn() {
 }
 
 grid_figure() {
-    local analysis=$1 g groups
+    local analysis=$1 g groups m run methods
     case $analysis in
         decoder-curve)
             for g in sl dsl lbf; do
-                groups=$(grid_groups "${g}_decoder_curve")
-                [ -n "$groups" ] || { echo "analyses: ${g}_decoder_curve has no runs yet; skipped"; continue; }
+                # Each method as far as it has come; one not started yet is left out of the figure.
+                methods=()
+                for m in liom fiom; do
+                    run=results/ablations/${g}_decoder_curve/${m}_$g
+                    if [ -d "$root/$run" ]; then methods+=("$m=$run"); fi
+                done
+                [ ${#methods[@]} -gt 0 ] || { echo "analyses: ${g}_decoder_curve has no runs yet; skipped"; continue; }
                 (cd "$root" && drawn "${g}_decoder_curve" "$liom" curves --column eval_decoder_accuracy \
-                    --method "liom=results/ablations/${g}_decoder_curve/liom_$g" \
-                    "fiom=results/ablations/${g}_decoder_curve/fiom_$g" --out "results/analyses/${g}_decoder_curve" \
+                    --method "${methods[@]}" --out "results/analyses/${g}_decoder_curve" \
                     --title "${task[$g]}: the decoder's action accuracy at step 20 (Fig. 5)")
             done ;;
         encoder-inputs)

@@ -14,16 +14,29 @@ from liom_trainer.paper_report import BEGIN, END, estimate
 from liom_trainer.training import CSV_COLUMNS
 
 
-def _run(run: Path, method: str, returns: list[float], budget: int) -> None:
-    """A run of ``method`` with one evaluation per 1,000 steps, ``budget`` its configured total."""
+def _run(
+    run: Path, method: str, returns: list[float], budget: int, env: str = 'speaker_listener_mpe'
+) -> None:
+    """A run of ``method`` with one evaluation per 1,000 steps, ``budget`` its configured total.
+
+    Its decoder's accuracy at each evaluation is the return's share of the last one.
+    """
     run.mkdir(parents=True)
-    config = TrainConfig.from_preset('default', env='speaker_listener_mpe', method=method, total_steps=budget)
+    config = TrainConfig.from_preset('default', env=env, method=method, total_steps=budget)
     (run / 'config.json').write_text(json.dumps(config.to_json()))
     with (run / 'evaluation.csv').open('w', newline='') as stream:
         writer = csv.DictWriter(stream, CSV_COLUMNS, restval='nan')
         writer.writeheader()
         for k, value in enumerate(returns):
-            writer.writerow({'step': 1000 * k, 'eval_return_mean': value, 'eval_opponent_return_mean': value})
+            accuracy = returns[-1] / value
+            writer.writerow(
+                {
+                    'step': 1000 * k,
+                    'eval_return_mean': value,
+                    'eval_opponent_return_mean': value,
+                    'eval_decoder_accuracy': accuracy,
+                }
+            )
 
 
 def _checkout(root: Path) -> Path:
@@ -61,3 +74,24 @@ def test_fig_6_is_drawn_from_the_finished_seeds_and_the_paper_page_is_rewritten(
     assert '| Fig 6 | speaker-listener | ' in page
     assert f'full {estimate([-55 / 3, -18.0])}; (obs, act) {estimate([-23.5])}' in page
     assert page.endswith(f'{END}\n\nprose kept\n')
+
+
+def test_fig_5s_curve_draws_each_method_that_has_started_and_skips_a_grid_without_runs(tmp_path):
+    root = _checkout(tmp_path / 'project')
+    curve = root / 'results' / 'ablations' / 'dsl_decoder_curve'
+    _run(curve / 'liom_dsl' / 'seed0', 'liom', [-40.0, -20.0, -16.0], 10_000, 'double_speaker_listener_mpe')
+
+    out = run_script(root, 'analyses.sh', 'decoder-curve', 'report')
+
+    # FIOM has not started: the figure has LIOM alone, as far as it has come.
+    assert 'sl_decoder_curve has no runs yet; skipped' in out
+    figure = root / 'results' / 'analyses' / 'dsl_decoder_curve'
+    with figure.with_suffix('.csv').open(newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    assert {r['method'] for r in rows} == {'liom'}
+    assert [float(r['mean_eval_decoder_accuracy']) for r in rows] == [0.4, 0.8, 1.0]
+    assert figure.with_suffix('.png').stat().st_size > 0
+    page = (root / 'results' / 'paper.md').read_text()
+    row = next(line for line in page.splitlines() if line.startswith('| Fig 5, over training | double'))
+    assert 'LIOM 1.000 at 2k, 1.000 at 2k (one seed: a lead)' in row
+    assert 'FIOM' not in row

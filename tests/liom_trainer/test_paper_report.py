@@ -135,6 +135,21 @@ def test_table_1_pairs_the_decoder_with_the_policy_on_the_same_episodes(tmp_path
     assert f'LIOM {estimate([0.41] * 5)}, FIOM {estimate([0.42, 0.42])}' in accuracy
 
 
+def test_fig_5_over_training_reads_each_method_at_1m_and_at_its_last_step(tmp_path):
+    header = ['method', 'step', 'seeds', 'mean_eval_decoder_accuracy', 'ci95_low', 'ci95_high']
+    rows: list[list[object]] = [
+        ['liom', step, 2, mean, mean - 0.05, mean + 0.05]
+        for step, mean in ((0, 0.1), (800_000, 0.5), (1_100_000, 0.6), (3_000_000, 0.9))
+    ]
+    rows += [['fiom', 0, 1, 0.2, 'nan', 'nan'], ['fiom', 1_000_000, 1, 0.7, 'nan', 'nan']]
+    _write(tmp_path / 'dsl_decoder_curve.csv', header, rows)
+    row = _row(render_report(tmp_path), 'Fig 5, over training', 'double speaker-listener')
+    # The nearest evaluation to 1M; a method of one seed has no interval and says so.
+    assert 'LIOM 0.600 +- 0.050 at 1.1M, 0.900 +- 0.050 at 3M (2 seeds: a lead)' in row
+    assert 'FIOM 0.700 at 1M, 0.700 at 1M (one seed: a lead)' in row
+    assert 'nan' not in row
+
+
 def test_fig_6_sets_each_input_variant_beside_full_liom(tmp_path):
     groups = [
         _group('liom', [-12.5, -12.7, -12.6]),

@@ -185,10 +185,10 @@ def _decoder_curve(rows: Rows) -> str:
         shown = []
         for wanted in (1_000_000, int(steps[-1])):
             row = own[int(np.abs(steps - wanted).argmin())]
-            mean = float(row[column])
-            shown.append(
-                f'{mean:.3f} +- {mean - float(row["ci95_low"]):.3f} at {format_steps(int(row["step"]))}'
-            )
+            mean, half = float(row[column]), float(row[column]) - float(row['ci95_low'])
+            # One seed has no interval: its value alone, as estimate() shows it.
+            value = f'{mean:.3f}' if math.isnan(half) else f'{mean:.3f} +- {half:.3f}'
+            shown.append(f'{value} at {format_steps(int(row["step"]))}')
         parts.append(f'{name.upper()} {", ".join(shown)} ({_lead(int(own[0]["seeds"]))})')
     return '; '.join(parts)
 
