@@ -163,6 +163,14 @@ def test_fig_6_sets_each_input_variant_beside_full_liom(tmp_path):
     assert 'against full LIOM: (obs, act) below, (obs, rew) level, (act, rew) undecided (one seed)' in row
 
 
+def test_fig_6_with_full_liom_alone_says_no_variant_has_finished(tmp_path):
+    write_summary([_group('liom', [0.23, 0.24, 0.22])], tmp_path / 'lbf_encoder_inputs', 'Fig 6')
+    row = _row(render_report(tmp_path), 'Fig 6', 'foraging')
+    assert row.endswith(
+        f'full {estimate([0.23, 0.24, 0.22])}; no ablated variant has a seed at its budget yet |'
+    )
+
+
 def test_fig_7_lists_each_number_of_opponents_with_all_of_them_last(tmp_path):
     groups = [_group('liom', [-12.0, -12.2, -12.1]), _group('nom', [-15.0, -15.2, -15.1])]
     groups += [

@@ -223,6 +223,8 @@ def _encoder_inputs(table: Rows) -> str:
             if name in rows and name != 'liom'
         }
         verdict = '; against full LIOM: ' + ', '.join(f'{label} {side}' for label, side in found.items())
+        if not found:
+            verdict = '; no ablated variant has a seed at its budget yet'
     return '; '.join(parts) + verdict
 
 
