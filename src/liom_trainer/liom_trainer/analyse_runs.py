@@ -22,6 +22,7 @@ import argparse
 import csv
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,6 +57,8 @@ __all__ = [
 
 Group = tuple[str, str, list[LoadedRun]]
 """(environment, method, its runs by seed)."""
+_Summary = TypeVar('_Summary')
+"""One method's figures as an analysis draws them."""
 HeldOutSummary = tuple[str, dict[str, list[float]], dict[str, list[float]]]
 """(method, per opponent set its seeds' returns, and their decoder accuracies)."""
 
@@ -95,14 +98,15 @@ def _write_per_environment(
     analysis: str,
     header: list[str],
     rows: dict[str, list[list[object]]],
-    draw: Callable[[Path, str], None],
+    draw: Callable[[Path, Sequence[_Summary], str], None],
+    summary: dict[str, list[_Summary]],
 ) -> list[Path]:
-    """Write ``<env>_<analysis>.csv`` of each environment's rows and draw its ``.png`` beside it."""
+    """Write ``<env>_<analysis>.csv`` of each environment's rows and ``draw`` its summary beside it."""
     written = []
     for env, env_rows in rows.items():
         stem = out / f'{env}_{analysis}'
         _write(stem.with_suffix('.csv'), header, env_rows)
-        draw(stem.with_suffix('.png'), env)
+        draw(stem.with_suffix('.png'), summary[env], env)
         written += [stem.with_suffix('.csv'), stem.with_suffix('.png')]
     return written
 
@@ -266,9 +270,7 @@ def analyse_decoder(groups: list[Group], episodes: int, seed: int, out: Path) ->
         'opponent_return_decoder',
         'opponent_return_policy',
     ]
-    return _write_per_environment(
-        out, 'decoder', header, by_env, lambda png, env: analysis_figures.draw_decoder(png, summary[env], env)
-    )
+    return _write_per_environment(out, 'decoder', header, by_env, analysis_figures.draw_decoder, summary)
 
 
 def analyse_held_out(groups: list[Group], episodes: int, seed: int, out: Path) -> list[Path]:
@@ -309,10 +311,7 @@ def analyse_held_out(groups: list[Group], episodes: int, seed: int, out: Path) -
             f'({len(runs)} seeds x {episodes:,} episodes)'
         )
     header = ['method', 'seed', 'opponent_set', 'episodes', 'return_mean', 'decoder_accuracy']
-    draw = analysis_figures.draw_held_out
-    return _write_per_environment(
-        out, 'held_out', header, by_env, lambda png, env: draw(png, summary[env], env)
-    )
+    return _write_per_environment(out, 'held_out', header, by_env, analysis_figures.draw_held_out, summary)
 
 
 _ANALYSES: dict[str, tuple[Callable[[list[Group], int, int, Path], list[Path]], int, str]] = {

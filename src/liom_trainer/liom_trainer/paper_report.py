@@ -185,7 +185,8 @@ def _decoder_curve(rows: Rows) -> str:
         shown = []
         for wanted in (1_000_000, int(steps[-1])):
             row = own[int(np.abs(steps - wanted).argmin())]
-            mean, half = float(row[column]), float(row[column]) - float(row['ci95_low'])
+            mean = float(row[column])
+            half = mean - float(row['ci95_low'])
             # One seed has no interval: its value alone, as estimate() shows it.
             value = f'{mean:.3f}' if math.isnan(half) else f'{mean:.3f} +- {half:.3f}'
             shown.append(f'{value} at {format_steps(int(row["step"]))}')
@@ -193,12 +194,15 @@ def _decoder_curve(rows: Rows) -> str:
     return '; '.join(parts)
 
 
-def _separation(mean: float, ci: float, reference: float, reference_ci: float) -> str:
+def _separation(group: dict[str, str], reference: dict[str, str]) -> str:
+    """Where a summary row's return lies against another's, beyond both 95% intervals."""
+    mean, ci = float(group['return_mean']), float(group['return_ci95'])
+    reference_mean, reference_ci = float(reference['return_mean']), float(reference['return_ci95'])
     if math.isnan(ci) or math.isnan(reference_ci):
         return 'undecided (one seed)'
-    if mean + ci < reference - reference_ci:
+    if mean + ci < reference_mean - reference_ci:
         return 'below'
-    return 'above' if mean - ci > reference + reference_ci else 'level'
+    return 'above' if mean - ci > reference_mean + reference_ci else 'level'
 
 
 def _group_estimate(row: dict[str, str]) -> str:
@@ -211,14 +215,8 @@ def _encoder_inputs(table: Rows) -> str:
     parts = [f'{label} {_group_estimate(rows[name])}' for name, label in _INPUTS.items() if name in rows]
     verdict = ''
     if 'liom' in rows:
-        full = rows['liom']
         found = {
-            label: _separation(
-                float(rows[name]['return_mean']),
-                float(rows[name]['return_ci95']),
-                float(full['return_mean']),
-                float(full['return_ci95']),
-            )
+            label: _separation(rows[name], rows['liom'])
             for name, label in _INPUTS.items()
             if name in rows and name != 'liom'
         }
@@ -239,14 +237,7 @@ def _opponent_count(rows: Rows) -> str:
         methods = by_count[count]
         shown = ', '.join(f'{m.upper()} {_group_estimate(methods[m])}' for m in _METHODS if m in methods)
         if 'liom' in methods and 'nom' in methods:
-            liom, nom = methods['liom'], methods['nom']
-            side = _separation(
-                float(liom['return_mean']),
-                float(liom['return_ci95']),
-                float(nom['return_mean']),
-                float(nom['return_ci95']),
-            )
-            shown += f' (LIOM against NOM: {side})'
+            shown += f' (LIOM against NOM: {_separation(methods["liom"], methods["nom"])})'
         lines.append(f'k = {count}: {shown}')
     return '<br>'.join(lines)
 
